@@ -1,0 +1,94 @@
+"""Start and stop the cell's processes by pid: what ros2 launch would have given, kept small.
+
+Each child runs in its own session (process group) so that a stop reaches
+whatever it started too. Stopping is SIGINT (rclpy's clean shutdown), then
+SIGTERM, then SIGKILL, each after a grace period.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+
+@dataclass
+class ManagedProcess:
+    name: str
+    popen: subprocess.Popen
+    log_path: str | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+
+def _signal_group(pid: int, sig: int) -> None:
+    try:
+        os.killpg(pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def stop_process(proc: ManagedProcess, *, grace_s: float = 5.0) -> int | None:
+    """End one process and its group by pid; returns its exit code."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if not proc.alive():
+            break
+        _signal_group(proc.pid, sig)
+        try:
+            proc.popen.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            continue
+    # The leader may be gone while children of its group linger.
+    _signal_group(proc.pid, signal.SIGKILL)
+    return proc.popen.poll()
+
+
+@dataclass
+class ProcessGroup:
+    """Processes started together and stopped together, newest first."""
+
+    processes: list[ManagedProcess] = field(default_factory=list)
+
+    def start(self, name: str, argv: Sequence[str], *, env: Mapping[str, str] | None = None,
+              log_path: str | None = None, cwd: str | None = None,
+              stdout=None, stderr=None) -> ManagedProcess:
+        log_file = open(log_path, 'ab') if log_path else None
+        try:
+            popen = subprocess.Popen(
+                list(argv), env=dict(env) if env is not None else None, cwd=cwd,
+                stdin=subprocess.DEVNULL,
+                stdout=log_file if log_file else stdout,
+                stderr=subprocess.STDOUT if log_file else stderr,
+                start_new_session=True)
+        finally:
+            if log_file:
+                log_file.close()
+        proc = ManagedProcess(name=name, popen=popen, log_path=log_path)
+        self.processes.append(proc)
+        return proc
+
+    def first_dead(self) -> ManagedProcess | None:
+        return next((p for p in self.processes if not p.alive()), None)
+
+    def stop_all(self, *, grace_s: float = 5.0) -> dict[str, int | None]:
+        codes = {}
+        for proc in reversed(self.processes):
+            codes[proc.name] = stop_process(proc, grace_s=grace_s)
+        return codes
+
+    def wait_any(self, timeout_s: float, *, poll_s: float = 0.05) -> ManagedProcess | None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            dead = self.first_dead()
+            if dead is not None:
+                return dead
+            time.sleep(poll_s)
+        return None

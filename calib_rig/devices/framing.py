@@ -1,0 +1,274 @@
+"""Shared pieces of the three byte protocols: CRC-16, the resynchronising frame scanner, and
+the counter-to-host-time stamping of the two streaming devices.
+
+Every frame of every device is
+
+    sync (2 bytes) | body | CRC-16 (2 bytes, big-endian) over the body (the sync excluded)
+
+CRC-16/CCITT-FALSE: polynomial x^16 + x^12 + x^5 + 1 (0x1021), initial value 0xFFFF, no
+reflection, no final XOR. Check value: crc16_ccitt_false(b'123456789') == 0x29B1. It is the
+CRC most MCU vendor libraries ship (STM32 CRC unit, TI, Microchip), and it detects every burst
+of up to 16 bits, which a byte-wide XOR checksum (NMEA) does not.
+
+Resynchronisation rule (identical for all decoders, never raises):
+
+- bytes before a sync word are skipped (``bytes_discarded``);
+- a header the table rejects (motor: unknown kind, length not the kind's) drops one byte;
+- a failed CRC with a sync word inside the candidate means the candidate was cut short by a
+  new frame (``truncated``): resume at that sync; otherwise it is ``bad_checksum`` and scanning
+  resumes at the candidate's last byte (which may begin the next sync);
+- a good CRC with an impossible field (``bad_payload``) drops the whole frame;
+- ``flush()`` at end of stream counts a partial frame as ``truncated``.
+
+So at any moment ``bytes_received == Σ frame sizes of frames_ok + bytes_discarded + pending``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Generic, TypeVar
+
+CRC16_POLYNOMIAL = 0x1021
+CRC16_INITIAL = 0xFFFF
+CRC_SIZE = 2
+
+
+def _crc16_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ CRC16_POLYNOMIAL) if crc & 0x8000 else (crc << 1)
+        table.append(crc & 0xFFFF)
+    return tuple(table)
+
+
+_CRC16_TABLE = _crc16_table()
+
+
+def crc16_ccitt_false(data: bytes | bytearray | memoryview, crc: int = CRC16_INITIAL) -> int:
+    """CRC-16/CCITT-FALSE, MSB first: crc = (crc << 8) ^ T[(crc >> 8) ^ byte]."""
+    table = _CRC16_TABLE
+    for byte in data:
+        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
+    return crc
+
+
+def seal(sync: bytes, body: bytes) -> bytes:
+    """sync | body | CRC(body), the CRC big-endian."""
+    return sync + body + crc16_ccitt_false(body).to_bytes(CRC_SIZE, 'big')
+
+
+@dataclass(kw_only=True)
+class DecoderStats:
+    """Running counts of one decoder; see the module docstring for the exact rule."""
+
+    bytes_received: int = 0
+    frames_ok: int = 0
+    bad_checksum: int = 0
+    bad_header: int = 0
+    bad_payload: int = 0
+    bytes_discarded: int = 0
+    truncated: int = 0
+
+
+FrameT = TypeVar('FrameT')
+
+# A frame-length rule: given the buffer and the offset of a sync word, return the full frame
+# size (sync and CRC included), None when more bytes are needed to tell, or 0 for a bad header.
+FrameLength = Callable[[bytearray, int], 'int | None']
+
+
+def fixed_length(size: int) -> FrameLength:
+    return lambda buffer, start: size
+
+
+class FrameScanner(Generic[FrameT]):
+    """Byte-stream to frames: find sync, size the frame, check the CRC, parse the body.
+
+    ``parse(frame)`` gets the whole frame (sync to CRC) and raises ValueError for a field the
+    protocol forbids; that frame is counted as ``bad_payload`` and dropped.
+    """
+
+    def __init__(self, *, sync: bytes, frame_length: FrameLength, parse: Callable[[bytes], FrameT]):
+        if len(sync) != 2:
+            raise ValueError('sync word must be 2 bytes')
+        self._sync = sync
+        self._frame_length = frame_length
+        self._parse = parse
+        self._buffer = bytearray()
+        self.stats = DecoderStats()
+
+    @property
+    def pending_bytes(self) -> int:
+        return len(self._buffer)
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[FrameT]:
+        stats, sync, buf = self.stats, self._sync, self._buffer
+        stats.bytes_received += len(data)
+        buf += data
+        frames: list[FrameT] = []
+        pos = 0
+        while True:
+            start = buf.find(sync, pos)
+            if start < 0:
+                # Keep a last byte that may be the first half of a sync split across reads.
+                keep = 1 if len(buf) > pos and buf[-1] == sync[0] else 0
+                stats.bytes_discarded += len(buf) - pos - keep
+                pos = len(buf) - keep
+                break
+            stats.bytes_discarded += start - pos
+            pos = start
+            size = self._frame_length(buf, pos)
+            if size is None or (size and len(buf) - pos < size):
+                break
+            if size == 0:
+                stats.bad_header += 1
+                stats.bytes_discarded += 1
+                pos += 1
+                continue
+            frame = bytes(buf[pos:pos + size])
+            if crc16_ccitt_false(memoryview(frame)[2:-CRC_SIZE]) == int.from_bytes(frame[-CRC_SIZE:], 'big'):
+                try:
+                    parsed = self._parse(frame)
+                except ValueError:
+                    stats.bad_payload += 1
+                    stats.bytes_discarded += size
+                else:
+                    stats.frames_ok += 1
+                    frames.append(parsed)
+                pos += size
+                continue
+            inner = buf.find(sync, pos + 1, pos + size)
+            if inner >= 0:
+                stats.truncated += 1
+                stats.bytes_discarded += inner - pos
+                pos = inner
+            else:
+                stats.bad_checksum += 1
+                stats.bytes_discarded += size - 1
+                pos += size - 1
+        del buf[:pos]
+        return frames
+
+    def flush(self) -> None:
+        """End of stream: a partial frame left over is truncated; the scanner starts afresh."""
+        if self._buffer.startswith(self._sync):
+            self.stats.truncated += 1
+        self.stats.bytes_discarded += len(self._buffer)
+        self._buffer.clear()
+
+    close = flush
+
+
+# --- stamping of the streaming devices (encoder card, IMU bridge) ---------------------------
+
+COUNTER_MODULUS = 1 << 32  # the uint32 sample counter of both streaming devices
+
+
+@dataclass(frozen=True, kw_only=True)
+class StreamStats:
+    """Decoder counts plus what the driver learns from the sample counter."""
+
+    bytes_received: int
+    frames_ok: int
+    bad_checksum: int
+    bad_header: int
+    bad_payload: int
+    bytes_discarded: int
+    truncated: int
+    samples: int
+    lost_frames: int
+    duplicate_frames: int
+    counter_resets: int
+
+
+class SampleClock:
+    """Unwraps a uint32 sample counter and maps device time k·T_s to host time.
+
+    offset = min over frames of (t_receive − k·T_s): the frame with the least serial latency
+    bounds the offset from above, so stamps t = offset + k·T_s carry no latency jitter. The
+    bound is let rise by ``max_drift`` × elapsed device time, because a device crystal that
+    runs slow by δ makes the true offset grow by δ per second and a pure minimum would lag.
+    """
+
+    def __init__(self, *, sample_period_s: float, max_drift: float = 100e-6):
+        if not (math.isfinite(sample_period_s) and sample_period_s > 0):
+            raise ValueError(f'sample period must be > 0 s, got {sample_period_s!r}')
+        self.sample_period_s = sample_period_s
+        self._max_drift = max_drift
+        self._last_raw: int | None = None
+        self._unwrapped = 0
+        self._offset_s: float | None = None
+        self._offset_counter = 0
+        self.samples = 0
+        self.lost_frames = 0
+        self.duplicate_frames = 0
+        self.counter_resets = 0
+
+    def unwrap(self, raw_counter: int) -> int | None:
+        """The unwrapped counter, or None for a repeated/stale frame the driver should drop."""
+        if self._last_raw is None:
+            self._unwrapped = raw_counter
+        else:
+            step = (raw_counter - self._last_raw) % COUNTER_MODULUS
+            if step == 0:
+                self.duplicate_frames += 1
+                return None
+            if self._restarts(raw_counter):
+                # A counter that jumps back is a device restart: a new time base.
+                self.counter_resets += 1
+                self._unwrapped = raw_counter
+                self._offset_s = None
+            else:
+                self.lost_frames += step - 1
+                self._unwrapped += step
+        self._last_raw = raw_counter
+        self.samples += 1
+        return self._unwrapped
+
+    def observe(self, counter: int, receive_time_s: float) -> None:
+        candidate = receive_time_s - counter * self.sample_period_s
+        if self._offset_s is None:
+            self._offset_s = candidate
+        else:
+            aged = self._offset_s + self._max_drift * (counter - self._offset_counter) * self.sample_period_s
+            self._offset_s = min(aged, candidate)
+        self._offset_counter = counter
+
+    def stamp_s(self, counter: int) -> float:
+        assert self._offset_s is not None, 'observe() a frame before stamping'
+        return self._offset_s + counter * self.sample_period_s
+
+    def stamp_frames(self, frames: list[FrameT], counters: list[int],
+                     receive_time_s: float) -> list[tuple[int, float, FrameT]]:
+        """(unwrapped counter, stamp_s, frame) for the frames of one read, stale ones dropped.
+
+        All frames of a read share its receive time; the last of them waited least, so the
+        offset is updated with the whole read before any of it is stamped.
+        """
+        out: list[tuple[int, float, FrameT]] = []
+        segment: list[tuple[int, FrameT]] = []
+        for frame, raw in zip(frames, counters):
+            if self._restarts(raw) and segment:
+                # Frames before a device restart belong to the old time base: stamp them with it.
+                out += self._stamp_segment(segment, receive_time_s)
+                segment = []
+            counter = self.unwrap(raw)
+            if counter is not None:
+                segment.append((counter, frame))
+        return out + self._stamp_segment(segment, receive_time_s)
+
+    def _restarts(self, raw_counter: int) -> bool:
+        return (self._last_raw is not None
+                and (raw_counter - self._last_raw) % COUNTER_MODULUS >= COUNTER_MODULUS // 2)
+
+    def _stamp_segment(self, segment, receive_time_s):
+        for counter, _ in segment:
+            self.observe(counter, receive_time_s)
+        return [(k, self.stamp_s(k), f) for k, f in segment]
+
+    def stats(self, decoder: DecoderStats) -> StreamStats:
+        return StreamStats(**vars(decoder), samples=self.samples, lost_frames=self.lost_frames,
+                           duplicate_frames=self.duplicate_frames, counter_resets=self.counter_resets)

@@ -1,0 +1,100 @@
+"""ADIS16400 bridge driver: bursts off a serial port → stamped samples in SI units."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from calib_rig.devices.errors import PortDisconnectedError
+from calib_rig.devices.framing import SampleClock, StreamStats
+from calib_rig.devices.imu_protocol import (
+    ACCEL_RANGE_MPS2, IMU_DEFAULT_BAUDRATE, ImuBurst, ImuFrameDecoder, accel_mps2_from_counts,
+    gyro_rad_s_from_counts, supply_v_from_counts, temperature_c_from_counts,
+)
+from calib_rig.devices.serial_port import SerialLink
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImuSample:
+    stamp_s: float                            # host time (the driver's clock) of the burst
+    sample_counter: int                       # unwrapped: k of device time k / f_s
+    accel_mps2: tuple[float, float, float]    # specific force, sensor axes
+    gyro_rad_s: tuple[float, float, float]
+    temperature_c: float
+    saturated: bool                           # some |accel| axis beyond ACCEL_RANGE_MPS2
+    error_alarm: bool                         # EA bit: read diag_stat (DiagStat flags)
+    diag_stat: int = 0
+    supply_v: float = 0.0
+    new_data: bool = True                     # False: the bridge read before the sensor updated
+
+
+def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int) -> ImuSample:
+    accel = accel_mps2_from_counts(burst.accel_counts)
+    return ImuSample(
+        stamp_s=stamp_s, sample_counter=sample_counter,
+        accel_mps2=tuple(float(a) for a in accel),
+        gyro_rad_s=tuple(float(w) for w in gyro_rad_s_from_counts(burst.gyro_counts)),
+        temperature_c=float(temperature_c_from_counts(burst.temp_counts)),
+        saturated=bool(np.any(np.abs(accel) > ACCEL_RANGE_MPS2)),
+        error_alarm=burst.error_alarm, diag_stat=burst.diag_stat,
+        supply_v=float(supply_v_from_counts(burst.supply_counts)), new_data=burst.new_data)
+
+
+class ImuDriver:
+    """Reads the IMU bridge on ``url``; stamps are offset + k / f_s (see SampleClock)."""
+
+    def __init__(self, url: str, *, sample_rate_hz: float, baudrate: int = IMU_DEFAULT_BAUDRATE,
+                 clock: Callable[[], float] = time.time):
+        if not sample_rate_hz > 0:
+            raise ValueError(f'sample rate must be > 0 Hz, got {sample_rate_hz!r}')
+        self._clock = clock
+        self._timing = SampleClock(sample_period_s=1.0 / sample_rate_hz)
+        self._decoder = ImuFrameDecoder()
+        self._link = SerialLink(url, baudrate=baudrate)
+
+    @property
+    def port(self) -> str:
+        return self._link.name
+
+    @property
+    def sample_rate_hz(self) -> float:
+        return 1.0 / self._timing.sample_period_s
+
+    @property
+    def connected(self) -> bool:
+        return self._link.is_open
+
+    @property
+    def stats(self) -> StreamStats:
+        return self._timing.stats(self._decoder.stats)
+
+    def read_samples(self, timeout_s: float) -> list[ImuSample]:
+        """Every sample that has arrived; waits up to ``timeout_s`` for at least one.
+
+        Raises PortDisconnectedError (every call, once the port is gone); a frame cut off by
+        the disconnection is counted in ``stats.truncated``.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                data = self._link.read(max(deadline - time.monotonic(), 0.0))
+            except PortDisconnectedError:
+                self._decoder.flush()
+                raise
+            received_s = self._clock()
+            bursts = self._decoder.feed(data) if data else []
+            stamped = self._timing.stamp_frames(bursts, [b.sample_counter for b in bursts], received_s)
+            if stamped or time.monotonic() >= deadline:
+                return [sample_from_burst(b, stamp_s=stamp, sample_counter=counter) for counter, stamp, b in stamped]
+
+    def close(self) -> None:
+        self._link.close()
+
+    def __enter__(self) -> ImuDriver:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.close()

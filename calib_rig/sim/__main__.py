@@ -1,0 +1,119 @@
+"""``python -m calib_rig.sim``: serve the simulated rig on pseudo-terminals until SIGINT/SIGTERM.
+
+    python -m calib_rig.sim --truth config/truth/default.yaml --seed 1 \\
+        --config config/rig/sim_rig.yaml --imu-rate-hz 200 --ports-file /tmp/ports.json
+
+The port paths (and the sampling the drivers must be configured with) are
+written as one JSON object, which is also YAML, to --ports-file (atomically:
+a temporary file renamed into place; removed again on a clean exit) and to
+stdout. Exit status: 0 after SIGINT/SIGTERM, 2 for a bad argument (one line
+on stderr naming it), 1 if the server loop died.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from calib_rig.core.errors import ParameterFileError
+from calib_rig.core.parameters import load_truth
+from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
+from calib_rig.sim.errors import SimError
+from calib_rig.sim.pty_server import RigPtyServer
+from calib_rig.sim.rig import SimulatedRig
+
+PROG = 'python -m calib_rig.sim'
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_TRUTH = REPO_ROOT / 'config' / 'truth' / 'default.yaml'
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, not argparse's usage block
+        raise _UsageError(message)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description='Serve the simulated calibration rig on pseudo-terminals.')
+    parser.add_argument('--truth', type=Path, default=DEFAULT_TRUTH,
+                        help='injected sensor errors and noise (default: %(default)s)')
+    parser.add_argument('--seed', type=int, default=0, help='noise seed (default: 0)')
+    parser.add_argument('--config', type=Path, default=None,
+                        help='rig parameters, e.g. config/rig/sim_rig.yaml (default: built-in, the same values)')
+    parser.add_argument('--imu-rate-hz', type=float, default=None,
+                        help=f'IMU sample rate, {IMU_MIN_SAMPLE_RATE_HZ:g}..{IMU_MAX_SAMPLE_RATE_HZ:g} Hz '
+                             '(default: the config\'s)')
+    parser.add_argument('--time-scale', type=float, default=1.0, help='sim seconds per wall second (default: 1)')
+    parser.add_argument('--ports-file', type=Path, default=None, help='where to write the port paths (JSON)')
+    return parser
+
+
+def _setup(argv: list[str] | None) -> tuple[argparse.Namespace, SimulatedRig]:
+    args = _parser().parse_args(argv)
+    truth = load_truth(args.truth)
+    config = load_rig_config(args.config) if args.config is not None else RigConfig()
+    if args.imu_rate_hz is not None:
+        if not IMU_MIN_SAMPLE_RATE_HZ <= args.imu_rate_hz <= IMU_MAX_SAMPLE_RATE_HZ:
+            raise _UsageError(f'--imu-rate-hz {args.imu_rate_hz:g} is outside '
+                              f'{IMU_MIN_SAMPLE_RATE_HZ:g}..{IMU_MAX_SAMPLE_RATE_HZ:g} Hz')
+        config = dataclasses.replace(config, imu=dataclasses.replace(config.imu, sample_rate_hz=args.imu_rate_hz))
+    if not args.time_scale > 0:
+        raise _UsageError(f'--time-scale {args.time_scale:g} must be > 0')
+    return args, SimulatedRig(config=config, truth=truth, seed=args.seed)
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args, rig = _setup(argv)
+    except (_UsageError, ParameterFileError, SimError) as exc:
+        print(f'{PROG}: error: {exc}', file=sys.stderr)
+        return 2
+
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+
+    server = RigPtyServer(rig, time_scale=args.time_scale)
+    ports = server.start()
+    ports_file_written = False
+    try:
+        info = {**ports.as_dict(), 'encoder_sample_period_s': rig.config.encoder.sample_period_s,
+                'imu_sample_rate_hz': rig.config.imu.sample_rate_hz, 'time_scale': args.time_scale,
+                'pid': os.getpid()}
+        text = json.dumps(info)
+        if args.ports_file is not None:
+            try:
+                _write_atomically(args.ports_file, text + '\n')
+                ports_file_written = True
+            except OSError as exc:
+                print(f'{PROG}: error: cannot write --ports-file {args.ports_file}: {exc}', file=sys.stderr)
+                return 2
+        print(text, flush=True)
+        while not stop.wait(0.1):
+            if not server.running:
+                print(f'{PROG}: error: the rig server stopped: {server.error!r}', file=sys.stderr)
+                return 1
+        return 0
+    finally:
+        server.stop()
+        if ports_file_written:
+            args.ports_file.unlink(missing_ok=True)  # stale paths must not outlive the ptys
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,341 @@
+"""Serve a SimulatedRig on pseudo-terminals, paced to the wall clock.
+
+Four ptys, each a device as the drivers see it through pyserial:
+
+- motor:   bidirectional; command frames in, reply frames out (devices.motor_protocol)
+- encoder: stream of encoder frames, one per k·T_s (devices.encoder_protocol)
+- imu:     stream of ADIS16400 bursts, one per k/f_s (devices.imu_protocol)
+- control: what only exists in simulation, one ASCII line each way:
+      ``MOUNT <phi_rad> <psi_rad> <theta_rad>`` → ``OK``   (the operator remounts the block)
+      ``TIME?``                                 → ``TIME <sim_time_s>``
+      anything else                             → ``ERR <reason>``
+
+One thread runs the loop: sim time = (wall time since start) · time_scale; every
+tick it advances the rig to that time, writes the frames that fell due, and
+answers whatever arrived. Writes never block: a reader that does not keep up
+first fills the kernel buffer, then ``max_pending_bytes`` of our own queue, and
+then the oldest whole frames are dropped (counted; the next encoder frame
+carries TX_OVERRUN), as a device's UART would. A port that nobody has open
+(the pty master reports hang-up) discards what it would send, like a serial
+line with nothing plugged in, and what a departing reader left unread is
+flushed so the next reader starts with fresh data.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import errno
+import math
+import os
+import select
+import termios
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from typing import Callable
+
+from calib_rig.devices.encoder_protocol import EncoderStatus, encode_encoder_frame
+from calib_rig.devices.imu_protocol import encode_imu_frame
+from calib_rig.sim.errors import PtyServerError, SimError
+from calib_rig.sim.rig import RigOutput, SimulatedRig
+
+MAX_CONTROL_LINE_BYTES = 256
+
+
+@dataclass(frozen=True, kw_only=True)
+class RigPorts:
+    """Slave paths of the four ptys; pass them to the drivers as pyserial URLs."""
+
+    motor: str
+    encoder: str
+    imu: str
+    control: str
+
+    def as_dict(self) -> dict[str, str]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PortStats:
+    bytes_written: int
+    bytes_read: int
+    frames_dropped_overrun: int  # reader too slow: dropped after the buffers filled
+    frames_dropped_no_reader: int  # nobody had the port open
+    connected: bool
+
+
+class _Pty:
+    """One pty master with a non-blocking outgoing queue of whole frames."""
+
+    def __init__(self, name: str, *, max_pending_bytes: int):
+        master_fd, slave_fd = os.openpty()
+        try:
+            self.path = os.ttyname(slave_fd)
+            tty.setraw(slave_fd)  # binary: no echo, no CR/LF translation; persists after close
+        finally:
+            os.close(slave_fd)  # only readers hold the slave: no reader = hang-up on the master
+        os.set_blocking(master_fd, False)
+        self.name = name
+        self.fd = master_fd
+        self._poller = select.poll()
+        self._poller.register(master_fd, select.POLLIN)
+        self._max_pending = max_pending_bytes
+        self._queue: collections.deque[bytes] = collections.deque()
+        self._head_offset = 0  # bytes of _queue[0] already written
+        self._pending = 0
+        self._was_connected = False
+        self.overrun = False  # set when frames were dropped; the owner may flag the next frame
+        self.bytes_written = self.bytes_read = 0
+        self.dropped_overrun = self.dropped_no_reader = 0
+        self.connected = False
+
+    def poll(self) -> bool:
+        """Refresh ``connected``; return True if bytes are waiting to be read.
+
+        Bytes a reader wrote just before closing are still readable (POLLIN with POLLHUP),
+        and are handled now: ``echo MOUNT 0 0 0 > <control pty>`` must work.
+        """
+        events = self._poller.poll(0)
+        mask = events[0][1] if events else 0
+        self.connected = not mask & select.POLLHUP
+        if self._was_connected and not self.connected:
+            self._reader_left()
+        self._was_connected = self.connected
+        return bool(mask & select.POLLIN)
+
+    def _reader_left(self) -> None:
+        # Drop what the reader left unread, in the kernel and in our queue, so the next
+        # reader gets present-time frames. Opening the slave briefly is the only way to
+        # reach its input queue from here.
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError:
+            pass
+        else:
+            try:
+                termios.tcflush(fd, termios.TCIFLUSH)
+            finally:
+                os.close(fd)
+        self.dropped_no_reader += len(self._queue)
+        self._queue.clear()
+        self._head_offset = self._pending = 0
+
+    def read(self) -> bytes:
+        chunks = []
+        while True:
+            try:
+                data = os.read(self.fd, 4096)
+            except BlockingIOError:
+                break
+            except OSError as exc:
+                if exc.errno == errno.EIO:  # the reader went away between poll and read
+                    break
+                raise
+            if not data:
+                break
+            chunks.append(data)
+        data = b''.join(chunks)
+        self.bytes_read += len(data)
+        return data
+
+    def send(self, items: list, encode: Callable[[object], bytes] | None = None) -> None:
+        """Queue ``items`` (bytes, or objects ``encode`` turns into bytes, encoded only if someone listens)."""
+        if not items:
+            return
+        if not self.connected:
+            self.dropped_no_reader += len(items)
+            return
+        frames = [encode(item) for item in items] if encode is not None else items
+        self._queue.extend(frames)
+        self._pending += sum(len(f) for f in frames)
+        self.flush()
+        # Over the limit: drop the oldest whole frames, never the one half written.
+        first_droppable = 1 if self._head_offset else 0
+        while self._pending > self._max_pending and len(self._queue) > first_droppable:
+            self._pending -= len(self._queue[first_droppable])
+            del self._queue[first_droppable]
+            self.dropped_overrun += 1
+            self.overrun = True
+
+    def flush(self) -> None:
+        while self._queue:
+            head = self._queue[0]
+            try:
+                n = os.write(self.fd, memoryview(head)[self._head_offset:])
+            except BlockingIOError:
+                return  # kernel buffer full: the reader is behind
+            except OSError as exc:
+                if exc.errno == errno.EIO:
+                    return
+                raise
+            self.bytes_written += n
+            self._pending -= n
+            self._head_offset += n
+            if self._head_offset == len(head):
+                self._queue.popleft()
+                self._head_offset = 0
+
+    def stats(self) -> PortStats:
+        return PortStats(bytes_written=self.bytes_written, bytes_read=self.bytes_read,
+                         frames_dropped_overrun=self.dropped_overrun,
+                         frames_dropped_no_reader=self.dropped_no_reader, connected=self.connected)
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+class RigPtyServer:
+    """Runs ``rig`` on four ptys from ``start()`` until ``stop()``. Usable as a context manager."""
+
+    def __init__(self, rig: SimulatedRig, *, time_scale: float = 1.0, tick_s: float = 0.002,
+                 max_pending_bytes: int = 65536, record_outputs: bool = False,
+                 clock: Callable[[], float] = time.monotonic):
+        if not (math.isfinite(time_scale) and time_scale > 0):
+            raise PtyServerError(f'time_scale must be > 0, got {time_scale!r}')
+        if not 0 < tick_s <= 0.1:
+            raise PtyServerError(f'tick_s must be in (0, 0.1] s, got {tick_s!r}')
+        self.rig = rig  # owned by the server thread while it runs; read its truth via take_outputs()
+        self.time_scale = time_scale
+        self._tick_s = tick_s
+        self._max_pending = max_pending_bytes
+        self._record = record_outputs
+        self._clock = clock
+        self._outputs: list[RigOutput] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._ptys: dict[str, _Pty] = {}
+        self._control_buffer = bytearray()
+        self._sim_time_s = rig.time_s
+        self.error: BaseException | None = None  # what ended the loop, if it did not end by stop()
+        self.ports: RigPorts | None = None
+
+    # --- life cycle ----------------------------------------------------------------------------------
+
+    def start(self) -> RigPorts:
+        """Open the ptys and start the loop thread; returns at once with the slave paths."""
+        if self._thread is not None:
+            raise PtyServerError('server already started')
+        try:
+            for name in ('motor', 'encoder', 'imu', 'control'):
+                self._ptys[name] = _Pty(name, max_pending_bytes=self._max_pending)
+        except OSError as exc:
+            self._close_ptys()
+            raise PtyServerError(f'cannot open a pseudo-terminal: {exc}') from None
+        self.ports = RigPorts(**{name: p.path for name, p in self._ptys.items()})
+        self._thread = threading.Thread(target=self._run, name='sim-rig-pty', daemon=True)
+        self._thread.start()
+        return self.ports
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """End the loop, join the thread, close every master fd. Idempotent."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                raise PtyServerError(f'server thread did not stop within {timeout_s} s')
+        self._close_ptys()
+
+    def __enter__(self) -> RigPtyServer:
+        if self._thread is None:
+            self.start()
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def sim_time_s(self) -> float:
+        return self._sim_time_s
+
+    def port_stats(self) -> dict[str, PortStats]:
+        return {name: p.stats() for name, p in self._ptys.items()}
+
+    def take_outputs(self) -> list[RigOutput]:
+        """The RigOutputs produced since the last call (only with ``record_outputs=True``)."""
+        with self._lock:
+            outputs, self._outputs = self._outputs, []
+        return outputs
+
+    def _close_ptys(self) -> None:
+        for p in self._ptys.values():
+            p.close()
+
+    # --- the loop ------------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        wall0, sim0 = self._clock(), self.rig.time_s
+        try:
+            while not self._stop.wait(self._tick_s):
+                readable = {name: p.poll() for name, p in self._ptys.items()}
+                sim_time_s = sim0 + (self._clock() - wall0) * self.time_scale
+                # Advance first: a command or a remount acts at the present, after the samples before it.
+                self._publish(self.rig.advance(sim_time_s))
+                self._sim_time_s = sim_time_s
+                motor, control = self._ptys['motor'], self._ptys['control']
+                if readable['motor']:
+                    replies = self.rig.handle_motor_bytes(motor.read())
+                    if replies:
+                        motor.send([replies])
+                if readable['control']:
+                    control.send(self._control_lines(control.read()))
+                for name in ('encoder', 'imu'):
+                    if readable[name]:
+                        self._ptys[name].read()  # the streams take no input; discard it
+                for p in self._ptys.values():
+                    p.flush()
+        except BaseException as exc:  # noqa: BLE001 - kept for the owner, who decides
+            self.error = exc
+
+    def _publish(self, output: RigOutput) -> None:
+        if self._record and (output.encoder_frames or output.imu_bursts):
+            with self._lock:
+                self._outputs.append(output)
+        encoder = self._ptys['encoder']
+        frames = output.encoder_frames
+        if encoder.overrun and frames:
+            # The card tells the host that frames were lost before this one.
+            frames = [dataclasses.replace(frames[0], status=frames[0].status | EncoderStatus.TX_OVERRUN),
+                      *frames[1:]]
+            encoder.overrun = False
+        encoder.send(frames, encode_encoder_frame)
+        self._ptys['imu'].send(output.imu_bursts, encode_imu_frame)
+
+    def _control_lines(self, data: bytes) -> list[bytes]:
+        self._control_buffer += data
+        replies = []
+        while True:
+            end = self._control_buffer.find(b'\n')
+            if end < 0:
+                if len(self._control_buffer) > MAX_CONTROL_LINE_BYTES:
+                    self._control_buffer.clear()
+                    replies.append(b'ERR line too long\n')
+                return replies
+            line = bytes(self._control_buffer[:end]).strip()
+            del self._control_buffer[:end + 1]
+            if line:
+                replies.append(self._control_command(line.decode('ascii', errors='replace')).encode() + b'\n')
+
+    def _control_command(self, line: str) -> str:
+        word, *args = line.split()
+        if word == 'TIME?' and not args:
+            return f'TIME {self.rig.time_s:.9f}'
+        if word == 'MOUNT':
+            try:
+                phi, psi, theta = (float(a) for a in args)
+            except ValueError:
+                return 'ERR MOUNT needs 3 numbers: <phi_rad> <psi_rad> <theta_rad>'
+            try:
+                self.rig.mount(phi_rad=phi, psi_rad=psi, theta_rad=theta)
+            except SimError as exc:
+                return f'ERR {exc}'
+            return 'OK'
+        return f'ERR unknown command {word!r} (known: MOUNT, TIME?)'

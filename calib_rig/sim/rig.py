@@ -1,0 +1,254 @@
+"""The simulated rig: one clock drives the table, the encoder and the IMU.
+
+``SimulatedRig.advance(until_time_s)`` integrates the table up to that time and
+returns every encoder frame (taken at k·T_s) and IMU burst (at k/f_s) that
+fell due, as the protocol dataclasses the devices would send, with the truth
+behind each sample alongside (for tests and plots; never sent on a port).
+Motor commands act at the rig's present time. Nothing here waits on a wall
+clock: a 30 s profile runs in well under a second (``run``), and the pty
+server paces the same object to real time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from calib_rig.core.kinematics import mounting_transform
+from calib_rig.core.parameters import SensorTruth
+from calib_rig.devices.encoder_protocol import EncoderFrame, encode_encoder_frame
+from calib_rig.devices.imu_protocol import ImuBurst, encode_imu_frame
+from calib_rig.devices.motor_protocol import (
+    CURRENT_LSB_PER_A, SEQUENCE_MODULUS, MotorCommand, MotorCommandDecoder, MotorCommandKind, MotorErrorCode,
+    MotorReply, MotorReplyKind, encode_reply,
+)
+from calib_rig.sim.config import RigConfig
+from calib_rig.sim.dynamics import DriveStatus, TableDynamics
+from calib_rig.sim.errors import SimError
+from calib_rig.sim.sensors import EncoderModel, ImuModel
+
+# The STATUS current field is int16 mA (±32.767 A); the Table 3.1 motor draws up to 39 A,
+# so the reported current saturates there (see the devices protocol).
+_MAX_REPORTED_CURRENT_A = ((1 << 15) - 1) / CURRENT_LSB_PER_A
+
+
+@dataclass(frozen=True, kw_only=True)
+class MotionTruth:
+    """True table motion at N sample instants."""
+
+    time_s: np.ndarray
+    angle_rad: np.ndarray  # unwrapped
+    omega_rad_s: np.ndarray
+    alpha_rad_s2: np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True)
+class RigOutput:
+    """What the devices produced in one ``advance`` interval, with the truth per sample."""
+
+    start_time_s: float
+    end_time_s: float
+    encoder_frames: list[EncoderFrame]
+    encoder_motion: MotionTruth
+    imu_bursts: list[ImuBurst]
+    imu_motion: MotionTruth
+    imu_specific_force_sensor_mps2: np.ndarray  # (N, 3) true input a = T f
+    imu_expected_output_mps2: np.ndarray  # (N, 3) z = M a − β, before noise and quantisation
+    imu_accel_saturated: np.ndarray  # (N, 3) bool
+
+    def encoder_bytes(self) -> bytes:
+        return b''.join(encode_encoder_frame(frame) for frame in self.encoder_frames)
+
+    def imu_bytes(self) -> bytes:
+        return b''.join(encode_imu_frame(burst) for burst in self.imu_bursts)
+
+    @staticmethod
+    def concatenate(outputs: Sequence['RigOutput']) -> 'RigOutput':
+        if not outputs:
+            raise ValueError('nothing to concatenate')
+
+        def motion(attr: str) -> MotionTruth:
+            return MotionTruth(**{f.name: np.concatenate([getattr(getattr(o, attr), f.name) for o in outputs])
+                                  for f in fields(MotionTruth)})
+
+        return RigOutput(
+            start_time_s=outputs[0].start_time_s, end_time_s=outputs[-1].end_time_s,
+            encoder_frames=[f for o in outputs for f in o.encoder_frames],
+            encoder_motion=motion('encoder_motion'),
+            imu_bursts=[b for o in outputs for b in o.imu_bursts],
+            imu_motion=motion('imu_motion'),
+            imu_specific_force_sensor_mps2=np.concatenate([o.imu_specific_force_sensor_mps2 for o in outputs]),
+            imu_expected_output_mps2=np.concatenate([o.imu_expected_output_mps2 for o in outputs]),
+            imu_accel_saturated=np.concatenate([o.imu_accel_saturated for o in outputs]),
+        )
+
+
+_NO_MOTION = MotionTruth(time_s=np.empty(0), angle_rad=np.empty(0), omega_rad_s=np.empty(0),
+                         alpha_rad_s2=np.empty(0))
+
+
+def _empty_output(start_s: float, end_s: float) -> RigOutput:
+    empty = np.empty((0, 3))
+    return RigOutput(start_time_s=start_s, end_time_s=end_s, encoder_frames=[], encoder_motion=_NO_MOTION,
+                     imu_bursts=[], imu_motion=_NO_MOTION, imu_specific_force_sensor_mps2=empty,
+                     imu_expected_output_mps2=empty, imu_accel_saturated=empty.astype(bool))
+
+
+class SimulatedRig:
+    """Table dynamics, encoder and IMU on one simulated clock starting at 0 s."""
+
+    def __init__(self, *, config: RigConfig, truth: SensorTruth, seed: int):
+        self.config = config
+        self.truth = truth
+        self.seed = seed
+        self._dynamics = TableDynamics(config)
+        self._encoder = EncoderModel(config.encoder)
+        # Independent streams, so adding draws to one source never shifts another's.
+        accel_seq, gyro_seq, temp_seq = np.random.SeedSequence(seed).spawn(3)
+        self._imu = ImuModel(config=config.imu, geometry=config.geometry, truth=truth,
+                             rng_streams=(np.random.default_rng(accel_seq), np.random.default_rng(gyro_seq),
+                                          np.random.default_rng(temp_seq)))
+        self._decoder = MotorCommandDecoder()
+        self._time_s = 0.0
+        self._next_encoder_index = 0
+        self._next_imu_index = 0
+        mount = config.geometry.mount
+        self.mount(phi_rad=mount.phi_rad, psi_rad=mount.psi_rad, theta_rad=mount.theta_rad)
+
+    # --- state -------------------------------------------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        return self._time_s
+
+    @property
+    def transform(self) -> np.ndarray:
+        """The present mounting, T = R3(φ) R1(ψ) R2(θ) (a copy)."""
+        return self._transform.copy()
+
+    @property
+    def mount_angles_rad(self) -> tuple[float, float, float]:
+        return self._mount_angles_rad
+
+    @property
+    def imu_noise_sigma_mps2(self) -> float:
+        return self._imu.accel_sigma_mps2
+
+    @property
+    def motor_decoder_stats(self):
+        return self._decoder.stats
+
+    def drive_status(self) -> DriveStatus:
+        return self._dynamics.status()
+
+    def mount(self, *, phi_rad: float, psi_rad: float, theta_rad: float) -> None:
+        """The operator remounts the block (between legs of a run)."""
+        angles = (float(phi_rad), float(psi_rad), float(theta_rad))
+        if not all(math.isfinite(a) for a in angles):
+            raise SimError(f'mount angles must be finite, got {angles}')
+        self._mount_angles_rad = angles
+        self._transform = mounting_transform(phi_rad=angles[0], psi_rad=angles[1], theta_rad=angles[2])
+
+    # --- the speed controller ------------------------------------------------------------------------
+
+    def handle_motor_command(self, command: MotorCommand) -> MotorReply:
+        """Act on one decoded command at the present time; the reply the controller sends."""
+        dynamics = self._dynamics
+        dynamics.kick()
+        kind = MotorCommandKind(command.kind)
+        if kind is MotorCommandKind.QUERY:
+            status = dynamics.status()
+            current_a = min(status.current_a, _MAX_REPORTED_CURRENT_A)
+            return MotorReply(kind=MotorReplyKind.STATUS, sequence=command.sequence,
+                              omega_rad_s=status.omega_rad_s, omega_setpoint_rad_s=status.omega_setpoint_rad_s,
+                              current_a=current_a, enabled=status.enabled, fault_code=status.fault)
+        actions = {
+            MotorCommandKind.ENABLE: dynamics.enable,
+            MotorCommandKind.DISABLE: dynamics.disable,
+            MotorCommandKind.SET_SPEED: lambda: dynamics.set_speed(command.value),
+            MotorCommandKind.SET_RAMP: lambda: dynamics.set_ramp(command.value),
+            MotorCommandKind.STOP: dynamics.stop,
+            MotorCommandKind.ESTOP: dynamics.estop,
+        }
+        code = actions[kind]()
+        if code is MotorErrorCode.NONE:
+            return MotorReply(kind=MotorReplyKind.ACK, sequence=command.sequence)
+        return MotorReply(kind=MotorReplyKind.NAK, sequence=command.sequence, error_code=code)
+
+    def handle_motor_bytes(self, data: bytes) -> bytes:
+        """Bytes from the host's motor port in, the controller's reply bytes out."""
+        return b''.join(encode_reply(self.handle_motor_command(cmd)) for cmd in self._decoder.feed(data))
+
+    # --- the clock ----------------------------------------------------------------------------------
+
+    def advance(self, until_time_s: float) -> RigOutput:
+        """Run the rig to ``until_time_s``; the samples taken in (previous time, until_time_s]."""
+        start_s = self._time_s
+        until_s = max(float(until_time_s), start_s)
+        period_s, rate_hz = self._encoder.sample_period_s, self._imu.sample_rate_hz
+        # Sample k is due at k·T_s (encoder) and k/f_s (IMU); 1e-9 absorbs rounding at the boundary.
+        encoder_end = math.floor(until_s / period_s + 1e-9) + 1
+        imu_end = math.floor(until_s * rate_hz + 1e-9) + 1
+        dynamics = self._dynamics
+        if encoder_end <= self._next_encoder_index and imu_end <= self._next_imu_index:
+            # Nothing fell due (most ticks of the pty server): skip the array work.
+            dynamics.advance_to(until_s)
+            self._time_s = until_s
+            return _empty_output(start_s, until_s)
+        encoder_idx = np.arange(self._next_encoder_index, encoder_end)
+        imu_idx = np.arange(self._next_imu_index, imu_end)
+        self._next_encoder_index = max(encoder_end, self._next_encoder_index)
+        self._next_imu_index = max(imu_end, self._next_imu_index)
+        times_s = np.concatenate([encoder_idx * period_s, imu_idx / rate_hz])
+        angle, omega, alpha = (np.empty(len(times_s)) for _ in range(3))
+        for i in np.argsort(times_s, kind='stable'):
+            dynamics.advance_to(times_s[i])
+            state = dynamics.state_at(times_s[i])
+            angle[i], omega[i], alpha[i] = state.angle_rad, state.omega_rad_s, state.alpha_rad_s2
+        dynamics.advance_to(until_s)
+        self._time_s = until_s
+
+        n_enc = len(encoder_idx)
+        enc_motion = MotionTruth(time_s=times_s[:n_enc], angle_rad=angle[:n_enc], omega_rad_s=omega[:n_enc],
+                                 alpha_rad_s2=alpha[:n_enc])
+        imu_motion = MotionTruth(time_s=times_s[n_enc:], angle_rad=angle[n_enc:], omega_rad_s=omega[n_enc:],
+                                 alpha_rad_s2=alpha[n_enc:])
+        imu = self._imu.sample(sample_indices=imu_idx, transform=self._transform, angle_rad=imu_motion.angle_rad,
+                               omega_rad_s=imu_motion.omega_rad_s, alpha_rad_s2=imu_motion.alpha_rad_s2)
+        return RigOutput(
+            start_time_s=start_s, end_time_s=until_s,
+            encoder_frames=self._encoder.frames(encoder_idx, enc_motion.angle_rad), encoder_motion=enc_motion,
+            imu_bursts=imu.bursts, imu_motion=imu_motion,
+            imu_specific_force_sensor_mps2=imu.specific_force_sensor_mps2,
+            imu_expected_output_mps2=imu.expected_output_mps2, imu_accel_saturated=imu.accel_saturated,
+        )
+
+    def run(self, schedule: Iterable[tuple[float, MotorCommand]], *, until_time_s: float,
+            keepalive_period_s: float = 0.25) -> tuple[RigOutput, list[MotorReply]]:
+        """Fast mode: apply ``(time_s, command)`` pairs in time order and run to ``until_time_s``.
+
+        Between commands a QUERY goes every ``keepalive_period_s``, as a host would
+        poll, so the controller's watchdog sees a live host; 0 sends none. Returns
+        the output and the replies to the scheduled commands (not the keepalives').
+        """
+        events = [(time_s, command, True) for time_s, command in schedule]
+        if keepalive_period_s > 0:
+            n = math.floor((until_time_s - self._time_s) / keepalive_period_s)
+            events += [(self._time_s + (i + 1) * keepalive_period_s,
+                        MotorCommand(kind=MotorCommandKind.QUERY, sequence=i % SEQUENCE_MODULUS), False)
+                       for i in range(n)]
+        # Stable: at equal times the schedule's commands go before a keepalive.
+        events.sort(key=lambda item: item[0])
+        outputs, replies = [], []
+        for time_s, command, scheduled in events:
+            if time_s > until_time_s:
+                break
+            outputs.append(self.advance(time_s))
+            reply = self.handle_motor_command(command)
+            if scheduled:
+                replies.append(reply)
+        outputs.append(self.advance(until_time_s))
+        return RigOutput.concatenate(outputs), replies

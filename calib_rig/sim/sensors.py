@@ -1,0 +1,133 @@
+"""The two measuring devices of the rig: the absolute encoder and the ADIS16400.
+
+Encoder (Table 4.1): sample k is taken at k·T_s and reports
+
+    position_k = floor(θ(k T_s) / 2π · P) mod P,    P = 524 288 (19 bit)
+
+IMU: burst k is taken at k / f_s. The true input is the specific force of
+``core.kinematics`` at the true radius (nominal + radius error), with the
+table's tilt, turned into the sensor frame by the present mounting T; the
+sensor adds its errors (``core.error_model.apply_errors``, z = M a − β) and
+white noise of per-sample standard deviation (Appendix C)
+
+    σ = noise_density · √(1.6 · bandwidth)
+
+then quantises to 14 bits (``accel_counts_from_mps2``). Samples are
+instantaneous (the sensor's own filter is not modelled). The z gyro sees the
+table rate, T (0, 0, ω), plus small noise; the ±409.6 °/s (7.1 rad/s) 14-bit
+gyro range is easily exceeded on this table, and is flagged like any
+over-range: DIAG_STAT OVERRANGE and the EA bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib_rig.core.error_model import apply_errors
+from calib_rig.core.kinematics import sensor_frame_input_mps2, specific_force_table_frame_mps2
+from calib_rig.core.parameters import SensorTruth
+from calib_rig.devices.encoder_protocol import EncoderFrame, EncoderStatus
+from calib_rig.devices.framing import COUNTER_MODULUS
+from calib_rig.devices.imu_protocol import (
+    DiagStat, ImuBurst, accel_counts_from_mps2, gyro_counts_from_rad_s, supply_counts_from_v,
+    temperature_counts_from_c,
+)
+from calib_rig.sim.config import EncoderConfig, GeometryConfig, ImuConfig
+
+SUPPLY_V = 5.0  # the ADIS16400's nominal supply
+
+
+def encoder_position_counts(angle_rad, *, counts_per_rev: int):
+    """floor(θ / 2π · P) mod P for scalar or array angles (negative angles wrap too)."""
+    counts = np.mod(np.floor(np.asarray(angle_rad, dtype=float) / (2.0 * math.pi) * counts_per_rev),
+                    counts_per_rev).astype(np.int64)
+    return int(counts) if counts.ndim == 0 else counts
+
+
+def imu_noise_sigma_mps2(truth: SensorTruth) -> float:
+    """Per-sample σ = noise_density · √(1.6 · bandwidth), Appendix C."""
+    return truth.noise_density_mps2_per_sqrt_hz * math.sqrt(1.6 * truth.bandwidth_hz)
+
+
+class EncoderModel:
+    """Quantises true angles into encoder frames with a running uint32 sample counter."""
+
+    def __init__(self, config: EncoderConfig):
+        self.sample_period_s = config.sample_period_s
+        self.counts_per_rev = config.counts_per_rev
+
+    def frames(self, sample_indices: np.ndarray, angle_rad: np.ndarray) -> list[EncoderFrame]:
+        if len(sample_indices) == 0:
+            return []
+        positions = encoder_position_counts(angle_rad, counts_per_rev=self.counts_per_rev)
+        return [EncoderFrame(sample_counter=int(k) % COUNTER_MODULUS, position_counts=int(p),
+                             status=EncoderStatus.OK)
+                for k, p in zip(sample_indices, np.atleast_1d(positions))]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImuSignals:
+    """What the IMU model produced for N samples, with the truth behind it."""
+
+    bursts: list[ImuBurst]
+    specific_force_sensor_mps2: np.ndarray  # (N, 3) true input a = T f
+    expected_output_mps2: np.ndarray  # (N, 3) noise-free sensor output z = M a − β
+    accel_saturated: np.ndarray  # (N, 3) bool
+    gyro_saturated: np.ndarray  # (N, 3) bool
+
+
+class ImuModel:
+    """The ADIS16400 with injected errors. Each noise source has its own seeded stream."""
+
+    def __init__(self, *, config: ImuConfig, geometry: GeometryConfig, truth: SensorTruth,
+                 rng_streams: tuple[np.random.Generator, np.random.Generator, np.random.Generator]):
+        self.sample_rate_hz = config.sample_rate_hz
+        self._config = config
+        self._geometry = geometry
+        self._truth = truth
+        self.accel_sigma_mps2 = imu_noise_sigma_mps2(truth)
+        self._accel_rng, self._gyro_rng, self._temp_rng = rng_streams
+        self._supply_counts = int(supply_counts_from_v(SUPPLY_V)[0])
+
+    def true_input_mps2(self, *, transform: np.ndarray, angle_rad, omega_rad_s, alpha_rad_s2) -> np.ndarray:
+        """a = T f(ω, α, θ) at the true radius and tilt, shape (N, 3)."""
+        geometry = self._geometry
+        specific_force = specific_force_table_frame_mps2(
+            omega_rad_s, alpha_rad_s2, radius_m=geometry.true_radius_m, table_angle_rad=angle_rad,
+            tilt_rad=geometry.tilt_rad, tilt_azimuth_rad=geometry.tilt_azimuth_rad)
+        return np.atleast_2d(sensor_frame_input_mps2(transform, specific_force))
+
+    def sample(self, *, sample_indices: np.ndarray, transform: np.ndarray, angle_rad: np.ndarray,
+               omega_rad_s: np.ndarray, alpha_rad_s2: np.ndarray) -> ImuSignals:
+        n = len(sample_indices)
+        if n == 0:  # cheap when a tick holds no IMU sample
+            empty = np.empty((0, 3))
+            return ImuSignals(bursts=[], specific_force_sensor_mps2=empty, expected_output_mps2=empty,
+                              accel_saturated=empty.astype(bool), gyro_saturated=empty.astype(bool))
+        accel_true = self.true_input_mps2(transform=transform, angle_rad=angle_rad, omega_rad_s=omega_rad_s,
+                                          alpha_rad_s2=alpha_rad_s2).reshape(n, 3)
+        expected = apply_errors(self._truth.state, accel_true).reshape(n, 3)
+        # Always draw, even with σ = 0, so the streams do not depend on the truth file's noise.
+        accel_noise = self._accel_rng.standard_normal((n, 3)) * self.accel_sigma_mps2
+        accel_counts, accel_saturated = accel_counts_from_mps2(expected + accel_noise)
+        # Rate vector (0, 0, ω) in the table frame, turned into the sensor frame: T (0, 0, ω) = ω T[:, 2].
+        rate = np.asarray(omega_rad_s, dtype=float).reshape(n, 1) * transform[:, 2]
+        rate = rate + self._gyro_rng.standard_normal((n, 3)) * self._config.gyro_noise_rad_s
+        gyro_counts, gyro_saturated = gyro_counts_from_rad_s(rate)
+        temperature = self._config.temperature_c + self._temp_rng.standard_normal(n) * self._config.temperature_noise_c
+        temp_counts, _ = temperature_counts_from_c(temperature)
+        overrange = accel_saturated.any(axis=1) | gyro_saturated.any(axis=1)
+        bursts = [
+            ImuBurst(sample_counter=int(k) % COUNTER_MODULUS, supply_counts=self._supply_counts,
+                     gyro_counts=tuple(int(v) for v in gyro_counts[i]),
+                     accel_counts=tuple(int(v) for v in accel_counts[i]),
+                     magn_counts=(0, 0, 0), temp_counts=int(temp_counts[i]), aux_adc_counts=0,
+                     new_data=True, error_alarm=bool(overrange[i]),
+                     diag_stat=int(DiagStat.OVERRANGE) if overrange[i] else 0)
+            for i, k in enumerate(sample_indices)
+        ]
+        return ImuSignals(bursts=bursts, specific_force_sensor_mps2=accel_true, expected_output_mps2=expected,
+                          accel_saturated=accel_saturated, gyro_saturated=gyro_saturated)

@@ -10,7 +10,7 @@ Frame (docs/protocols/motor.md), big-endian:
   6+n  2  CRC-16/CCITT-FALSE over bytes 2 … 5+n
 
 Payloads: SET_SPEED int32 µrad/s; SET_RAMP int32 µrad/s²; NAK uint8 error code;
-STATUS int32 ω µrad/s, int32 ω_set µrad/s, int16 current mA, uint8 flags (bit 0 enabled),
+STATUS int32 ω µrad/s, int32 ω_set µrad/s, int16 current 10 mA, uint8 flags (bit 0 enabled),
 uint8 fault code. Speeds are the table's, positive counter-clockwise seen from above.
 """
 
@@ -29,7 +29,7 @@ HEADER_SIZE = 6  # sync, kind, length, sequence
 MOTOR_DEFAULT_BAUDRATE = 115_200
 SPEED_LSB_PER_RAD_S = 1_000_000     # 1 µrad/s; int32 spans ±2147 rad/s
 RAMP_LSB_PER_RAD_S2 = 1_000_000     # 1 µrad/s²
-CURRENT_LSB_PER_A = 1_000           # 1 mA; int16 spans ±32.7 A
+CURRENT_LSB_PER_A = 100             # 10 mA; int16 spans ±327.67 A (the motor draws 39 A)
 SEQUENCE_MODULUS = 1 << 16
 WATCHDOG_TIMEOUT_S = 1.0
 STATUS_FLAG_ENABLED = 0x01

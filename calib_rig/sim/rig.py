@@ -30,8 +30,8 @@ from calib_rig.sim.dynamics import DriveStatus, TableDynamics
 from calib_rig.sim.errors import SimError
 from calib_rig.sim.sensors import EncoderModel, ImuModel
 
-# The STATUS current field is int16 mA (±32.767 A); the Table 3.1 motor draws up to 39 A,
-# so the reported current saturates there (see the devices protocol).
+# The STATUS current field is int16 in 10 mA units (±327.67 A), well above the 39 A the
+# Table 3.1 motor draws; the clip only guards the int16 field (see the devices protocol).
 _MAX_REPORTED_CURRENT_A = ((1 << 15) - 1) / CURRENT_LSB_PER_A
 
 

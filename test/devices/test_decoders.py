@@ -53,7 +53,7 @@ def _motor_reply(rng):
     if kind is mot.MotorReplyKind.STATUS:
         return mot.MotorReply(kind=kind, sequence=sequence, omega_rad_s=int(rng.integers(-2**31, 2**31)) / 1e6,
                               omega_setpoint_rad_s=int(rng.integers(-2**31, 2**31)) / 1e6,
-                              current_a=int(rng.integers(-2**15, 2**15)) / 1e3, enabled=bool(rng.integers(0, 2)),
+                              current_a=int(rng.integers(-2**15, 2**15)) / 1e2, enabled=bool(rng.integers(0, 2)),
                               fault_code=code())
     return mot.MotorReply(kind=kind, sequence=sequence)
 

@@ -26,6 +26,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'calib_rig_recorder = calib_rig.nodes.recorder:main',
         ],
     },
 )

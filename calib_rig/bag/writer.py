@@ -1,0 +1,280 @@
+"""Write the cell's bags: rosbag2 layout (metadata.yaml + one MCAP file) through rosbags.
+
+What a crash can lose
+---------------------
+rosbags' MCAP writer keeps the open chunk in memory (a ``BytesIO``) and writes
+it to the file only when it closes the chunk, which it does by itself only
+beyond 1 MiB (``2**20``, hard-coded in ``McapWriter.write``). So a recorder
+killed by SIGKILL or a power cut loses exactly the open chunk. This writer
+closes the chunk earlier, whichever comes first:
+
+- ``chunk_size_bytes``: the open chunk holds that many bytes (MCAP records:
+  payload + 31 bytes of record header per message), and
+- ``flush_period_s``: the chunk's first message is that old (monotonic clock,
+  checked on every write and by :meth:`BagWriter.flush_if_due`, which the
+  recorder calls from a timer so an idle topic is bounded too),
+
+then hands the chunk to the OS (``flush``) and, with ``fsync=True``, to the
+disk (``os.fsync``), so a power cut keeps it as well as a kill does.
+
+Bound: lost data ≤ min(chunk_size_bytes / R, flush_period_s) seconds (plus
+one sample interval, as the check runs on a write), R the recorded byte rate;
+when the data stops, the recorder's timer (every flush_period_s / 2) flushes
+the tail within 1.5 flush_period_s. The cell at the IMU's 819 Hz: imu/data_raw (Imu, 324 B
+CDR + 31 B record) + the reference acceleration (Imu, 355 B) + the encoder's
+TableState (68 + 31 B) ≈ 809 B per sample ≈ 0.66 MB/s, plus ErrorState (1504 +
+31 B) and MotorState (105 + 31 B) at their own rates. With the defaults
+(256 KiB, 1 s): 262144 / 0.66e6 ≈ 0.4 s at 819 Hz; at 200 Hz (≈ 0.16 MB/s)
+the size alone would allow 1.6 s, so the 1 s period bounds it. If the
+estimator publishes ErrorState at the IMU rate (+1.26 MB/s) the bound drops
+to ≈ 0.14 s. A chunk never exceeds 1 MiB (rosbags' own limit), so
+``chunk_size_bytes`` is capped there. With sqlite3 storage the same two
+settings bound an uncommitted transaction instead (``flush`` commits).
+
+A bag whose writer died has no metadata.yaml and no MCAP summary:
+``python -m calib_rig.bag.recover`` rebuilds a readable bag from what reached
+the file.
+
+Thread safety: every public method takes one lock, so executor callbacks on
+several threads may call :meth:`write` concurrently with :meth:`flush_if_due`.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from types import TracebackType
+
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.storage_mcap import McapWriter
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+from rosbags.typesys.store import Typestore
+
+from calib_rig.bag.errors import BagError, BagExistsError, MessageDefinitionError
+from calib_rig.bag.qos import QosLike, as_profile
+from calib_rig.bag.typestore import cell_message_definitions, cell_typestore
+
+DEFAULT_CHUNK_SIZE_BYTES = 256 * 1024
+MIN_CHUNK_SIZE_BYTES = 1024
+MAX_CHUNK_SIZE_BYTES = 2**20  # rosbags closes a chunk by itself beyond this
+DEFAULT_FLUSH_PERIOD_S = 1.0
+STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+VERSIONS = (8, 9)
+_SEPARATOR = '=' * 80 + '\n'
+
+
+def message_definition(typestore: Typestore, msgtype: str, originals: Mapping[str, str]) -> str:
+    """The ros2msg schema text of a type: its .msg text, then each dependency after a separator.
+
+    rosbags generates a normalized text (comments dropped); for the types we
+    own the .msg file itself goes in, as rosbag2 does, so another MCAP reader
+    shows the documented definition and its text equals msg_defs/msg/*.msg.
+    """
+    generated, _ = typestore.generate_msgdef(msgtype, ros_version=2)
+    sections = generated.split(_SEPARATOR)
+    out = [originals.get(msgtype, sections[0])]
+    for section in sections[1:]:
+        header, _, body = section.partition('\n')
+        pkg, _, name = header.removeprefix('MSG: ').partition('/')
+        out.append(f'{header}\n{originals.get(f"{pkg}/msg/{name}", body)}')
+    return _SEPARATOR.join(text if text.endswith('\n') else text + '\n' for text in out)
+
+
+class BagWriter:
+    """A new bag folder ``path`` with one storage file; topics added, then CDR bytes written.
+
+    ``version`` 9 is Jazzy's metadata layout; 8 is for consumers on older ROS 2
+    (Iron), which read offered_qos_profiles as one YAML string.
+    """
+
+    def __init__(self, path: Path | str, *, version: int = 9, storage: str = 'mcap',
+                 typestore: Typestore | None = None, message_definitions: Mapping[str, str] | None = None,
+                 chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
+                 flush_period_s: float = DEFAULT_FLUSH_PERIOD_S, fsync: bool = True,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.path = Path(path)
+        if version not in VERSIONS:
+            raise BagError(f'{self.path}: rosbag2 metadata version {version} not supported (8 or 9)')
+        if storage not in STORAGES:
+            raise BagError(f'{self.path}: storage {storage!r} not supported ({" or ".join(STORAGES)})')
+        if not MIN_CHUNK_SIZE_BYTES <= chunk_size_bytes <= MAX_CHUNK_SIZE_BYTES:
+            raise BagError(f'{self.path}: chunk_size_bytes {chunk_size_bytes} outside '
+                           f'{MIN_CHUNK_SIZE_BYTES}..{MAX_CHUNK_SIZE_BYTES}')
+        if not flush_period_s > 0:
+            raise BagError(f'{self.path}: flush_period_s must be > 0, not {flush_period_s}')
+        if self.path.exists():
+            raise BagExistsError(f'{self.path}: exists already; a bag is never overwritten '
+                                 '(choose a new output folder)')
+        if typestore is None:
+            typestore = cell_typestore()
+            message_definitions = cell_message_definitions() if message_definitions is None else message_definitions
+        self.typestore = typestore
+        self.version = version
+        self.storage = storage
+        self.chunk_size_bytes = int(chunk_size_bytes)
+        self.flush_period_s = float(flush_period_s)
+        self._fsync = fsync
+        self._clock = clock
+        self._originals = dict(message_definitions or {})
+        self._lock = threading.Lock()
+        self._connections = {}
+        self._counts: dict[str, int] = {}
+        self._bytes = 0
+        self._on_disk = 0
+        self._pending = 0
+        self._pending_since: float | None = None
+        self._writer = Writer(self.path, version=version, storage_plugin=STORAGES[storage])
+        try:
+            self._writer.open()
+        except (WriterError, OSError) as exc:
+            raise BagError(f'{self.path}: cannot create the bag ({exc})') from exc
+        self._sync()  # the MCAP header reaches the file at once: a crashed bag is recognisably MCAP
+        self.storage_path = Path(self._writer.storage.path)
+
+    # -- topics ----------------------------------------------------------------
+    def add_topic(self, topic: str, msgtype: str, *, offered_qos: Iterable[QosLike] = (),
+                  msgdef: str | None = None, type_hash: str | None = None) -> None:
+        """Declare a topic before writing to it.
+
+        ``offered_qos``: the publishers' offered profiles, written to
+        metadata.yaml (``offered_qos_profiles``) and the MCAP channel.
+        ``msgdef``/``type_hash`` override the typestore (recovery keeps a bag's
+        own definitions this way).
+        """
+        profiles = [as_profile(q).to_rosbags() for q in offered_qos]
+        with self._lock:
+            self._check_open()
+            if topic in self._connections:
+                known = self._connections[topic].msgtype
+                if known != msgtype:
+                    raise BagError(f'{self.path}: topic {topic} already recorded as {known}, not {msgtype}')
+                return
+            if msgdef is None or type_hash is None:
+                if msgtype not in self.typestore.fielddefs:
+                    raise MessageDefinitionError(
+                        f'{self.path}: type {msgtype} of topic {topic} is unknown to the typestore: '
+                        'its message definition is missing (not in msg_defs/msg nor ROS 2 Jazzy)')
+                msgdef = message_definition(self.typestore, msgtype, self._originals) if msgdef is None else msgdef
+                type_hash = self.typestore.hash_rihs01(msgtype) if type_hash is None else type_hash
+            try:
+                self._connections[topic] = self._writer.add_connection(
+                    topic, msgtype, msgdef=msgdef, rihs01=type_hash, offered_qos_profiles=profiles)
+            except WriterError as exc:
+                raise BagError(f'{self.path}: cannot add topic {topic} ({exc})') from exc
+            self._counts[topic] = 0
+
+    def has_topic(self, topic: str) -> bool:
+        with self._lock:
+            return topic in self._connections
+
+    # -- messages --------------------------------------------------------------
+    def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
+        """Append one serialized (CDR) message stamped ``timestamp_ns``."""
+        with self._lock:
+            self._check_open()
+            connection = self._connections.get(topic)
+            if connection is None:
+                raise BagError(f'{self.path}: topic {topic} was not added before writing')
+            self._writer.write(connection, int(timestamp_ns), data)
+            self._counts[topic] += 1
+            self._bytes += len(data)
+            self._pending += 1
+            now = self._clock()
+            if self._pending_since is None:
+                self._pending_since = now
+            if self._pending_bytes() >= self.chunk_size_bytes or now - self._pending_since >= self.flush_period_s:
+                self._flush_locked()
+
+    def flush(self) -> None:
+        """Put every written message into the file now (closes the open chunk)."""
+        with self._lock:
+            if self._writer.storage is not None:
+                self._flush_locked()
+
+    def flush_if_due(self) -> bool:
+        """Flush if the open chunk's first message is ``flush_period_s`` old; True if it flushed."""
+        with self._lock:
+            if (self._writer.storage is None or self._pending_since is None
+                    or self._clock() - self._pending_since < self.flush_period_s):
+                return False
+            self._flush_locked()
+            return True
+
+    # -- state -----------------------------------------------------------------
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        with self._lock:
+            return dict(self._counts)
+
+    @property
+    def message_count(self) -> int:
+        with self._lock:
+            return sum(self._counts.values())
+
+    @property
+    def messages_on_disk(self) -> int:
+        """Messages already handed to the file (what a crash now would keep)."""
+        with self._lock:
+            return self._on_disk
+
+    @property
+    def bytes_written(self) -> int:
+        """Serialized message bytes written (payload, without MCAP framing)."""
+        with self._lock:
+            return self._bytes
+
+    @property
+    def closed(self) -> bool:
+        return self._writer.storage is None
+
+    def close(self) -> None:
+        """Write the last chunk, the MCAP summary and metadata.yaml. Idempotent."""
+        with self._lock:
+            if self._writer.storage is None:
+                return
+            try:
+                self._writer.close()
+            except (WriterError, OSError) as exc:
+                raise BagError(f'{self.path}: closing the bag failed ({exc})') from exc
+            self._on_disk += self._pending
+            self._pending = 0
+            self._pending_since = None
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        # Close even on an error: what was written is good data, and a bag with metadata reads.
+        self.close()
+
+    # -- internals -------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._writer.storage is None:
+            raise BagError(f'{self.path}: the bag is closed')
+
+    def _pending_bytes(self) -> int:
+        storage = self._writer.storage
+        return storage.chunk.bio.tell() if isinstance(storage, McapWriter) else 0
+
+    def _flush_locked(self) -> None:
+        storage = self._writer.storage
+        if isinstance(storage, McapWriter) and storage.chunk.msgs:
+            storage.close_chunk()
+        elif isinstance(storage, Sqlite3Writer):
+            storage.conn.commit()
+        self._sync()
+        self._on_disk += self._pending
+        self._pending = 0
+        self._pending_since = None
+
+    def _sync(self) -> None:
+        storage = self._writer.storage
+        if isinstance(storage, McapWriter):
+            storage.bio.flush()
+            if self._fsync:
+                os.fsync(storage.bio.fileno())

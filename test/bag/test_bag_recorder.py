@@ -1,0 +1,115 @@
+"""The recorder node as a real process: a namespace's sensor stream and a latched result into one bag."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from bag_helpers import SCRIPTS, Lines
+from calib_rig.bag.qos import Durability, Reliability
+from calib_rig.bag.reader import BagReader
+from calib_rig.process import stop_process
+
+NS = '/cell_test'
+IMU_COUNT, IMU_RATE_HZ, SEED = 200, 200.0, 4242
+
+
+def _recorder(processes, ros_env, *params):
+    argv = [sys.executable, '-m', 'calib_rig.nodes.recorder', '--ros-args', '-r', f'__ns:={NS}']
+    for param in params:
+        argv += ['-p', param]
+    return processes.start('recorder', argv, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+
+def test_recorder_records_sensor_stream_and_latched_result_under_a_namespace(tmp_path, ros_env, processes):
+    publisher = processes.start(
+        'publisher', [sys.executable, str(SCRIPTS / 'publish_cell_topics.py'), str(IMU_COUNT), str(IMU_RATE_HZ),
+                      str(SEED), '--ros-args', '-r', f'__ns:={NS}'],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    published = Lines(publisher.popen.stdout)
+    assert published.wait_for(lambda s: s == 'latched', 20), 'the publisher did not start'
+
+    bag = tmp_path / 'run_bag'
+    recorder = _recorder(processes, ros_env, f'output_dir:={bag}', 'discovery_period_s:=0.2',
+                         'chunk_size_bytes:=16384')
+    log = Lines(recorder.popen.stdout)
+    assert published.wait_for(lambda s: s.startswith('done'), 30), f'no samples sent; recorder said {log.drain(1)}'
+    diag = published.wait_for(lambda s: s.startswith('diag') and
+                              json.loads(s[5:]).get(f'count {NS}/imu/data_raw') == str(IMU_COUNT), 10)
+    assert diag, f'no recorder status with all samples on /diagnostics: {published.seen[-3:]}'
+    status = json.loads(diag[5:])
+    assert status['topics'] == '2' and status['messages written'] == str(IMU_COUNT + 1)
+    assert status['bag path'] == str(bag) and int(status['bytes']) > IMU_COUNT * 300
+
+    assert stop_process(recorder, grace_s=10) == 0, log.drain()  # SIGINT first: a clean close
+    assert any('closed' in line for line in log.drain()), log.seen
+
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert set(topics) == {f'{NS}/imu/data_raw', f'{NS}/calibration_result'}  # /rosout etc. are outside
+    assert topics[f'{NS}/imu/data_raw']['message_count'] == IMU_COUNT
+    assert topics[f'{NS}/calibration_result']['message_count'] == 1
+    (imu_qos,) = topics[f'{NS}/imu/data_raw']['topic_metadata']['offered_qos_profiles']
+    (result_qos,) = topics[f'{NS}/calibration_result']['topic_metadata']['offered_qos_profiles']
+    assert (imu_qos['reliability'], imu_qos['durability']) == ('best_effort', 'volatile')
+    assert (result_qos['reliability'], result_qos['durability']) == ('reliable', 'transient_local')
+
+    rng = np.random.default_rng(SEED)
+    with BagReader(bag, required_topics=['imu/data_raw', 'calibration_result']) as reader:
+        assert reader.topics[f'{NS}/imu/data_raw'].offered_qos[0].reliability == Reliability.BEST_EFFORT
+        assert reader.topics[f'{NS}/calibration_result'].offered_qos[0].durability == Durability.TRANSIENT_LOCAL
+        samples = list(reader.messages(['imu/data_raw']))
+        assert [m.msg.header.stamp.sec for m in samples] == list(range(IMU_COUNT))
+        for m in samples:
+            a = m.msg.linear_acceleration
+            assert [a.x, a.y, a.z] == list(rng.normal(0, 1, 3))
+        stamps = np.array([m.timestamp_ns for m in samples])
+        # Receive-time stamps: increasing, about 1/rate apart over the whole stream.
+        assert np.all(np.diff(stamps) >= 0)
+        assert (stamps[-1] - stamps[0]) / 1e9 == pytest.approx((IMU_COUNT - 1) / IMU_RATE_HZ, rel=0.25)
+        (result,) = list(reader.messages(['calibration_result']))
+        assert result.msg.run_id == 'run-recorder-test'
+        assert result.timestamp_ns <= stamps[0]  # the latched result came first, from the publisher's history
+    assert publisher.alive()
+
+
+def test_recorder_refuses_to_overwrite_an_existing_bag(tmp_path, ros_env, processes):
+    bag = tmp_path / 'existing'
+    bag.mkdir()
+    (bag / 'keep.txt').write_text('earlier run\n')
+    recorder = _recorder(processes, ros_env, f'output_dir:={bag}')
+    out, _ = recorder.popen.communicate(timeout=30)
+    assert recorder.popen.returncode == 2  # a startup error
+    lines = [line for line in out.decode().splitlines() if line.startswith('recorder:')]
+    assert len(lines) == 1 and str(bag) in lines[0] and 'exists already' in lines[0], out.decode()
+    assert sorted(p.name for p in bag.iterdir()) == ['keep.txt']
+
+
+def test_recorder_records_only_the_listed_topics_and_closes_on_sigterm(tmp_path, ros_env, processes):
+    publisher = processes.start(
+        'publisher', [sys.executable, str(SCRIPTS / 'publish_cell_topics.py'), '20', '100', str(SEED),
+                      '--ros-args', '-r', f'__ns:={NS}'],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    published = Lines(publisher.popen.stdout)
+    assert published.wait_for(lambda s: s == 'latched', 20)
+    bag = tmp_path / 'only_result'
+    recorder = _recorder(processes, ros_env, f'output_dir:={bag}', 'discovery_period_s:=0.2', 'bag_version:=8',
+                         'topics:=[calibration_result]')
+    log = Lines(recorder.popen.stdout)
+    assert log.wait_for(lambda s: 'recording /cell_test/calibration_result' in s, 20), log.seen
+    time.sleep(1.0)  # the latched sample reaches a new transient-local reader within milliseconds on localhost
+    os.kill(recorder.pid, signal.SIGTERM)  # what a service manager sends: a clean close too
+    assert recorder.popen.wait(timeout=10) == 0, log.drain()
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 8
+    with BagReader(bag) as reader:
+        assert {t: i.count for t, i in reader.topics.items()} == {f'{NS}/calibration_result': 1}

@@ -1,0 +1,164 @@
+"""What a plan will achieve, before anything moves: the Cramér–Rao bound of the eq. 2.57 model.
+
+The model z_k = H(a_k) x + v_k, v_k ~ N(0, σ² I) is linear and Gaussian, so the
+Fisher information of the run is Σ H_kᵀ R⁻¹ H_k and, with the prior, the best
+achievable covariance is
+
+    P_CRB = (P0⁻¹ + Σ_k H_kᵀ R⁻¹ H_k)⁻¹
+
+which is also exactly the covariance the Kalman filter (Q = 0) ends with. Here
+the sum runs over the plan's idealised trajectory sampled at the IMU rate, so
+it predicts the run's σ up to the difference between the idealised and the
+real table motion and between the assumed and the real noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Literal, Sequence
+
+import numpy as np
+
+from calib_rig.core.error_model import measurement_matrices
+from calib_rig.core.estimator import PriorSigma
+from calib_rig.core.parameters import N_PARAMETERS
+from calib_rig.core.plan import (
+    Hold, Leg, Plan, Ramp, reference_input_mps2, sample_trajectory, scale_holds, segment_timing,
+)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class CrbPrediction:
+    plan_name: str
+    duration_s: float
+    rate_hz: float
+    n_samples: int
+    noise_sigma_mps2: np.ndarray          # (3,)
+    information_matrix: np.ndarray        # Σ Hᵀ R⁻¹ H, data only
+    prior_covariance: np.ndarray
+    covariance: np.ndarray                # (P0⁻¹ + information)⁻¹
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.covariance))
+
+
+def plan_reference_mps2(plan: Plan, *, rate_hz: float, **table_kwargs: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor-frame input of every sample taken during a leg: (a (N, 3), leg index (N,))."""
+    trajectory = sample_trajectory(plan, rate_hz=rate_hz)
+    reference = reference_input_mps2(plan, trajectory, **table_kwargs)
+    in_leg = trajectory.leg_index >= 0
+    return reference[in_leg], trajectory.leg_index[in_leg]
+
+
+def information_matrix_for_reference(reference_mps2: np.ndarray, *,
+                                     noise_sigma_mps2: float | Sequence[float]) -> np.ndarray:
+    """Σ Hᵀ R⁻¹ H for given sensor-frame inputs, R = diag(σ²)."""
+    w = 1.0 / np.broadcast_to(np.asarray(noise_sigma_mps2, dtype=float), (3,))
+    rows = (measurement_matrices(reference_mps2) * w[None, :, None]).reshape(-1, N_PARAMETERS)
+    return rows.T @ rows
+
+
+def information_matrix_for_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],
+                                **table_kwargs: float) -> np.ndarray:
+    reference, _ = plan_reference_mps2(plan, rate_hz=rate_hz, **table_kwargs)
+    return information_matrix_for_reference(reference, noise_sigma_mps2=noise_sigma_mps2)
+
+
+def predict(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],
+            prior_sigma: PriorSigma = PriorSigma(), prior_covariance: np.ndarray | None = None) -> CrbPrediction:
+    """The 1σ each parameter reaches if the run goes as planned."""
+    reference, _ = plan_reference_mps2(plan, rate_hz=rate_hz)
+    information = information_matrix_for_reference(reference, noise_sigma_mps2=noise_sigma_mps2)
+    p0 = prior_sigma.covariance() if prior_covariance is None else np.asarray(prior_covariance, dtype=float)
+    lam = np.linalg.inv(p0) + information                       # P_CRB⁻¹ = P0⁻¹ + Σ Hᵀ R⁻¹ H
+    scale = 1.0 / np.sqrt(np.diag(lam))                         # Jacobi scaling: columns differ by ~10⁴
+    covariance = np.linalg.inv(lam * scale[:, None] * scale[None, :]) * scale[:, None] * scale[None, :]
+    return CrbPrediction(plan_name=plan.name, duration_s=plan.duration_s, rate_hz=rate_hz,
+                         n_samples=len(reference),
+                         noise_sigma_mps2=np.broadcast_to(np.asarray(noise_sigma_mps2, float), (3,)).copy(),
+                         information_matrix=information, prior_covariance=p0,
+                         covariance=0.5 * (covariance + covariance.T))
+
+
+def scale_speeds(plan: Plan, *, factor: float) -> Plan:
+    """The same plan with every speed ``factor`` times as high (α kept, so ramps get shorter or longer)."""
+    if factor <= 0:
+        raise ValueError('factor must be > 0')
+
+    def scaled(segment):
+        if isinstance(segment, Hold):
+            return replace(segment, omega_rad_s=segment.omega_rad_s * factor)
+        return replace(segment, ramp_to_rad_s=segment.ramp_to_rad_s * factor)
+
+    return replace(plan, legs=tuple(replace(leg, profile=tuple(scaled(s) for s in leg.profile)) for leg in plan.legs))
+
+
+def _with_min_static(plan: Plan, *, min_static_hold_s: float) -> Plan:
+    """Static holds no shorter than ``min_static_hold_s`` (the noise estimate needs them)."""
+    def fixed(segment):
+        if isinstance(segment, Hold) and segment.omega_rad_s == 0.0:
+            return replace(segment, hold_s=max(segment.hold_s, min_static_hold_s))
+        return segment
+
+    return replace(plan, legs=tuple(Leg(name=leg.name, mounting=leg.mounting,
+                                        profile=tuple(fixed(s) for s in leg.profile)) for leg in plan.legs))
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class ShortestPlan:
+    plan: Plan
+    prediction: CrbPrediction
+    factor: float
+    knob: str
+    reached: bool            # False when even the largest factor tried misses the target
+
+
+def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],
+                  target_sigma: np.ndarray, knob: Literal['holds', 'speed'] = 'holds',
+                  max_factor: float = 20.0, max_speed_rad_s: float | None = None,
+                  min_static_hold_s: float = 2.0, prior_sigma: PriorSigma = PriorSigma(),
+                  rel_tol: float = 1e-3) -> ShortestPlan:
+    """The shortest plan, by scaling the holds (or the speeds), whose CRB meets ``target_sigma`` everywhere.
+
+    σ falls monotonically with either factor (more data; or, for speed,
+    inputs ∝ ω² with the ramps lengthening), so a bisection on the factor
+    finds the smallest one that reaches the target. ``knob='speed'`` never
+    goes above ``max_speed_rad_s`` (default: the plan's own top speed).
+    """
+    target = np.broadcast_to(np.asarray(target_sigma, dtype=float), (N_PARAMETERS,))
+    top = plan.max_abs_omega_rad_s
+    if knob == 'holds':
+        low, high = 0.0, max_factor
+        build = lambda f: _with_min_static(scale_holds(plan, factor=f), min_static_hold_s=min_static_hold_s)  # noqa: E731
+    elif knob == 'speed':
+        cap = (max_speed_rad_s if max_speed_rad_s is not None else top) / top
+        low, high = 1e-3, cap
+        build = lambda f: scale_speeds(plan, factor=f)  # noqa: E731
+    else:
+        raise ValueError(f'knob must be "holds" or "speed", not {knob!r}')
+
+    def meets(f: float) -> tuple[bool, CrbPrediction]:
+        prediction = predict(build(f), rate_hz=rate_hz, noise_sigma_mps2=noise_sigma_mps2, prior_sigma=prior_sigma)
+        return bool(np.all(prediction.sigma <= target)), prediction
+
+    ok, best = meets(high)
+    if not ok:
+        return ShortestPlan(plan=build(high), prediction=best, factor=high, knob=knob, reached=False)
+    ok_low, at_low = meets(low)
+    if ok_low:
+        return ShortestPlan(plan=build(low), prediction=at_low, factor=low, knob=knob, reached=True)
+    while high - low > rel_tol * high:
+        mid = 0.5 * (low + high)
+        ok, prediction = meets(mid)
+        if ok:
+            high, best = mid, prediction
+        else:
+            low = mid
+    return ShortestPlan(plan=build(high), prediction=best, factor=high, knob=knob, reached=True)
+
+
+def ramp_time_s(plan: Plan) -> float:
+    """Time spent ramping: the only source of tangential (α r) excitation."""
+    return sum(duration for leg in plan.legs
+               for segment, duration in zip(leg.profile, segment_timing(leg.profile)[0]) if isinstance(segment, Ramp))

@@ -1,0 +1,267 @@
+"""calibration.yaml: the run's result, per the design's contract.
+
+    format: calib_rig.calibration/1
+    sign_convention: 'z_i = scale_i * a_i + misalign_ij * a_j + misalign_ik * a_k - bias_i + noise_i; ...'
+    units: {misalign: rad, scale: '1', bias: m/s^2}
+    sensor: ADIS16400
+    plan: default
+    parameters:                 # the 12 names of parameters.PARAMETER_NAMES, SI units
+      misalign_xy: {value: 0.00243, sigma: 6.6e-05, observable: true}
+      ...
+      bias_z: {value: null, sigma: null, observable: false}   # never a number when not observable
+    verdict:
+      overall: pass | fail | inconclusive | not_observable
+      rule: ...
+      parameters: {misalign_xy: {verdict: pass, nominal: 0.0, limit: 0.0034}, ...}
+    correction:                 # null unless all 12 are observable
+      equation: a = M^-1 (z + beta)
+      M: [[..3..], [..], [..]]
+      M_inverse: [[..], [..], [..]]
+      beta_mps2: [bx, by, bz]
+    observability: {rank, condition_number, undetermined_parameters, unobservable_directions, advice, ...}
+    estimator: {n_samples_used, n_saturated, noise_sigma_mps2, prior_sigma, ...}
+    simulation:                 # only in simulation (a --truth file was given)
+      truth: {name: value, ...}
+      error: {name: {error: e, error_over_sigma: e/σ}, ...}   # null for unobservable
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from calib_rig.core.error_model import scale_misalignment_matrix
+from calib_rig.core.errors import ParameterFileError
+from calib_rig.core.estimator import EstimateResult
+from calib_rig.core.observability import ObservabilityReport, analyse
+from calib_rig.core.parameters import BIAS_SLICE, PARAMETER_NAMES, SIGN_CONVENTION
+from calib_rig.core.spec import SensorSpec, SpecVerdict, judge
+
+FORMAT = 'calib_rig.calibration/1'
+CORRECTION_EQUATION = 'a = M^-1 (z + beta)'
+VERDICT_RULE = ('d = value - nominal, interval d +- {k} sigma: pass if inside [-limit, limit], fail if entirely '
+                'outside, inconclusive if it straddles a limit, not_observable if the data do not determine it; '
+                'overall pass only if all 12 are observable and pass')
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParameterResult:
+    name: str
+    value: float | None
+    sigma: float | None
+    observable: bool
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Correction:
+    """What a user applies to a raw reading z: a = M⁻¹ (z + β).
+
+    In code: error_model.correct_reading(state_from_calibration(result), z).
+    """
+
+    m: np.ndarray            # (3, 3) scale-and-misalignment matrix
+    m_inverse: np.ndarray    # (3, 3)
+    beta_mps2: np.ndarray    # (3,)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class CalibrationResult:
+    parameters: tuple[ParameterResult, ...]
+    verdict: str
+    parameter_verdicts: dict[str, dict[str, Any]]
+    correction: Correction | None
+    observability: dict[str, Any]
+    sensor: str
+    plan: str
+    estimator: dict[str, Any] = field(default_factory=dict)
+    simulation: dict[str, Any] | None = None
+    created: str = ''
+    confidence_sigma: float = 2.0       # k of the verdict's k-σ interval
+
+    def by_name(self) -> dict[str, ParameterResult]:
+        return {p.name: p for p in self.parameters}
+
+    @property
+    def all_observable(self) -> bool:
+        return all(p.observable for p in self.parameters)
+
+
+def build_calibration(*, estimate: EstimateResult, observability: ObservabilityReport, verdict: SpecVerdict,
+                      sensor: str, plan: str, truth_state: np.ndarray | None = None,
+                      extra_estimator_info: Mapping[str, Any] | None = None) -> CalibrationResult:
+    """Assemble the result; parameters observability.py calls undetermined get value and sigma None."""
+    determined = observability.determined
+    sigma = estimate.sigma
+    parameters = tuple(
+        ParameterResult(name=name, value=float(estimate.state[k]) if determined[name] else None,
+                        sigma=float(sigma[k]) if determined[name] else None, observable=bool(determined[name]))
+        for k, name in enumerate(PARAMETER_NAMES))
+    correction = None
+    if all(p.observable for p in parameters):
+        m = scale_misalignment_matrix(estimate.state)
+        correction = Correction(m=m, m_inverse=np.linalg.inv(m), beta_mps2=estimate.state[BIAS_SLICE].copy())
+    simulation = None
+    if truth_state is not None:
+        truth = np.asarray(truth_state, dtype=float)
+        simulation = {'truth': {name: float(truth[k]) for k, name in enumerate(PARAMETER_NAMES)}, 'error': {}}
+        for k, name in enumerate(PARAMETER_NAMES):
+            if determined[name]:
+                error = float(estimate.state[k] - truth[k])
+                simulation['error'][name] = {'error': error, 'error_over_sigma': error / float(sigma[k])}
+            else:
+                simulation['error'][name] = {'error': None, 'error_over_sigma': None}
+    estimator = {'n_samples_used': int(estimate.n_used), 'n_saturated': int(estimate.n_saturated),
+                 'noise_sigma_mps2': [float(s) for s in estimate.noise_sigma_mps2],
+                 'prior_sigma': {name: float(s) for name, s in
+                                 zip(PARAMETER_NAMES, np.sqrt(np.diag(estimate.prior_covariance)))}}
+    estimator.update(dict(extra_estimator_info or {}))
+    return CalibrationResult(
+        parameters=parameters, verdict=verdict.overall.value,
+        parameter_verdicts={p.name: {'verdict': p.verdict.value, 'nominal': p.nominal, 'limit': p.limit}
+                            for p in verdict.parameters},
+        correction=correction, observability=observability.summary(), sensor=sensor, plan=plan,
+        estimator=estimator, simulation=simulation,
+        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds'),
+        confidence_sigma=float(verdict.confidence_sigma))
+
+
+def conclude(*, estimate: EstimateResult, spec: SensorSpec, plan=None, rate_hz: float | None = None,
+             truth_state: np.ndarray | None = None, k_sigma: float = 2.0) -> CalibrationResult:
+    """Observability → verdict → result in one call (what the estimator node and the replay do at the end).
+
+    With ``plan`` and ``rate_hz`` the observability advice proposes extra mountings when needed.
+    """
+    observability = analyse(estimate.information_matrix, prior_covariance=estimate.prior_covariance, plan=plan,
+                            rate_hz=rate_hz, noise_sigma_mps2=estimate.noise_sigma_mps2)
+    verdict = judge(state=estimate.state, sigma=estimate.sigma,
+                    observable=[observability.determined[name] for name in PARAMETER_NAMES], spec=spec,
+                    k_sigma=k_sigma)
+    return build_calibration(estimate=estimate, observability=observability, verdict=verdict, sensor=spec.name,
+                             plan=plan.name if plan is not None else '', truth_state=truth_state)
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars/arrays → plain Python for yaml.safe_dump."""
+    if isinstance(value, np.ndarray):
+        return [_plain(v) for v in value.tolist()]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def calibration_to_mapping(result: CalibrationResult) -> dict[str, Any]:
+    document: dict[str, Any] = {
+        'format': FORMAT,
+        'sign_convention': SIGN_CONVENTION,
+        'units': {'misalign': 'rad', 'scale': '1', 'bias': 'm/s^2'},
+        'created': result.created,
+        'sensor': result.sensor,
+        'plan': result.plan,
+        'parameters': {p.name: {'value': p.value, 'sigma': p.sigma, 'observable': p.observable}
+                       for p in result.parameters},
+        'verdict': {'overall': result.verdict, 'confidence_sigma': result.confidence_sigma,
+                    'rule': VERDICT_RULE.format(k=f'{result.confidence_sigma:g}'),
+                    'parameters': result.parameter_verdicts},
+    }
+    if result.correction is not None:
+        document['correction'] = {'equation': CORRECTION_EQUATION, 'M': result.correction.m,
+                                  'M_inverse': result.correction.m_inverse,
+                                  'beta_mps2': result.correction.beta_mps2}
+    else:
+        document['correction'] = None
+        document['correction_note'] = ('no correction: not all 12 parameters are observable from this run '
+                                       '(see observability.advice)')
+    document['observability'] = result.observability
+    document['estimator'] = result.estimator
+    if result.simulation is not None:
+        document['simulation'] = result.simulation
+    return _plain(document)
+
+
+class _Dumper(yaml.SafeDumper):
+    """Flow style for lists of numbers or names and mappings of scalars (one line per parameter or
+    matrix row); block style for lists of sentences (directions, advice), which would wrap badly inline."""
+
+    def represent_list(self, data):
+        flow = all((isinstance(v, (int, float)) and not isinstance(v, bool)) or (isinstance(v, str) and len(v) < 20)
+                   for v in data)
+        return self.represent_sequence('tag:yaml.org,2002:seq', data, flow_style=flow)
+
+    def represent_dict(self, data):
+        flow = all(v is None or isinstance(v, (int, float, bool)) or (isinstance(v, str) and len(v) < 20)
+                   for v in data.values()) and len(data) <= 4
+        return self.represent_mapping('tag:yaml.org,2002:map', data.items(), flow_style=flow)
+
+
+_Dumper.add_representer(list, _Dumper.represent_list)
+_Dumper.add_representer(dict, _Dumper.represent_dict)
+
+
+def write_calibration(result: CalibrationResult, path: str | Path) -> Path:
+    path = Path(path)
+    header = ('# Calibration result of the accelerometer calibration cell (calib_rig).\n'
+              f'# Sign convention: {SIGN_CONVENTION}\n'
+              f'# Correction of a raw reading z (m/s^2): {CORRECTION_EQUATION}\n'
+              '# value/sigma are null where the run does not determine the parameter.\n')
+    path.write_text(header + yaml.dump(calibration_to_mapping(result), Dumper=_Dumper, sort_keys=False,
+                                       allow_unicode=True, width=120))
+    return path
+
+
+def read_calibration(path: str | Path) -> CalibrationResult:
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ParameterFileError(f'{path}: calibration file not found') from None
+    except yaml.YAMLError as exc:
+        raise ParameterFileError(f'{path}: not valid YAML ({exc})') from None
+    if not isinstance(document, Mapping) or document.get('format') != FORMAT:
+        raise ParameterFileError(f'{path}: not a {FORMAT} file')
+    raw = document.get('parameters') or {}
+    if set(raw) != set(PARAMETER_NAMES):
+        raise ParameterFileError(f'{path}: parameters must be exactly {list(PARAMETER_NAMES)}')
+    parameters = []
+    for name in PARAMETER_NAMES:
+        entry = raw[name]
+        observable = bool(entry.get('observable'))
+        value, sigma = entry.get('value'), entry.get('sigma')
+        if observable and (value is None or sigma is None):
+            raise ParameterFileError(f'{path}: parameters.{name} is observable but has no value/sigma')
+        if not observable and (value is not None or sigma is not None):
+            raise ParameterFileError(f'{path}: parameters.{name} is not observable but carries a number')
+        parameters.append(ParameterResult(name=name, value=None if value is None else float(value),
+                                          sigma=None if sigma is None else float(sigma), observable=observable))
+    correction = None
+    if document.get('correction'):
+        c = document['correction']
+        correction = Correction(m=np.array(c['M'], dtype=float), m_inverse=np.array(c['M_inverse'], dtype=float),
+                                beta_mps2=np.array(c['beta_mps2'], dtype=float))
+    verdict = document.get('verdict') or {}
+    return CalibrationResult(parameters=tuple(parameters), verdict=str(verdict.get('overall')),
+                             parameter_verdicts=dict(verdict.get('parameters') or {}), correction=correction,
+                             observability=dict(document.get('observability') or {}),
+                             sensor=str(document.get('sensor')), plan=str(document.get('plan')),
+                             estimator=dict(document.get('estimator') or {}), simulation=document.get('simulation'),
+                             created=str(document.get('created', '')),
+                             confidence_sigma=float(verdict.get('confidence_sigma', 2.0)))
+
+
+def state_from_calibration(result: CalibrationResult) -> np.ndarray:
+    """The 12-vector of a fully observable result (for correct_reading)."""
+    if not result.all_observable:
+        raise ParameterFileError('the calibration does not determine all 12 parameters')
+    return np.array([p.value for p in result.parameters], dtype=float)
+
+
+__all__ = ['CalibrationResult', 'Correction', 'ParameterResult', 'build_calibration', 'calibration_to_mapping',
+           'conclude', 'read_calibration', 'state_from_calibration', 'write_calibration']

@@ -1,0 +1,112 @@
+"""Check a test plan before anything moves: safety, predicted 1σ per parameter, observability.
+
+    python -m calib_rig.plan_tool config/plans/default.yaml
+    python -m calib_rig.plan_tool config/plans/default.yaml --shortest holds --write /tmp/fast.yaml
+
+The prediction is the Cramér–Rao bound of the eq. 2.57 model over the plan's
+idealised trajectory at the IMU rate (calib_rig.core.crb), with the sensor's
+Appendix C noise σ; the target is a fraction (default a tenth) of each spec
+tolerance. ``--shortest`` scales the holds (or the speeds) to the shortest
+plan that still reaches the target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from calib_rig.core.crb import predict, ramp_time_s, shortest_plan
+from calib_rig.core.errors import CalibRigError
+from calib_rig.core.estimator import PriorSigma
+from calib_rig.core.kinematics import max_safe_omega_rad_s
+from calib_rig.core.observability import analyse
+from calib_rig.core.parameters import PARAMETER_NAMES, PARAMETER_UNITS
+from calib_rig.core.plan import dump_plan, load_plan_for_sensor
+from calib_rig.core.spec import load_spec
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_SENSOR = REPO / 'config' / 'sensors' / 'adis16400.yaml'
+# The simulated rig's table: motor no-load speed 1750 RPM over a 5:1 belt.
+DEFAULT_TABLE_RATING_RAD_S = 36.65
+DEFAULT_MAX_ALPHA_RAD_S2 = 1.0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='plan_tool', description=__doc__.split('\n\n')[0])
+    p.add_argument('plan', type=Path)
+    p.add_argument('--sensor', type=Path, default=DEFAULT_SENSOR, help='sensor spec YAML (default: ADIS16400)')
+    p.add_argument('--rate-hz', type=float, default=200.0, help='IMU sample rate (default 200)')
+    p.add_argument('--table-rating-rad-s', type=float, default=DEFAULT_TABLE_RATING_RAD_S)
+    p.add_argument('--max-alpha-rad-s2', type=float, default=DEFAULT_MAX_ALPHA_RAD_S2)
+    p.add_argument('--range-margin', type=float, default=0.9, help='fraction of the sensor range to use (default 0.9)')
+    p.add_argument('--noise-sigma-mps2', type=float, default=None, help='per-sample σ (default: from the spec)')
+    p.add_argument('--target-fraction', type=float, default=0.1, help='target 1σ as a fraction of the tolerance')
+    p.add_argument('--shortest', choices=('holds', 'speed'), default=None,
+                   help='find the shortest plan reaching the target by scaling the holds or the speeds')
+    p.add_argument('--write', type=Path, default=None, help='write the --shortest plan here')
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        spec = load_spec(args.sensor)
+        plan = load_plan_for_sensor(args.plan, sensor_range_mps2=spec.range_mps2,
+                                    table_rating_rad_s=args.table_rating_rad_s,
+                                    max_alpha_rad_s2=args.max_alpha_rad_s2, range_margin=args.range_margin)
+    except (CalibRigError, ValueError, OSError) as exc:
+        print(f'plan_tool: {exc}', file=sys.stderr)
+        return 2
+    limit = max_safe_omega_rad_s(radius_m=plan.radius_m, sensor_range_mps2=spec.range_mps2,
+                                 table_rating_rad_s=args.table_rating_rad_s, range_margin=args.range_margin,
+                                 max_alpha_rad_s2=args.max_alpha_rad_s2)
+    sigma_noise = args.noise_sigma_mps2 if args.noise_sigma_mps2 is not None else spec.noise_sigma_mps2
+    target = args.target_fraction * spec.limits()
+    prior = PriorSigma()
+
+    remounts = len(plan.legs) - 1
+    print(f'plan {plan.name} ({plan.source}): {len(plan.legs)} leg(s), {plan.duration_s:.1f} s '
+          f'including {remounts} remount(s) of {plan.remount_s:g} s; ramps {ramp_time_s(plan):.1f} s')
+    print(f'  top speed {plan.max_abs_omega_rad_s:.3g} rad/s of {limit:.4g} rad/s allowed '
+          f'(r = {plan.radius_m} m, range {spec.range_mps2:.4g} m/s^2 x {args.range_margin}, '
+          f'table {args.table_rating_rad_s:g} rad/s); peak centripetal '
+          f'{plan.max_abs_omega_rad_s ** 2 * plan.radius_m:.4g} m/s^2')
+    for leg in plan.legs:
+        m = leg.mounting
+        print(f'  leg {leg.name}: phi {m.phi_deg:.4g}, psi {m.psi_deg:.4g}, theta {m.theta_deg:.4g} deg; '
+              f'{leg.duration_s:.1f} s, static {leg.static_hold_s:.1f} s')
+    prediction = predict(plan, rate_hz=args.rate_hz, noise_sigma_mps2=sigma_noise, prior_sigma=prior)
+    report = analyse(prediction.information_matrix, prior_covariance=prediction.prior_covariance, plan=plan,
+                     rate_hz=args.rate_hz, noise_sigma_mps2=sigma_noise)
+    print(f'observability: rank {report.rank}/12, condition number '
+          f'{report.condition_number:.3g}' + ('' if report.all_observable else ' — NOT all parameters determined'))
+    for d in report.directions:
+        print(f'  unobservable: {d.text}')
+    for line in report.advice:
+        print(f'  advice: {line}')
+    print(f'predicted 1σ at {args.rate_hz:g} Hz, noise σ {sigma_noise:.4g} m/s^2 ({prediction.n_samples} samples):')
+    print(f'  {"parameter":<12} {"1σ":>10} {"target":>10} {"tolerance":>10}  unit')
+    determined = report.determined
+    for k, name in enumerate(PARAMETER_NAMES):
+        flag = '' if determined[name] else '  undetermined'
+        flag = flag or ('' if prediction.sigma[k] <= target[k] else '  above target')
+        print(f'  {name:<12} {prediction.sigma[k]:10.3g} {target[k]:10.3g} {spec.limits()[k]:10.3g}  '
+              f'{PARAMETER_UNITS[name]}{flag}')
+    if args.shortest:
+        found = shortest_plan(plan, rate_hz=args.rate_hz, noise_sigma_mps2=sigma_noise, target_sigma=target,
+                              knob=args.shortest, max_speed_rad_s=limit, prior_sigma=prior)
+        worst = np.max(found.prediction.sigma / target)
+        status = 'reaches' if found.reached else 'does NOT reach'
+        print(f'shortest by {args.shortest}: factor {found.factor:.3g} -> {found.plan.duration_s:.1f} s, '
+              f'{status} the target (worst σ/target {worst:.2f})')
+        if args.write:
+            dump_plan(found.plan, args.write)
+            print(f'  written to {args.write}')
+    return 0 if report.all_observable else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

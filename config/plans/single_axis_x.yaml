@@ -1,0 +1,31 @@
+# Single-axis test of §2.1.1 for the x axis: x points at the spin axis, y tangential (negative), z up (Fig. 2.2).
+# Fit with calib_rig.core.single_axis (eq. 2.6-2.10 least squares on the holds).
+name: single_axis_x
+description: >-
+  Thesis single-axis mode for the x axis (eq. 2.6-2.10): the mounting puts
+  the sensor's x axis along the inward radial direction (y tangential (negative), z up (Fig. 2.2)), so a
+  least-squares line through the holds gives scale_x and the thesis's bias
+  (the intercept; it contains misalignment times gravity), and the slopes of
+  the other two axes against a_x give their misalignments with respect to x.
+  The other parameters are not determined by this plan; the three
+  single-axis plans together give all twelve (nine positions in the thesis's
+  words, three here). Holds at five speed levels in both directions.
+radius_m: 0.45
+remount_s: 5.0
+legs:
+  - name: x_radial
+    mounting: {phi_deg: 90.0, psi_deg: 0.0, theta_deg: 0.0}
+    profile:
+      - {hold_s: 4.0, omega_rad_s: 0.0}
+      - {ramp_to_rad_s: 8.0, alpha_rad_s2: 1.0}
+      - {hold_s: 4.0, omega_rad_s: 8.0}
+      - {ramp_to_rad_s: 12.0, alpha_rad_s2: 1.0}
+      - {hold_s: 4.0, omega_rad_s: 12.0}
+      - {ramp_to_rad_s: 16.0, alpha_rad_s2: 1.0}
+      - {hold_s: 4.0, omega_rad_s: 16.0}
+      - {ramp_to_rad_s: -16.0, alpha_rad_s2: 1.0}
+      - {hold_s: 4.0, omega_rad_s: -16.0}
+      - {ramp_to_rad_s: -10.0, alpha_rad_s2: 1.0}
+      - {hold_s: 4.0, omega_rad_s: -10.0}
+      - {ramp_to_rad_s: 0.0, alpha_rad_s2: 1.0}
+      - {hold_s: 4.0, omega_rad_s: 0.0}

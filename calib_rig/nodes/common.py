@@ -1,0 +1,221 @@
+"""What every node of the cell shares: QoS, parameters with ranges, diagnostics, stamps, main().
+
+Kept small on purpose: it stands in for the parts of diagnostic_updater and
+launch that the pip wheels do not ship.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import fields, is_dataclass
+from typing import Callable, Iterable
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterValueException, ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+
+from calib_rig.core.errors import CalibRigError
+
+# Sensor streams: best effort, keep last (REP-2003 sensor data); the IMU at 819.2 Hz
+# needs a deeper queue than rclpy's 5 to ride out a scheduling hiccup.
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                        reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+# Results and state others must not miss: reliable; latched for late joiners.
+RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+assert qos_profile_sensor_data.reliability == SENSOR_QOS.reliability
+
+# Topic names, relative so a namespace (/cell_07/...) holds the whole cell.
+TOPIC_IMU = 'imu/data_raw'
+TOPIC_REFERENCE = 'imu/reference'
+TOPIC_TABLE = 'table/state'
+TOPIC_MOTOR = 'motor/state'
+TOPIC_ERROR_STATE = 'calibration/error_state'
+TOPIC_RESULT = 'calibration/result'
+TOPIC_DIAGNOSTICS = '/diagnostics'  # REP-107: diagnostics are global; the status name carries the namespace
+
+
+class StartupError(CalibRigError):
+    """A node cannot start: a parameter, file or port is wrong. One line names it."""
+
+
+def stamp_from_seconds(stamp_s: float) -> TimeMsg:
+    sec = math.floor(stamp_s)
+    nanosec = int(round((stamp_s - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return TimeMsg(sec=int(sec), nanosec=nanosec)
+
+
+def stamp_ns(stamp: TimeMsg) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def declare_float(node: Node, name: str, default: float, *, low: float, high: float, description: str) -> float:
+    descriptor = ParameterDescriptor(
+        name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
+        floating_point_range=[FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)])
+    return float(_declare(node, name, float(default), descriptor, f'[{low}, {high}]'))
+
+
+def declare_int(node: Node, name: str, default: int, *, low: int, high: int, description: str) -> int:
+    descriptor = ParameterDescriptor(
+        name=name, type=ParameterType.PARAMETER_INTEGER, description=description,
+        integer_range=[IntegerRange(from_value=int(low), to_value=int(high), step=1)])
+    return int(_declare(node, name, int(default), descriptor, f'[{low}, {high}]'))
+
+
+def declare_str(node: Node, name: str, default: str, *, description: str,
+                choices: Iterable[str] | None = None) -> str:
+    descriptor = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING, description=description)
+    value = str(_declare(node, name, default, descriptor, 'a string'))
+    if choices is not None and value not in choices:
+        raise StartupError(f'{node.get_name()}: parameter {name} = {value!r} is not one of {sorted(choices)}')
+    return value
+
+
+def declare_bool(node: Node, name: str, default: bool, *, description: str) -> bool:
+    descriptor = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_BOOL, description=description)
+    return bool(_declare(node, name, default, descriptor, 'true or false'))
+
+
+def _declare(node: Node, name: str, default, descriptor: ParameterDescriptor, expected: str):
+    try:
+        return node.declare_parameter(name, default, descriptor).value
+    except InvalidParameterValueException as exc:
+        raise StartupError(f'{node.get_name()}: parameter {name} out of range {expected}: {exc}') from None
+    except ParameterException as exc:  # wrong type in the params file, and friends
+        raise StartupError(f'{node.get_name()}: parameter {name} is not {expected}: {exc}') from None
+
+
+def key_values(**items) -> list[KeyValue]:
+    return [KeyValue(key=key, value=_format_value(value)) for key, value in items.items()]
+
+
+def _format_value(value) -> str:
+    if isinstance(value, float):
+        return f'{value:.6g}'
+    return str(value)
+
+
+def stats_key_values(stats) -> list[KeyValue]:
+    """Every field of a stats dataclass as diagnostics key/values."""
+    if not is_dataclass(stats):
+        return []
+    return key_values(**{f.name: getattr(stats, f.name) for f in fields(stats)})
+
+
+class Diagnostics:
+    """A one-status diagnostic_updater: ``update(level, message, kv)``; published by a timer."""
+
+    def __init__(self, node: Node, *, hardware_id: str, period_s: float = 1.0,
+                 collect: Callable[[], tuple[int, str, list[KeyValue]]]):
+        self._node = node
+        self._hardware_id = hardware_id
+        self._collect = collect
+        self._publisher = node.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, RELIABLE_QOS)
+        self._timer = node.create_timer(period_s, self.publish)
+        namespace = node.get_namespace().rstrip('/')
+        self.name = f'{namespace}/{node.get_name()}'.lstrip('/') if namespace else node.get_name()
+
+    def publish(self) -> None:
+        level, message, values = self._collect()
+        status = DiagnosticStatus(level=bytes([level]), name=self.name, message=message,
+                                  hardware_id=self._hardware_id, values=values)
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._node.get_clock().now().to_msg()
+        self._publisher.publish(array)
+
+
+OK, WARN, ERROR, STALE = (int.from_bytes(level, 'little') for level in (
+    DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
+
+
+def run_node(node_factory: Callable[[], Node], args=None, *, spin: Callable[[Node], None] | None = None) -> int:
+    """main() of every node: init, build, spin, clean shutdown in finally; one line on a startup error.
+
+    Exit status: 0 after a clean stop (Ctrl-C, SIGTERM, or the node asking to finish),
+    2 on a startup error (bad parameter, file, port), 1 when the node failed while running.
+    """
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = node_factory()
+        if spin is None:
+            rclpy.spin(node)
+        else:
+            spin(node)
+        status = getattr(node, 'exit_status', 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status = getattr(node, 'exit_status', 0) if node is not None else 0
+    except StartupError as exc:
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        status = 2
+    except CalibRigError as exc:
+        print(f'error: {type(exc).__name__}: {exc}', file=sys.stderr, flush=True)
+        status = 2 if node is None else 1
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+class StreamReader:
+    """Reads a stream driver on a thread of its own and hands each batch of samples on.
+
+    rclpy's publish is thread-safe, so publishing from here keeps the serial
+    port drained whatever the executor is doing. A device error stops the
+    thread and is kept; ``raise_if_failed`` re-raises it on the executor's
+    thread, where it ends spin() and the node exits saying why.
+    """
+
+    def __init__(self, *, read: Callable[[float], list], on_samples: Callable[[list], None],
+                 name: str, poll_s: float = 0.05):
+        import threading
+        self._read = read
+        self._on_samples = on_samples
+        self._poll_s = poll_s
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self.last_sample_monotonic_s: float | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        import time
+        while not self._stop.is_set():
+            try:
+                samples = self._read(self._poll_s)
+            except BaseException as exc:  # noqa: BLE001 - kept and re-raised on the node's thread
+                self.error = exc
+                return
+            if samples:
+                self.last_sample_monotonic_s = time.monotonic()
+                try:
+                    self._on_samples(samples)
+                except BaseException as exc:  # noqa: BLE001
+                    if rclpy.ok():
+                        self.error = exc
+                    return  # else: shutting down (Ctrl-C reached rclpy first); nothing to report
+
+    def raise_if_failed(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        self._stop.set()
+        self._thread.join(timeout_s)

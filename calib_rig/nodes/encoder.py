@@ -1,0 +1,96 @@
+"""Encoder velocity node: the 19-bit absolute encoder's decoder card → ``table/state``.
+
+Per sample: the table angle, ω by the M-method (eq. 3.1, ω = 2π m_e / (P T_s),
+with T_s times the counter step when frames were lost) and α from successive ω,
+with the velocity resolution Q_v of eq. 3.2. These are the thesis's displayed
+quantities; the input-acceleration model fits the angle stream itself.
+"""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+
+from calib_rig.core.kinematics import (m_method_omega_rad_s, velocity_resolution_rad_s,
+                                       wrapped_count_difference)
+from calib_rig.devices.encoder_driver import EncoderDriver
+from calib_rig.devices.encoder_protocol import ENCODER_DEFAULT_BAUDRATE, ENCODER_DEFAULT_SAMPLE_PERIOD_S
+from calib_rig.devices.errors import DeviceError
+from calib_rig_msgs.msg import TableState
+from calib_rig.nodes.common import (ERROR, OK, SENSOR_QOS, TOPIC_TABLE, WARN, Diagnostics, StartupError,
+                                    StreamReader, declare_float, declare_int, declare_str, key_values,
+                                    run_node, stamp_from_seconds, stats_key_values)
+
+
+class EncoderNode(Node):
+
+    def __init__(self):
+        super().__init__('encoder')
+        port = declare_str(self, 'port', '', description='pyserial URL of the encoder decoder card')
+        self.sample_period_s = declare_float(self, 'sample_period_s', ENCODER_DEFAULT_SAMPLE_PERIOD_S,
+                                             low=1e-4, high=0.1, description='decoder sampling period T_s, s')
+        baudrate = declare_int(self, 'baudrate', ENCODER_DEFAULT_BAUDRATE, low=9600, high=12_000_000,
+                               description='serial baud rate (ignored on a pty)')
+        self.frame_id = declare_str(self, 'frame_id', 'table', description='frame of the table angle')
+        if not port:
+            raise StartupError('encoder: parameter port is empty: name the encoder decoder\'s serial port')
+        try:
+            self.driver = EncoderDriver(port, sample_period_s=self.sample_period_s, baudrate=baudrate)
+        except DeviceError as exc:
+            raise StartupError(f'encoder: {exc}') from None
+        self.resolution_rad_s = velocity_resolution_rad_s(sample_period_s=self.sample_period_s)
+        self.publisher = self.create_publisher(TableState, TOPIC_TABLE, SENSOR_QOS)
+        self._previous = None  # (sample_counter, position_counts, omega_rad_s)
+        self.published = 0
+        self.last_omega_rad_s = 0.0
+        self.diagnostics = Diagnostics(self, hardware_id=f'encoder decoder on {port}', collect=self._diagnose)
+        self.reader = StreamReader(read=self.driver.read_samples, on_samples=self._publish, name='encoder-reader')
+        self.create_timer(0.1, self.reader.raise_if_failed)
+        self.get_logger().info(f'reading {port}, T_s = {self.sample_period_s * 1e3:g} ms, '
+                               f'Q_v = {self.resolution_rad_s:.3g} rad/s')
+
+    def _publish(self, samples) -> None:
+        for sample in samples:
+            omega_rad_s = alpha_rad_s2 = 0.0
+            if self._previous is not None:
+                counter0, counts0, omega0 = self._previous
+                periods = sample.sample_counter - counter0
+                if periods > 0:
+                    m_e = wrapped_count_difference(sample.position_counts, counts0)
+                    omega_rad_s = float(m_method_omega_rad_s(m_e, sample_period_s=self.sample_period_s * periods))
+                    alpha_rad_s2 = (omega_rad_s - omega0) / (self.sample_period_s * periods)
+            self._previous = (sample.sample_counter, sample.position_counts, omega_rad_s)
+            msg = TableState()
+            msg.header.stamp = stamp_from_seconds(sample.stamp_s)
+            msg.header.frame_id = self.frame_id
+            msg.sample_counter = sample.sample_counter
+            msg.angle_rad = sample.angle_rad
+            msg.omega_rad_s = omega_rad_s
+            msg.alpha_rad_s2 = alpha_rad_s2
+            msg.omega_resolution_rad_s = self.resolution_rad_s
+            self.publisher.publish(msg)
+            self.published += 1
+            self.last_omega_rad_s = omega_rad_s
+
+    def _diagnose(self):
+        stats = self.driver.stats
+        values = key_values(port=self.driver.port, connected=self.driver.connected,
+                            sample_period_s=self.sample_period_s, published=self.published,
+                            omega_rad_s=self.last_omega_rad_s) + stats_key_values(stats)
+        if self.reader.error is not None:
+            return ERROR, f'device error: {self.reader.error}', values
+        bad = stats.bad_checksum + stats.bad_header + stats.bad_payload + stats.truncated
+        if bad or stats.lost_frames:
+            return WARN, f'{bad} bad frames, {stats.lost_frames} lost', values
+        return OK, 'streaming', values
+
+    def close(self) -> None:
+        self.reader.stop()
+        self.driver.close()
+
+
+def main(args=None) -> int:
+    return run_node(EncoderNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,236 @@
+"""Kalman estimator node: pairs measured and reference samples, filters, and concludes the run.
+
+While the plan runs, every pair of ``imu/data_raw`` and ``imu/reference``
+with the same stamp goes through the 12-state filter (core.estimator,
+sequential path), and every n-th update is published as ErrorState. When the
+motor command node reports the plan complete, the node waits a grace period
+for the last pairs, then computes the final result from all pairs
+(core.calibration: the same function the offline replay calls), writes
+calibration.yaml, the report and plots into the run folder, and publishes the
+CalibrationResult latched (reliable, transient-local).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+
+from calib_rig.core.calibration import NOISE_MODELS, PairedSamples, calibrate
+from calib_rig.core.errors import CalibRigError, EstimatorError
+from calib_rig.core.estimator import ErrorStateEstimator
+from calib_rig.core.pairing import StampPairer
+from calib_rig.core.parameters import PARAMETER_NAMES, load_truth
+from calib_rig.core.plan import load_plan
+from calib_rig.core.spec import Verdict, load_spec
+from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
+from calib_rig.nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, SENSOR_QOS, TOPIC_ERROR_STATE, TOPIC_IMU,
+                                    TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, WARN, Diagnostics, StartupError,
+                                    declare_float, declare_int, declare_str, key_values, run_node, stamp_ns)
+
+_VERDICT_CODES = {Verdict.PASS.value: CalibrationResult.VERDICT_PASS, Verdict.FAIL.value: CalibrationResult.VERDICT_FAIL,
+                  Verdict.INCONCLUSIVE.value: CalibrationResult.VERDICT_INCONCLUSIVE,
+                  Verdict.NOT_OBSERVABLE.value: CalibrationResult.VERDICT_NOT_OBSERVABLE}
+
+
+class EstimatorNode(Node):
+
+    def __init__(self):
+        super().__init__('estimator')
+        plan_file = declare_str(self, 'plan_file', '', description='the test plan (for its legs and the CRB)')
+        spec_file = declare_str(self, 'sensor_spec_file', '', description='sensor specification (config/sensors)')
+        truth_file = declare_str(self, 'truth_file', '', description='simulation only: the injected truth')
+        self.output_dir = declare_str(self, 'output_dir', '', description='run folder for calibration.yaml and the report')
+        self.run_id = declare_str(self, 'run_id', '', description='identity of the run, into CalibrationResult')
+        self.noise_model = declare_str(self, 'noise_model', 'static', choices=NOISE_MODELS,
+                                       description='R from the rest holds (static) or from the spec (appendix_c)')
+        self.imu_rate_hz = declare_float(self, 'imu_rate_hz', 200.0, low=1.0, high=819.2,
+                                         description='IMU rate, for the CRB prediction in the report')
+        self.every_n = declare_int(self, 'error_state_every_n', 10, low=1, high=100_000,
+                                   description='publish ErrorState after every n-th update')
+        pair_timeout_s = declare_float(self, 'pair_timeout_s', 1.0, low=0.01, high=60.0,
+                                       description='a sample whose partner has not come this long after is dropped')
+        self.finish_grace_s = declare_float(self, 'finish_grace_s', 1.0, low=0.0, high=60.0,
+                                            description='wait for the last pairs after the plan completes, s')
+        for name, value in (('plan_file', plan_file), ('sensor_spec_file', spec_file)):
+            if not value:
+                raise StartupError(f'estimator: parameter {name} is empty')
+        try:
+            self.spec = load_spec(spec_file)
+            self.plan = load_plan(plan_file, max_safe_omega_rad_s=1e9, max_alpha_rad_s2=1e9)
+            self.truth_state = load_truth(truth_file).state if truth_file else None
+            self.filter = ErrorStateEstimator(noise_sigma_mps2=self.spec.noise_sigma_mps2,
+                                              sensor_range_mps2=self.spec.range_mps2)
+        except (CalibRigError, ValueError) as exc:
+            raise StartupError(f'estimator: {exc}') from None
+        self.pairer: StampPairer = StampPairer(timeout_ns=int(pair_timeout_s * 1e9))
+        self._leg_stamps_ns: list[int] = []
+        self._leg_indices: list[int] = []
+        # Every pair used, for the final result (≈ 60 B a pair: 819.2 Hz for 10 min is 30 MB).
+        self._stamps: list[int] = []
+        self._measured: list[tuple] = []
+        self._reference: list[tuple] = []
+        self._omega: list[float] = []
+        self._legs: list[int] = []
+        self.saturated = 0
+        self.done_at: float | None = None
+        self.finished = False
+        self.failure = ''
+        self.exit_status = 0
+        self.error_pub = self.create_publisher(ErrorState, TOPIC_ERROR_STATE, RELIABLE_QOS)
+        self.result_pub = self.create_publisher(CalibrationResult, TOPIC_RESULT, LATCHED_QOS)
+        self.create_subscription(Imu, TOPIC_IMU, self._on_measured, SENSOR_QOS)
+        self.create_subscription(Imu, TOPIC_REFERENCE, self._on_reference, SENSOR_QOS)
+        self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
+        self.create_timer(0.1, self._check_finish)
+        self.diagnostics = Diagnostics(self, hardware_id='12-state error estimator', collect=self._diagnose)
+
+    # ------------------------------------------------------------------ inputs
+    def _on_motor(self, msg: MotorState) -> None:
+        if msg.state == MotorState.STATE_RUNNING and (not self._leg_indices or self._leg_indices[-1] != msg.leg_index):
+            self._leg_stamps_ns.append(stamp_ns(msg.header.stamp))
+            self._leg_indices.append(msg.leg_index)
+        if msg.state == MotorState.STATE_DONE and self.done_at is None:
+            self.done_at = time.monotonic()
+
+    def _on_measured(self, msg: Imu) -> None:
+        a = msg.linear_acceleration
+        pair = self.pairer.add_measured(stamp_ns(msg.header.stamp), (a.x, a.y, a.z))
+        if pair is not None:
+            self._use(pair, header=msg.header)
+
+    def _on_reference(self, msg: Imu) -> None:
+        a, w = msg.linear_acceleration, msg.angular_velocity
+        pair = self.pairer.add_reference(stamp_ns(msg.header.stamp),
+                                         ((a.x, a.y, a.z), math.sqrt(w.x * w.x + w.y * w.y + w.z * w.z)))
+        if pair is not None:
+            self._use(pair, header=msg.header)
+
+    def _leg_at(self, key_ns: int) -> int:
+        index = 0
+        for start_ns, leg in zip(self._leg_stamps_ns, self._leg_indices):
+            if start_ns > key_ns:
+                break
+            index = leg
+        return index
+
+    def _use(self, pair, *, header) -> None:
+        if self.finished or self.failure:
+            return
+        reference, omega = pair.reference
+        try:
+            used = self.filter.update(measured_mps2=pair.measured, reference_mps2=reference)
+        except EstimatorError as exc:
+            self._fail(f'estimate stopped: {exc}')
+            return
+        if not used:
+            self.saturated += 1
+            return
+        self._stamps.append(pair.stamp_ns)
+        self._measured.append(pair.measured)
+        self._reference.append(reference)
+        self._omega.append(omega)
+        self._legs.append(self._leg_at(pair.stamp_ns))
+        if self.filter.n_used % self.every_n == 0:
+            self._publish_error_state(header)
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_error_state(self, header) -> None:
+        covariance = self.filter.covariance
+        information = self.filter.information_matrix
+        msg = ErrorState()
+        msg.header.stamp = header.stamp
+        msg.header.frame_id = header.frame_id
+        msg.state = self.filter.state.tolist()
+        msg.sigma = np.sqrt(np.diag(covariance)).tolist()
+        msg.covariance = covariance.reshape(-1).tolist()
+        msg.innovation = np.asarray(self.filter.innovation_mps2, dtype=float).reshape(3).tolist()
+        msg.innovation_covariance = np.asarray(self.filter.innovation_covariance, dtype=float).reshape(9).tolist()
+        msg.samples_used = self.filter.n_used
+        msg.samples_rejected = self.pairer.stats.rejected + self.saturated
+        msg.information_rank = int(np.linalg.matrix_rank(information, tol=1e-9 * max(np.abs(information).max(), 1e-300)))
+        msg.leg_index = self._legs[-1] if self._legs else 0
+        msg.leg_name = self.plan.legs[msg.leg_index].name if msg.leg_index < len(self.plan.legs) else ''
+        self.error_pub.publish(msg)
+
+    def _check_finish(self) -> None:
+        if self.finished or self.failure or self.done_at is None:
+            return
+        if time.monotonic() - self.done_at < self.finish_grace_s:
+            return
+        self.pairer.flush()
+        self.finished = True
+        if not self._stamps:
+            self._fail('the plan completed but no measured/reference pair was ever made')
+            return
+        samples = PairedSamples.from_lists(stamp_ns=self._stamps, measured_mps2=self._measured,
+                                           reference_mps2=self._reference, table_omega_rad_s=self._omega,
+                                           leg_index=self._legs)
+        rejected = {**vars(self.pairer.stats), 'saturated': self.saturated}
+        rejected.pop('pairs', None)
+        try:
+            outcome = calibrate(samples, spec=self.spec, plan=self.plan, noise_model=self.noise_model,
+                                imu_rate_hz=self.imu_rate_hz, truth_state=self.truth_state,
+                                out_dir=self.output_dir or None, rejected=rejected)
+        except (CalibRigError, ValueError) as exc:
+            self._fail(f'final estimate failed: {exc}')
+            return
+        self.result_pub.publish(self._result_message(outcome))
+        self.get_logger().info(f'calibration {outcome.calibration.verdict}; '
+                               f'{len(samples)} pairs; written to {outcome.calibration_path}')
+
+    def _result_message(self, outcome) -> CalibrationResult:
+        calibration = outcome.calibration
+        by_name = calibration.by_name()
+        msg = CalibrationResult()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = 'imu_link'
+        msg.run_id = self.run_id
+        msg.plan_name = self.plan.name
+        msg.sensor_spec = self.spec.name
+        msg.parameter_names = list(PARAMETER_NAMES)
+        msg.value = [math.nan if by_name[n].value is None else by_name[n].value for n in PARAMETER_NAMES]
+        msg.sigma = [math.nan if by_name[n].sigma is None else by_name[n].sigma for n in PARAMETER_NAMES]
+        msg.observable = [bool(by_name[n].observable) for n in PARAMETER_NAMES]
+        msg.verdict = [_VERDICT_CODES[calibration.parameter_verdicts[n]['verdict']] for n in PARAMETER_NAMES]
+        msg.overall_verdict = _VERDICT_CODES[calibration.verdict]
+        obs = calibration.observability
+        msg.information_rank = int(obs.get('rank', 0))
+        msg.condition_number = float(obs.get('condition_number') or math.nan)
+        msg.samples_used = int(outcome.estimate.n_used)
+        msg.samples_rejected = int(self.pairer.stats.rejected + self.saturated)
+        msg.duration_s = (self._stamps[-1] - self._stamps[0]) * 1e-9
+        advice = obs.get('advice') or ''
+        msg.summary = advice if isinstance(advice, str) else '; '.join(map(str, advice))
+        return msg
+
+    def _fail(self, reason: str) -> None:
+        """Publishing nonsense is worse than stopping: end the node, the cell runner reports why."""
+        self.failure = reason
+        self.exit_status = 1
+        raise EstimatorError(reason)
+
+    def _diagnose(self):
+        stats = self.pairer.stats
+        waiting_measured, waiting_reference = self.pairer.waiting
+        values = key_values(samples_used=self.filter.n_used, saturated=self.saturated, pairs=stats.pairs,
+                            expired_measured=stats.expired_measured, expired_reference=stats.expired_reference,
+                            out_of_order=stats.out_of_order, duplicate=stats.duplicate,
+                            waiting_measured=waiting_measured, waiting_reference=waiting_reference,
+                            noise_model=self.noise_model, finished=self.finished)
+        if self.failure:
+            return ERROR, self.failure, values
+        if self.saturated or stats.out_of_order or stats.duplicate:
+            return WARN, f'{self.saturated} saturated, {stats.out_of_order} out of order, {stats.duplicate} duplicate', values
+        return OK, 'result published' if self.finished else 'estimating', values
+
+
+def main(args=None) -> int:
+    return run_node(EstimatorNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

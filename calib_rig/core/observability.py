@@ -129,6 +129,22 @@ def _direction_text(vector: np.ndarray) -> str:
 
 
 
+def _scaled_spectrum(lam: np.ndarray, *, rank_rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues of Λ̃ = D^{-1/2} Λ D^{-1/2} (ascending) and which of them count as non-zero."""
+    diag = np.diag(lam).copy()
+    scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))       # a column the data never touch stays zero
+    eig = np.linalg.eigvalsh(lam * scale[:, None] * scale[None, :])
+    top = max(float(eig[-1]), 0.0)
+    nonzero = eig > rank_rtol * top if top > 0 else np.zeros_like(eig, dtype=bool)
+    return eig, nonzero
+
+
+def information_rank(information_matrix: np.ndarray, *, rank_rtol: float = RANK_RTOL) -> int:
+    """Rank of the information matrix, counted as analyse_information counts it."""
+    lam = np.asarray(information_matrix, dtype=float)
+    return int(np.count_nonzero(_scaled_spectrum(0.5 * (lam + lam.T), rank_rtol=rank_rtol)[1]))
+
+
 def analyse_information(information_matrix: np.ndarray, *, prior_covariance: np.ndarray,
                         rank_rtol: float = RANK_RTOL, sigma_reduction: float = SIGMA_REDUCTION,
                         null_component: float = NULL_COMPONENT) -> ObservabilityReport:
@@ -139,11 +155,7 @@ def analyse_information(information_matrix: np.ndarray, *, prior_covariance: np.
         raise ValueError('information matrix and prior covariance must be 12x12')
 
     # Rank and conditioning of the Jacobi-scaled information (unit-free, prior-free).
-    diag = np.diag(lam).copy()
-    scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))       # a column the data never touch stays zero
-    eig = np.linalg.eigvalsh(lam * scale[:, None] * scale[None, :])
-    top = max(float(eig[-1]), 0.0)
-    nonzero = eig > rank_rtol * top if top > 0 else np.zeros_like(eig, dtype=bool)
+    eig, nonzero = _scaled_spectrum(lam, rank_rtol=rank_rtol)
     rank = int(np.count_nonzero(nonzero))
     condition = float(eig[-1] / eig[0]) if rank == N_PARAMETERS else math.inf
     condition_observable = float(eig[-1] / eig[nonzero][0]) if rank else math.inf

@@ -19,10 +19,11 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from calib_rig.core.calibration import NOISE_MODELS, PairedSamples, calibrate
+from calib_rig.core.calibration import NOISE_MODELS, calibrate
+from calib_rig.core.collector import PairCollector
 from calib_rig.core.errors import CalibRigError, EstimatorError
 from calib_rig.core.estimator import ErrorStateEstimator
-from calib_rig.core.pairing import StampPairer
+from calib_rig.core.observability import information_rank
 from calib_rig.core.parameters import PARAMETER_NAMES, load_truth
 from calib_rig.core.plan import load_plan
 from calib_rig.core.spec import Verdict, load_spec
@@ -66,15 +67,9 @@ class EstimatorNode(Node):
                                               sensor_range_mps2=self.spec.range_mps2)
         except (CalibRigError, ValueError) as exc:
             raise StartupError(f'estimator: {exc}') from None
-        self.pairer: StampPairer = StampPairer(timeout_ns=int(pair_timeout_s * 1e9))
-        self._leg_stamps_ns: list[int] = []
-        self._leg_indices: list[int] = []
-        # Every pair used, for the final result (≈ 60 B a pair: 819.2 Hz for 10 min is 30 MB).
-        self._stamps: list[int] = []
-        self._measured: list[tuple] = []
-        self._reference: list[tuple] = []
-        self._omega: list[float] = []
-        self._legs: list[int] = []
+        # Every pair, for the final result (≈ 100 B a pair: 819.2 Hz for 10 min is 50 MB).
+        self.collector = PairCollector(pair_timeout_s=pair_timeout_s)
+        self.pairer = self.collector.pairer
         self.saturated = 0
         self.done_at: float | None = None
         self.finished = False
@@ -90,50 +85,34 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_motor(self, msg: MotorState) -> None:
-        if msg.state == MotorState.STATE_RUNNING and (not self._leg_indices or self._leg_indices[-1] != msg.leg_index):
-            self._leg_stamps_ns.append(stamp_ns(msg.header.stamp))
-            self._leg_indices.append(msg.leg_index)
+        self.collector.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state, leg_index=msg.leg_index)
         if msg.state == MotorState.STATE_DONE and self.done_at is None:
             self.done_at = time.monotonic()
 
     def _on_measured(self, msg: Imu) -> None:
         a = msg.linear_acceleration
-        pair = self.pairer.add_measured(stamp_ns(msg.header.stamp), (a.x, a.y, a.z))
+        pair = self.collector.add_measured(stamp_ns(msg.header.stamp), (a.x, a.y, a.z))
         if pair is not None:
             self._use(pair, header=msg.header)
 
     def _on_reference(self, msg: Imu) -> None:
         a, w = msg.linear_acceleration, msg.angular_velocity
-        pair = self.pairer.add_reference(stamp_ns(msg.header.stamp),
-                                         ((a.x, a.y, a.z), math.sqrt(w.x * w.x + w.y * w.y + w.z * w.z)))
+        pair = self.collector.add_reference(stamp_ns(msg.header.stamp), (a.x, a.y, a.z), (w.x, w.y, w.z))
         if pair is not None:
             self._use(pair, header=msg.header)
-
-    def _leg_at(self, key_ns: int) -> int:
-        index = 0
-        for start_ns, leg in zip(self._leg_stamps_ns, self._leg_indices):
-            if start_ns > key_ns:
-                break
-            index = leg
-        return index
 
     def _use(self, pair, *, header) -> None:
         if self.finished or self.failure:
             return
-        reference, omega = pair.reference
+        self.collector.keep(pair)
         try:
-            used = self.filter.update(measured_mps2=pair.measured, reference_mps2=reference)
+            used = self.filter.update(measured_mps2=pair.measured, reference_mps2=pair.reference.accel_mps2)
         except EstimatorError as exc:
             self._fail(f'estimate stopped: {exc}')
             return
         if not used:
             self.saturated += 1
             return
-        self._stamps.append(pair.stamp_ns)
-        self._measured.append(pair.measured)
-        self._reference.append(reference)
-        self._omega.append(omega)
-        self._legs.append(self._leg_at(pair.stamp_ns))
         if self.filter.n_used % self.every_n == 0:
             self._publish_error_state(header)
 
@@ -151,8 +130,8 @@ class EstimatorNode(Node):
         msg.innovation_covariance = np.asarray(self.filter.innovation_covariance, dtype=float).reshape(9).tolist()
         msg.samples_used = self.filter.n_used
         msg.samples_rejected = self.pairer.stats.rejected + self.saturated
-        msg.information_rank = int(np.linalg.matrix_rank(information, tol=1e-9 * max(np.abs(information).max(), 1e-300)))
-        msg.leg_index = self._legs[-1] if self._legs else 0
+        msg.information_rank = information_rank(information)
+        msg.leg_index = self.collector.legs[-1] if len(self.collector) else 0
         msg.leg_name = self.plan.legs[msg.leg_index].name if msg.leg_index < len(self.plan.legs) else ''
         self.error_pub.publish(msg)
 
@@ -163,14 +142,11 @@ class EstimatorNode(Node):
             return
         self.pairer.flush()
         self.finished = True
-        if not self._stamps:
+        if not len(self.collector):
             self._fail('the plan completed but no measured/reference pair was ever made')
             return
-        samples = PairedSamples.from_lists(stamp_ns=self._stamps, measured_mps2=self._measured,
-                                           reference_mps2=self._reference, table_omega_rad_s=self._omega,
-                                           leg_index=self._legs)
-        rejected = {**vars(self.pairer.stats), 'saturated': self.saturated}
-        rejected.pop('pairs', None)
+        samples = self.collector.samples()
+        rejected = self.collector.rejected(saturated=self.saturated)
         try:
             outcome = calibrate(samples, spec=self.spec, plan=self.plan, noise_model=self.noise_model,
                                 imu_rate_hz=self.imu_rate_hz, truth_state=self.truth_state,
@@ -202,7 +178,7 @@ class EstimatorNode(Node):
         msg.condition_number = float(obs.get('condition_number') or math.nan)
         msg.samples_used = int(outcome.estimate.n_used)
         msg.samples_rejected = int(self.pairer.stats.rejected + self.saturated)
-        msg.duration_s = (self._stamps[-1] - self._stamps[0]) * 1e-9
+        msg.duration_s = (self.collector.stamps_ns[-1] - self.collector.stamps_ns[0]) * 1e-9
         advice = obs.get('advice') or ''
         msg.summary = advice if isinstance(advice, str) else '; '.join(map(str, advice))
         return msg

@@ -184,6 +184,10 @@ class StreamStats:
     counter_resets: int
 
 
+# Fraction of a sample period by which the stamp offset may fall per read (SampleClock.observe).
+MAX_SLEW = 0.25
+
+
 class SampleClock:
     """Unwraps a uint32 sample counter and maps device time k·T_s to host time.
 
@@ -233,8 +237,13 @@ class SampleClock:
         if self._offset_s is None:
             self._offset_s = candidate
         else:
-            aged = self._offset_s + self._max_drift * (counter - self._offset_counter) * self.sample_period_s
-            self._offset_s = min(aged, candidate)
+            elapsed = counter - self._offset_counter
+            aged = self._offset_s + self._max_drift * elapsed * self.sample_period_s
+            # A lower bound found late (the first reads after opening a port wait longest)
+            # is slewed in by at most MAX_SLEW of a period per read, so the first frame of this
+            # read still comes at least (1 − MAX_SLEW) of a period after the last of the previous.
+            floor = self._offset_s - MAX_SLEW * self.sample_period_s
+            self._offset_s = max(min(aged, candidate), floor)
         self._offset_counter = counter
 
     def stamp_s(self, counter: int) -> float:
@@ -265,8 +274,10 @@ class SampleClock:
                 and (raw_counter - self._last_raw) % COUNTER_MODULUS >= COUNTER_MODULUS // 2)
 
     def _stamp_segment(self, segment, receive_time_s):
-        for counter, _ in segment:
-            self.observe(counter, receive_time_s)
+        if segment:
+            # Every frame of a read shares its receive time; the last one waited least,
+            # so it alone bounds the offset (earlier frames give strictly larger candidates).
+            self.observe(segment[-1][0], receive_time_s)
         return [(k, self.stamp_s(k), f) for k, f in segment]
 
     def stats(self, decoder: DecoderStats) -> StreamStats:

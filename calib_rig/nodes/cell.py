@@ -27,7 +27,8 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from calib_rig.core.errors import CalibRigError
-from calib_rig.core.plan import load_plan
+from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, load_truth
+from calib_rig.core.plan import load_plan_for_sensor
 from calib_rig.process import ProcessGroup, stop_process
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
 from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, TOPIC_ERROR_STATE, TOPIC_MOTOR, TOPIC_RESULT
@@ -137,6 +138,38 @@ def _check_file(path: Path, what: str) -> Path:
     return path.resolve()
 
 
+def _motor_limits(params_file: Path) -> dict:
+    """The motor command node's limit parameters as the cell's parameter file sets them."""
+    try:
+        document = yaml.safe_load(params_file.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise RunFailed(f'{params_file}: not valid YAML ({exc})') from None
+    limits = {'sensor_range_g': 18.0, 'range_margin': 0.9, 'table_rating_rad_s': 36.6, 'max_alpha_rad_s2': 1.2}
+    for key, section in document.items() if isinstance(document, dict) else ():
+        if str(key).rstrip('/').endswith('motor_command') and isinstance(section, dict):
+            params = section.get('ros__parameters') or {}
+            limits.update({k: float(v) for k, v in params.items() if k in limits})
+    return limits
+
+
+def _check_plan(plan_file: Path, params_file: Path):
+    """The motor node refuses an unsafe plan too; refusing it here means nothing is even started."""
+    limits = _motor_limits(params_file)
+    return load_plan_for_sensor(plan_file, sensor_range_mps2=limits['sensor_range_g'] * STANDARD_GRAVITY_MPS2,
+                                table_rating_rad_s=limits['table_rating_rad_s'],
+                                max_alpha_rad_s2=limits['max_alpha_rad_s2'], range_margin=limits['range_margin'])
+
+
+def _check_ports(ports: dict, source: Path) -> None:
+    missing = [k for k in ('motor', 'encoder', 'imu') if not ports.get(k)]
+    if missing:
+        raise RunFailed(f'{source}: no port named for {", ".join(missing)}')
+    for device, url in ports.items():
+        # A device path must exist; a pyserial URL (socket://, rfc2217://...) is the driver's to open.
+        if device in ('motor', 'encoder', 'imu') and '://' not in str(url) and not os.path.exists(str(url)):
+            raise RunFailed(f'{source}: {device} port {url} does not exist')
+
+
 def _make_run_folder(out: Path | None) -> Path:
     run_dir = out if out is not None else REPO / 'runs' / datetime.now().strftime('%Y%m%d-%H%M%S')
     if run_dir.exists() and any(run_dir.iterdir()):
@@ -185,11 +218,15 @@ def run(args) -> int:
     args.sensor_spec = _check_file(args.sensor_spec, 'sensor spec file')
     if simulated:
         args.truth = _check_file(args.truth, 'truth file')
+        load_truth(args.truth)
         args.rig_config = _check_file(args.rig_config, 'rig config')
+    else:
+        args.ports = _check_file(args.ports, 'ports file')
+        _check_ports(yaml.safe_load(args.ports.read_text()) or {}, args.ports)
+    plan = _check_plan(plan_file, args.params)
     run_dir = _make_run_folder(args.out)
     logs = run_dir / 'logs'
     namespace = '/' + args.namespace.strip('/')
-    plan = load_plan(plan_file, max_safe_omega_rad_s=1e9, max_alpha_rad_s2=1e9)  # limits: the motor node's job
     group = ProcessGroup()
     env = dict(os.environ)
     env['PYTHONUNBUFFERED'] = '1'
@@ -210,10 +247,7 @@ def run(args) -> int:
             sim = group.start('simulator', sim_argv, env=env, log_path=str(logs / 'simulator.log'))
             ports = _wait_for_ports(ports_file, sim)
         else:
-            ports = yaml.safe_load(_check_file(args.ports, 'ports file').read_text()) or {}
-            missing = [k for k in ('motor', 'encoder', 'imu') if not ports.get(k)]
-            if missing:
-                raise RunFailed(f'{args.ports}: no port named for {", ".join(missing)}')
+            ports = yaml.safe_load(args.ports.read_text()) or {}
         overrides = _node_args(args, run_dir, ports, simulated)
         for name, module in NODE_MODULES:
             argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',

@@ -104,16 +104,21 @@ def test_encoder_stamps_follow_counter_times_period_on_the_lower_envelope(pty):
     period = 0.002
     clock = ManualClock(100.0)
     with EncoderDriver(pty.path, sample_period_s=period, clock=clock) as driver:
-        # true offset 90.0 s; the three batches are read 5 ms, 1 ms and 40 ms after their last sample
+        # true offset 90.0 s; batches are read 5 ms, then 1 ms (×10: the 4 ms is slewed out at
+        # 0.5 ms a read), then 40 ms after their last sample
         stamps = {}
-        for counters, latency in ((range(0, 5), 0.005), (range(5, 10), 0.001), (range(10, 15), 0.040)):
+        latencies = [0.005] + [0.001] * 10 + [0.040]
+        for batch, latency in enumerate(latencies):
+            counters = range(5 * batch, 5 * batch + 5)
             clock.now_s = 90.0 + counters[-1] * period + latency
             pty.write(encoder_bytes(counters))
             stamps.update({s.sample_counter: s.stamp_s for s in collect(driver, 5)})
-        assert sorted(stamps) == list(range(15))
-        for k in range(10, 15):
+        n = 5 * len(latencies)
+        assert sorted(stamps) == list(range(n))
+        for k in range(n - 5, n):
             assert stamps[k] == pytest.approx(90.001 + k * period, abs=1e-5)  # 100 ppm ageing
-        assert driver.stats.samples == 15 and driver.stats.lost_frames == 0
+        assert all(stamps[k + 1] > stamps[k] for k in range(n - 1))
+        assert driver.stats.samples == n and driver.stats.lost_frames == 0
 
 
 def test_encoder_sample_fields_lost_frames_and_wrap(pty):

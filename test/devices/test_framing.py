@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib_rig.devices.framing import COUNTER_MODULUS, SampleClock, crc16_ccitt_false, seal
+from calib_rig.devices.framing import COUNTER_MODULUS, MAX_SLEW, SampleClock, crc16_ccitt_false, seal
 
 
 def crc_bitwise(data: bytes) -> int:
@@ -49,15 +49,16 @@ def test_counter_jumping_back_is_a_restart_with_a_new_time_base():
     stamped = clock.stamp_frames(['c', 'd'], [0, 1], 30.0)
     assert clock.counter_resets == 1 and clock.lost_frames == 0
     assert stamped[1][1] == pytest.approx(30.0)  # re-anchored on the new base, not 1001 periods off
+    assert stamped[0][1] == pytest.approx(29.99)
 
 
 def test_lower_envelope_keeps_the_least_latency_offset():
     period = 0.002
     clock = SampleClock(sample_period_s=period)
-    # true offset 1.000 s; reads arrive 12 ms, 0.5 ms and 60 ms after the last sample of each batch
-    batches = [(range(0, 5), 1.000 + 4 * period + 0.012),
-               (range(5, 10), 1.000 + 9 * period + 0.0005),
-               (range(10, 15), 1.000 + 14 * period + 0.060)]
+    # true offset 1.000 s; the first read waits 12 ms, then reads wait 0.5 ms, one waits 60 ms
+    batches = [(range(0, 5), 1.000 + 4 * period + 0.012)]
+    batches += [(range(k, k + 5), 1.000 + (k + 4) * period + 0.0005) for k in range(5, 200, 5)]
+    batches += [(range(200, 205), 1.000 + 204 * period + 0.060)]
     stamps = []
     for counters, received in batches:
         stamps += clock.stamp_frames(list(counters), list(counters), received)
@@ -65,6 +66,10 @@ def test_lower_envelope_keeps_the_least_latency_offset():
     for counter, stamp, _ in last:
         assert stamp == pytest.approx(1.0005 + counter * period, abs=1e-5)  # not jittered by the 60 ms
     assert np.diff([s for _, s, _ in last]) == pytest.approx(np.full(4, period), abs=1e-12)
+    # The 11.5 ms the first read overestimated is slewed out (MAX_SLEW of a period per read), never
+    # stepped: stamps only increase, by at least (1 - MAX_SLEW) of a period.
+    steps = np.diff([s for _, s, _ in stamps])
+    assert np.all(steps >= (1 - MAX_SLEW) * period - 1e-12)
 
 
 def test_envelope_follows_a_slow_device_clock():

@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
-import yaml
 
+from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.core.errors import ParameterFileError
 
 PARAMETER_NAMES: tuple[str, ...] = (
@@ -87,12 +87,7 @@ def state_from_mapping(parameters: Mapping[str, object], *, source: str) -> np.n
 def load_truth(path: str | Path) -> SensorTruth:
     """Read a truth file: ``parameters:`` by contract name, plus ``noise:``."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ParameterFileError(f'{path}: truth file not found') from None
-    except yaml.YAMLError as exc:
-        raise ParameterFileError(f'{path}: not valid YAML ({exc})') from None
+    document = load_yaml_file(path, what='truth file')
     if not isinstance(document, Mapping) or 'parameters' not in document:
         raise ParameterFileError(f'{path}: expected a mapping with a "parameters:" key')
     unknown = sorted(set(document) - {'parameters', 'noise', 'description'})

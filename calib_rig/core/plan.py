@@ -37,6 +37,7 @@ from typing import Any, Mapping, Sequence, Union
 import numpy as np
 import yaml
 
+from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.core.errors import PlanError
 from calib_rig.core.kinematics import (
     max_safe_omega_rad_s, mounting_transform, sensor_frame_input_mps2, specific_force_table_frame_mps2,
@@ -190,12 +191,7 @@ _RAMP_KEYS = {'ramp_to_rad_s': float, 'alpha_rad_s2': float}
 def load_plan(path: str | Path, *, max_safe_omega_rad_s: float, max_alpha_rad_s2: float) -> Plan:
     """Read and check a plan file; every problem raises PlanError naming file, key path and value."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise PlanError(f'{path}: plan file not found') from None
-    except yaml.YAMLError as exc:
-        raise PlanError(f'{path}: not valid YAML ({exc})') from None
+    document = load_yaml_file(path, what='plan file', error=PlanError)
     return plan_from_mapping(document, source=str(path), max_safe_omega_rad_s=max_safe_omega_rad_s,
                              max_alpha_rad_s2=max_alpha_rad_s2)
 
@@ -204,12 +200,7 @@ def load_plan_for_sensor(path: str | Path, *, sensor_range_mps2: float, table_ra
                          max_alpha_rad_s2: float, range_margin: float = 0.9) -> Plan:
     """load_plan with the speed limit computed from the plan's own radius (kinematics.max_safe_omega_rad_s)."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise PlanError(f'{path}: plan file not found') from None
-    except yaml.YAMLError as exc:
-        raise PlanError(f'{path}: not valid YAML ({exc})') from None
+    document = load_yaml_file(path, what='plan file', error=PlanError)
     radius_m = _number(document.get('radius_m') if isinstance(document, Mapping) else None,
                        source=str(path), key='radius_m')
     if radius_m <= 0:

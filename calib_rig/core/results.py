@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from calib_rig.core.error_model import scale_misalignment_matrix
+from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import EstimateResult
 from calib_rig.core.observability import ObservabilityReport, analyse
@@ -219,12 +220,7 @@ def write_calibration(result: CalibrationResult, path: str | Path) -> Path:
 
 def read_calibration(path: str | Path) -> CalibrationResult:
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ParameterFileError(f'{path}: calibration file not found') from None
-    except yaml.YAMLError as exc:
-        raise ParameterFileError(f'{path}: not valid YAML ({exc})') from None
+    document = load_yaml_file(path, what='calibration file')
     if not isinstance(document, Mapping) or document.get('format') != FORMAT:
         raise ParameterFileError(f'{path}: not a {FORMAT} file')
     raw = document.get('parameters') or {}

@@ -29,8 +29,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
+from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import appendix_c_noise_sigma_mps2
 from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_NAMES, nominal_state
@@ -103,12 +103,7 @@ def _keys(mapping: Any, *, required: set[str], optional: set[str] = frozenset(),
 def load_spec(path: str | Path) -> SensorSpec:
     path = Path(path)
     source = str(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ParameterFileError(f'{path}: sensor spec file not found') from None
-    except yaml.YAMLError as exc:
-        raise ParameterFileError(f'{path}: not valid YAML ({exc})') from None
+    document = load_yaml_file(path, what='sensor spec file')
     top = _keys(document, required={'name', 'range_mps2', 'noise', 'tolerances'}, optional={'description'},
                 source=source, key='')
     noise = _keys(top['noise'], required={'density_mps2_per_sqrt_hz', 'bandwidth_hz'}, source=source, key='noise')

@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
+
+from calib_rig.core.yaml_files import load_yaml_file
 
 from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV, rad_s_from_rpm
 from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
@@ -243,10 +244,5 @@ def config_from_mapping(mapping: Mapping[str, Any] | None, *, source: str = '<ma
 def load_rig_config(path: str | Path) -> RigConfig:
     """Read ``config/rig/sim_rig.yaml`` (or another rig file)."""
     path = Path(path)
-    try:
-        document = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise SimConfigError(f'{path}: rig config file not found') from None
-    except yaml.YAMLError as exc:
-        raise SimConfigError(f'{path}: not valid YAML ({exc})') from None
+    document = load_yaml_file(path, what='rig config file', error=SimConfigError)
     return config_from_mapping(document, source=str(path))

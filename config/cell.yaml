@@ -31,6 +31,7 @@
     overspeed_margin: 0.05
     remount_settle_s: 0.5
     start_delay_s: 2.0
+    startup_timeout_s: 15.0              # then encoder and IMU must both be heard, or the run fails
 
 /**/estimator:
   ros__parameters:
@@ -43,3 +44,4 @@
   ros__parameters:
     storage: mcap
     bag_version: 9
+    extra_topics: [/diagnostics]          # REP-107 diagnostics are global: keep the cell's health in its bag

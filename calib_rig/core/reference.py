@@ -17,9 +17,7 @@ the latency floor of the reference stream.
 
 from __future__ import annotations
 
-import bisect
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,7 +45,11 @@ class NoCoverage(Exception):
 
 
 class EncoderHistory:
-    """Recent (stamp, unwrapped angle) samples and the windowed quadratic fit of the module doc."""
+    """Recent (stamp, unwrapped angle) samples and the windowed quadratic fit of the module doc.
+
+    Samples live in numpy arrays (oldest half dropped when full), so finding a
+    window is a binary search and the fit is a 3×3 solve of its normal equations.
+    """
 
     def __init__(self, *, half_window_s: float, sample_period_s: float, history_s: float = 5.0):
         if half_window_s <= 0 or sample_period_s <= 0 or half_window_s < sample_period_s:
@@ -57,40 +59,53 @@ class EncoderHistory:
         # A window is complete when it holds at least 80 % of the samples it should: a
         # lost frame or two does not discard an IMU sample, a real gap does.
         self._min_samples = max(3, int(0.8 * (2.0 * half_window_s / sample_period_s + 1)))
-        self._max_len = int(history_s / sample_period_s) + 1
-        self._stamps_s: deque[float] = deque(maxlen=self._max_len)
-        self._angles_rad: deque[float] = deque(maxlen=self._max_len)
+        self._capacity = max(int(history_s / sample_period_s) + 1, 4 * self._min_samples)
+        self._stamps_s = np.empty(self._capacity)
+        self._angles_rad = np.empty(self._capacity)
+        self._n = 0
 
     def append(self, stamp_s: float, angle_unwrapped_rad: float) -> None:
         """Add one encoder sample; stamps must increase (older or repeated ones are ignored)."""
-        if self._stamps_s and stamp_s <= self._stamps_s[-1]:
+        n = self._n
+        if n and stamp_s <= self._stamps_s[n - 1]:
             return
-        self._stamps_s.append(stamp_s)
-        self._angles_rad.append(angle_unwrapped_rad)
+        if n == self._capacity:
+            keep = self._capacity // 2
+            self._stamps_s[:keep] = self._stamps_s[n - keep:n]
+            self._angles_rad[:keep] = self._angles_rad[n - keep:n]
+            n = keep
+        self._stamps_s[n] = stamp_s
+        self._angles_rad[n] = angle_unwrapped_rad
+        self._n = n + 1
 
     @property
     def latest_stamp_s(self) -> float | None:
-        return self._stamps_s[-1] if self._stamps_s else None
+        return float(self._stamps_s[self._n - 1]) if self._n else None
 
     def motion_at(self, stamp_s: float) -> TableMotion:
         """The fitted motion at stamp_s, or NotReady / NoCoverage."""
-        if not self._stamps_s or self._stamps_s[-1] < stamp_s + self.half_window_s:
+        n = self._n
+        stamps = self._stamps_s[:n]
+        if not n or stamps[-1] < stamp_s + self.half_window_s:
             raise NotReady(stamp_s)
-        stamps = self._stamps_s
-        lo = bisect.bisect_left(stamps, stamp_s - self.half_window_s)
-        hi = bisect.bisect_right(stamps, stamp_s + self.half_window_s)
+        lo = int(np.searchsorted(stamps, stamp_s - self.half_window_s, side='left'))
+        hi = int(np.searchsorted(stamps, stamp_s + self.half_window_s, side='right'))
         if lo == 0 and stamps[0] > stamp_s - self.half_window_s + self.sample_period_s:
             raise NoCoverage(stamp_s)
         if hi - lo < self._min_samples:
             raise NoCoverage(stamp_s)
-        tau_s = np.fromiter((stamps[k] - stamp_s for k in range(lo, hi)), float, hi - lo)
-        angle = np.fromiter((self._angles_rad[k] for k in range(lo, hi)), float, hi - lo)
+        tau_s = stamps[lo:hi] - stamp_s
         # Centre the angle on the first sample: keeps the fit well conditioned after many turns.
-        offset = angle[0]
-        design = np.stack([np.ones_like(tau_s), tau_s, tau_s ** 2], axis=1)
-        coeffs, *_ = np.linalg.lstsq(design, angle - offset, rcond=None)
-        return TableMotion(stamp_s=stamp_s, angle_rad=math.fmod(coeffs[0] + offset, 2 * math.pi),
-                           omega_rad_s=float(coeffs[1]), alpha_rad_s2=float(2.0 * coeffs[2]))
+        offset = self._angles_rad[lo]
+        angle = self._angles_rad[lo:hi] - offset
+        # Normal equations of θ ≈ c0 + c1 τ + c2 τ²: (Σ τ^(i+j)) c = Σ τ^i θ.
+        t1, t2 = tau_s, tau_s * tau_s
+        s1, s2, s3, s4 = t1.sum(), t2.sum(), (t2 * t1).sum(), (t2 * t2).sum()
+        normal = np.array([[hi - lo, s1, s2], [s1, s2, s3], [s2, s3, s4]])
+        rhs = np.array([angle.sum(), (t1 * angle).sum(), (t2 * angle).sum()])
+        c0, c1, c2 = np.linalg.solve(normal, rhs)
+        return TableMotion(stamp_s=stamp_s, angle_rad=math.fmod(c0 + offset, 2 * math.pi),
+                           omega_rad_s=float(c1), alpha_rad_s2=float(2.0 * c2))
 
 
 def reference_accel_sensor_mps2(motion: TableMotion, *, transform: np.ndarray, radius_m: float) -> np.ndarray:

@@ -87,6 +87,9 @@ class MotorCommandNode(Node):
                                               description='wait after a remount before the leg starts, s')
         self.start_delay_s = declare_float(self, 'start_delay_s', 1.0, low=0.0, high=600.0,
                                            description='wait for the other nodes before the first leg, s')
+        self.startup_timeout_s = declare_float(self, 'startup_timeout_s', 15.0, low=0.1, high=600.0,
+                                               description='after the start delay, fault if encoder or IMU '
+                                                           'are still silent this long, s')
         if not port:
             raise StartupError('motor_command: parameter port is empty: name the speed controller\'s serial port')
         if not plan_file:
@@ -179,11 +182,15 @@ class MotorCommandNode(Node):
                         f'{self.omega_limit_rad_s:.3f} rad/s', emergency=True)
             return
         if self.state == MotorState.STATE_IDLE:
-            if now - self._t_start >= self.start_delay_s:
+            # Start once both streams are live; DDS discovery of a node started last can take a
+            # few seconds on a loaded machine, so silence is a fault only after startup_timeout_s.
+            if now - self._t_start < self.start_delay_s:
+                return
+            if self._streams_fresh(now):
+                self._plan_t0 = now
+                self._begin_remount(0)
+            elif now - self._t_start >= self.start_delay_s + self.startup_timeout_s:
                 self._check_streams(now)
-                if self.state != MotorState.STATE_FAULT:
-                    self._plan_t0 = now
-                    self._begin_remount(0)
             return
         self._check_streams(now)
         if self.state == MotorState.STATE_FAULT:
@@ -192,6 +199,10 @@ class MotorCommandNode(Node):
             self._advance_remount(now)
         elif self.state == MotorState.STATE_RUNNING:
             self._advance_leg(now)
+
+    def _streams_fresh(self, now: float) -> bool:
+        return all(last is not None and now - last <= self.stale_timeout_s
+                   for last in (self._last_table_s, self._last_imu_s))
 
     def _check_streams(self, now: float) -> None:
         for name, last in (('encoder (table/state)', self._last_table_s), ('IMU (imu/data_raw)', self._last_imu_s)):

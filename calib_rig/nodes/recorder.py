@@ -86,6 +86,9 @@ class Recorder(Node):
         self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
             description='topic names to record, relative to the namespace; empty: all under the namespace'))
+        self.declare_parameter('extra_topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            name='extra_topics', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description='absolute topics outside the namespace to record too, e.g. /diagnostics'))
         self.declare_parameter('discovery_period_s', 1.0, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, read_only=True, description='graph poll period for new topics (s)',
             floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)]))
@@ -112,6 +115,10 @@ class Recorder(Node):
         except ParameterUninitializedException:  # not given, or given as [] (which rclpy leaves unset)
             topics = []
         self._explicit = {self.resolve_topic_name(t) for t in topics}
+        try:
+            self._extra = set(value('extra_topics'))
+        except ParameterUninitializedException:
+            self._extra = set()
         self._subscriptions_by_topic = {}
         self._ignored: set[str] = set()
 
@@ -128,6 +135,8 @@ class Recorder(Node):
         return str(self._writer.path)
 
     def _wanted(self, topic: str) -> bool:
+        if topic in self._extra:
+            return True
         if self._explicit:
             return topic in self._explicit
         if topic in _GRAPH_TOPICS or any(token.startswith('_') for token in topic.split('/')):

@@ -1,0 +1,189 @@
+"""The whole cell as real processes over real DDS: a complete run, a node killed, Ctrl-C, bad input.
+
+Each test has a ROS domain of its own and a namespace of its own, and ends every
+process it started by its pid (the `processes` fixture).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from calib_rig.bag.reader import BagReader
+from calib_rig.core.results import read_calibration
+
+REPO = Path(__file__).resolve().parents[2]
+SHORT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'
+CELL = [sys.executable, '-m', 'calib_rig.nodes.cell']
+CELL_TOPICS = ('imu/data_raw', 'imu/reference', 'table/state', 'motor/state',
+               'calibration/error_state', 'calibration/result')
+
+
+def _wait_for(predicate, timeout_s: float, what: str, proc=None):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        if proc is not None and not proc.alive():
+            pytest.fail(f'the cell runner exited ({proc.popen.returncode}) while waiting for {what}')
+        time.sleep(0.1)
+    pytest.fail(f'timed out after {timeout_s} s waiting for {what}')
+
+
+def _log_says(path: Path, text: str) -> bool:
+    return path.is_file() and text in path.read_text(errors='replace')
+
+
+def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_path, ros_env, ros_domain_id,
+                                                                         processes):
+    namespace = f'/cell_test_{ros_domain_id}'
+    listener = processes.start(
+        'integrator', [sys.executable, str(REPO / 'test' / 'scripts' / 'integrator_imu_listener.py'),
+                       f'{namespace}/imu/data_raw', '300'],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    run_dir = tmp_path / 'run'
+    cell = processes.start('cell', CELL + ['--plan', str(SHORT_PLAN), '--seed', '3', '--namespace', namespace,
+                                           '--out', str(run_dir), '--quiet'],
+                           env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = cell.popen.communicate(timeout=240)
+    assert cell.popen.returncode == 0, err.decode()[-3000:]
+    assert 'calibration complete' in out.decode()
+
+    heard, listener_err = listener.popen.communicate(timeout=30)
+    assert listener.popen.returncode == 0, listener_err.decode()
+    imu = json.loads(heard.decode().strip().splitlines()[-1])
+    assert imu['count'] == 300 and imu['frame_id'] == 'imu_link' and imu['stamps_increasing']
+    assert imu['orientation_covariance_0'] == -1.0  # REP-145: orientation not measured
+    assert imu['accel_covariance_diag'] == pytest.approx([0.1127 ** 2] * 3, rel=0.02)
+    assert 9.0 < imu['min_norm'] and imu['max_norm'] < 40.0  # m/s², not g: gravity plus ≤ 22 m/s² centripetal
+
+    for name in ('calibration.yaml', 'report.md', 'inputs.png', 'convergence.png', 'innovations.png',
+                 'bag/metadata.yaml'):
+        assert (run_dir / name).is_file(), name
+    calibration = read_calibration(run_dir / 'calibration.yaml')
+    assert calibration.observability['rank'] == 12
+    for name, entry in calibration.simulation['error'].items():
+        assert abs(entry['error_over_sigma']) < 4.0, (name, entry)
+
+    bag = BagReader(run_dir / 'bag')
+    counts = {topic: bag.topics[bag.resolve(topic)].count for topic in CELL_TOPICS}
+    assert all(name.startswith(namespace) for name in bag.topics if name != '/diagnostics')
+    # Every node's health went to /diagnostics, named under the cell's namespace.
+    reporters = {status.name for message in bag.messages(['/diagnostics']) for status in message.msg.status}
+    for node in ('imu_driver', 'encoder', 'reference_model', 'motor_command', 'estimator'):
+        assert f'{namespace.strip("/")}/{node}' in reporters, reporters
+    assert counts['calibration/result'] == 1
+    # The IMU stream in the bag has no gap: every 5 ms sample from the first to the last.
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                       for m in _messages(bag, 'imu/data_raw')])
+    assert len(stamps) == counts['imu/data_raw']
+    assert np.max(np.diff(stamps)) < 1.5 / 200.0
+    assert len(stamps) == pytest.approx((stamps[-1] - stamps[0]) * 200.0 + 1, abs=1)
+    table_stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                             for m in _messages(bag, 'table/state')])
+    assert np.max(np.diff(table_stamps)) < 1.5 * 0.002
+    used = calibration.estimator['n_pairs']
+    # Every reference in the bag was paired; ErrorState is published every 10th update.
+    assert counts['imu/reference'] == used
+    assert counts['calibration/error_state'] == used // 10
+    # The estimator used the samples taken while a leg ran: the plan's 34 s of legs at 200 Hz.
+    assert 34 * 200 * 0.9 < used < counts["imu/data_raw"]
+
+
+def _messages(bag: BagReader, topic: str):
+    return (message.msg for message in bag.messages([bag.resolve(topic)]))
+
+
+def _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes):
+    run_dir = tmp_path / 'run'
+    cell = processes.start('cell', CELL + ['--plan', str(SHORT_PLAN), '--namespace', f'/cell_kill_{ros_domain_id}',
+                                           '--out', str(run_dir), '--quiet'],
+                           env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    motor_log = run_dir / 'logs' / 'motor_command.log'
+    _wait_for(lambda: _log_says(motor_log, 'leg 0 (upright) running'), 60, 'the first leg to run', cell)
+    time.sleep(3.0)  # the table is spinning up
+    return cell, run_dir
+
+
+def _last_motor_state(run_dir: Path):
+    bag = BagReader(run_dir / 'bag')
+    return list(_messages(bag, 'motor/state'))[-1]
+
+
+def test_killing_a_node_stops_the_table_and_fails_the_run_naming_it(tmp_path, ros_env, ros_domain_id, processes):
+    cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
+    pids = yaml.safe_load((run_dir / 'pids.yaml').read_text())
+    import os
+    os.kill(pids['imu_driver'], signal.SIGKILL)
+    out, err = cell.popen.communicate(timeout=60)
+    assert cell.popen.returncode == 1
+    assert 'imu_driver' in err.decode(), err.decode()
+    # The interlock saw the IMU go silent and stopped the table before the runner ended everything.
+    last = _last_motor_state(run_dir)
+    assert last.state == 4 and last.omega_command_rad_s == 0.0  # STATE_FAULT
+    assert 'IMU' in last.fault_reason or 'stopped on request' in last.fault_reason
+    assert (run_dir / 'bag' / 'metadata.yaml').is_file()  # the bag was closed
+    for name, pid in pids.items():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_ctrl_c_stops_the_table_first_then_everything(tmp_path, ros_env, ros_domain_id, processes):
+    cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
+    cell.popen.send_signal(signal.SIGINT)
+    out, err = cell.popen.communicate(timeout=60)
+    assert cell.popen.returncode == 130, err.decode()
+    assert 'interrupted' in err.decode()
+    assert _log_says(run_dir / 'logs' / 'motor_command.log', 'stopped on request (motor/stop)')
+    last = _last_motor_state(run_dir)
+    assert last.state == 4 and last.omega_command_rad_s == 0.0
+    assert (run_dir / 'bag' / 'metadata.yaml').is_file()
+
+
+@pytest.mark.parametrize('case', ['speed_above_limit', 'unknown_plan_key', 'missing_port', 'parameter_out_of_range'])
+def test_bad_input_fails_at_start_with_one_line(case, tmp_path, ros_env, processes):
+    args = ['--out', str(tmp_path / 'run'), '--quiet']
+    if case == 'speed_above_limit':
+        plan = yaml.safe_load(SHORT_PLAN.read_text())
+        plan['legs'][0]['profile'][1]['ramp_to_rad_s'] = 31.8  # 304 RPM, the thesis's speed: 46 g at 0.45 m
+        (tmp_path / 'plan.yaml').write_text(yaml.safe_dump(plan))
+        args += ['--plan', str(tmp_path / 'plan.yaml')]
+        expected = ['plan.yaml', 'legs[0].profile[1].ramp_to_rad_s', 'limit']
+    elif case == 'unknown_plan_key':
+        plan = yaml.safe_load(SHORT_PLAN.read_text())
+        plan['legs'][1]['mounting']['chi_deg'] = 3.0
+        (tmp_path / 'plan.yaml').write_text(yaml.safe_dump(plan))
+        args += ['--plan', str(tmp_path / 'plan.yaml')]
+        expected = ['plan.yaml', 'chi_deg']
+    elif case == 'missing_port':
+        (tmp_path / 'ports.yaml').write_text('motor: /dev/ttyUSB_motor\nencoder: /dev/ttyUSB_enc\nimu: /dev/ttyUSB_imu\n')
+        args += ['--ports', str(tmp_path / 'ports.yaml'), '--plan', str(SHORT_PLAN)]
+        expected = ['ports.yaml', '/dev/ttyUSB_motor', 'does not exist']
+    else:
+        params = yaml.safe_load((REPO / 'config' / 'cell.yaml').read_text())
+        params['/**/imu_driver']['ros__parameters']['sample_rate_hz'] = 5000.0
+        (tmp_path / 'cell.yaml').write_text(yaml.safe_dump(params))
+        args += ['--params', str(tmp_path / 'cell.yaml'), '--plan', str(SHORT_PLAN)]
+        expected = ['imu_driver', 'sample_rate_hz', 'out of range']
+    cell = processes.start('cell', CELL + args, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = cell.popen.communicate(timeout=90)
+    assert cell.popen.returncode != 0
+    text = err.decode()
+    failure = [line for line in text.splitlines() if line.startswith('run_cell:')][0]
+    for fragment in expected:
+        assert fragment in failure, text
+    if case != 'parameter_out_of_range':
+        assert cell.popen.returncode == 2 and not (tmp_path / 'run').exists()  # refused before anything started
+    else:
+        # Started, and the node refused its parameter before the table moved.
+        assert not _log_says(tmp_path / 'run' / 'logs' / 'motor_command.log', 'running')

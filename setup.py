@@ -27,6 +27,7 @@ setup(
     entry_points={
         'console_scripts': [
             'calib_rig_recorder = calib_rig.nodes.recorder:main',
+            'calib_rig_player = calib_rig.nodes.player:main',
         ],
     },
 )

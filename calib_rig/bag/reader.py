@@ -13,15 +13,17 @@ matches the one recorded topic that ends with it, so a bag recorded under
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 from pathlib import Path
 from types import TracebackType
 
 from rosbags.interfaces import Connection, ConnectionExtRosbag2
 from rosbags.rosbag2 import ReaderError
 from rosbags.rosbag2.reader import DirectoryReader
-from rosbags.rosbag2.storage_mcap import McapReader
+from rosbags.rosbag2.storage_mcap import McapReader, decompress
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -32,6 +34,10 @@ from calib_rig.bag.qos import QosProfile
 from calib_rig.bag.typestore import cell_typestore
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
+_RECORD = struct.Struct('<BQ')       # MCAP record: opcode, body length
+_MESSAGE = struct.Struct('<HIQ')     # message record: channel id, sequence, log time (then publish time, data)
+_CRC = struct.Struct('<I')
+_OP_MESSAGE = 0x05
 SQLITE_MAGIC = b'SQLite format 3\x00'
 RECOVER_HINT = 'python -m calib_rig.bag.recover'
 
@@ -264,6 +270,64 @@ class BagReader:
             for conn, timestamp, data in self._storage.messages(connections, start_ns, stop_ns):
                 yield RawMessage(conn.topic, conn.msgtype, timestamp, bytes(data))
         except (ReaderError, OSError, ValueError) as exc:
+            raise BagError(f'{self._where}: cannot read messages ({_one_line(exc)})') from exc
+
+    def records(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
+        """(topic, timestamp_ns, CDR bytes) of every message of ``topics``, in the order raw_messages gives.
+
+        The same sequence as raw_messages, as plain tuples, for a long replay: where the
+        bag is one indexed MCAP file whose chunks do not overlap in time (what BagWriter
+        writes), its chunks (found by rosbags' index) are scanned here, without rosbags'
+        per-message objects and heap merge, ~3x faster; any other bag goes through rosbags.
+        Within a chunk messages go by log time, ties in file order, as rosbags sorts them.
+        """
+        connections = [c for t in self._selected(topics) for c in self._connections[t]]
+        if not connections:
+            return iter(())
+        scan = self._chunk_scan(connections)
+        if scan is None:
+            return ((raw.topic, raw.timestamp_ns, raw.data) for raw in self._raw(connections, None, None))
+        return scan
+
+    def _chunk_scan(self, connections: list[Connection]) -> Iterator[tuple[str, int, bytes]] | None:
+        storage = self._storage
+        if isinstance(storage, DirectoryReader):
+            if len(storage.storages) != 1 or storage.metadata.compression_mode == 'message':
+                return None
+            storage = storage.storages[0]
+        if not isinstance(storage, McapReader) or not storage.chunks or storage.bio is None:
+            return None
+        chunks = storage.chunks
+        if any(a.message_end_time > b.message_start_time or a.chunk_start_offset >= b.chunk_start_offset
+               for a, b in zip(chunks, chunks[1:])):
+            return None   # overlapping chunks need rosbags' merge
+        wanted = {(c.topic, c.msgtype) for c in connections}
+        channels = {c.id: c.topic for c in storage.connections if (c.topic, c.msgtype) in wanted}
+        return self._scan_chunks(storage, [k for k in chunks if any(k.channel_count.get(i) for i in channels)],
+                                 channels)
+
+    def _scan_chunks(self, storage: McapReader, chunks, channels: dict[int, str]) -> Iterator[tuple[str, int, bytes]]:
+        bio = storage.bio
+        record, message, by_time = _RECORD.unpack_from, _MESSAGE.unpack_from, itemgetter(1)
+        try:
+            for chunk in chunks:
+                # Chunk record body: start, end, uncompressed size (3 x u64), crc (u32), compression, records.
+                bio.seek(chunk.chunk_start_offset + 9 + 24)
+                (crc,) = _CRC.unpack(bio.read(4))
+                bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
+                data = decompress(bio.read(chunk.compressed_size), chunk.compression, chunk.uncompressed_size, crc)
+                found, pos, end = [], 0, len(data)
+                while pos < end:
+                    opcode, length = record(data, pos)
+                    if opcode == _OP_MESSAGE:
+                        channel, _, log_time = message(data, pos + 9)
+                        topic = channels.get(channel)
+                        if topic is not None:
+                            found.append((topic, log_time, data[pos + 31:pos + 9 + length]))
+                    pos += 9 + length
+                found.sort(key=by_time)   # stable: ties keep the file's order, as rosbags' sort does
+                yield from found
+        except (ReaderError, OSError, ValueError, struct.error) as exc:
             raise BagError(f'{self._where}: cannot read messages ({_one_line(exc)})') from exc
 
     def messages(self, topics: Iterable[str] | None = None, *, start_ns: int | None = None,

@@ -12,27 +12,40 @@ bag, the final result is computed here, the same way from the same pairs:
    and the plots.
 
 So the bag of a live run reproduces the live result exactly.
+
+Pieces: every step goes through the pairs ``CHUNK_PAIRS`` at a time (the
+filter by ``update_batch`` per piece, the noise by a running pooled sum, the
+plots from a decimated copy), so memory does not grow with the run and the
+arrays stay small enough to be cheap. The pairs come either as one
+``PairedSamples`` (the live node) or as a ``PairSource`` that hands them out
+again piece by piece (the replay, which spools a long bag's pairs to a
+file): both are cut at the same places, so both compute the same numbers.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Sequence
+from typing import Protocol, Sequence, Union
 
 import numpy as np
 
 from calib_rig.core.crb import predict
-from calib_rig.core.estimator import (ErrorStateEstimator, EstimateResult, PriorSigma,
-                                      appendix_c_noise_sigma_mps2, noise_sigma_from_static_mps2)
+from calib_rig.core.estimator import (BatchHistory, ErrorStateEstimator, EstimateResult, PriorSigma, StaticNoise,
+                                      appendix_c_noise_sigma_mps2)
 from calib_rig.core.plan import Plan
-from calib_rig.core.report import RunSeries, write_report
 from calib_rig.core.results import CalibrationResult, conclude, write_calibration
 from calib_rig.core.spec import SensorSpec
 
 NOISE_MODELS = ('static', 'appendix_c')
 # A pair is "at rest" when the table's spin is below this (rad/s): the input is gravity alone.
 REST_OMEGA_RAD_S = 1e-3
+# Pairs per piece: 16 Ki pairs make 4.7 MB of H blocks, which stay in the allocator's reuse
+# (one 10-minute 819.2 Hz run at once would be 140 MB, and far slower to allocate than to compute).
+CHUNK_PAIRS = 16_384
+# Samples kept for the input plot (report.py draws at most 20 000).
+SERIES_POINTS = 20_000
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -52,11 +65,18 @@ class PairedSamples:
     def at_rest(self) -> np.ndarray:
         return self.table_omega_rad_s < REST_OMEGA_RAD_S
 
+    def _subset(self, index) -> PairedSamples:
+        return PairedSamples(stamp_ns=self.stamp_ns[index], measured_mps2=self.measured_mps2[index],
+                             reference_mps2=self.reference_mps2[index],
+                             table_omega_rad_s=self.table_omega_rad_s[index], leg_index=self.leg_index[index])
+
     def select_legs(self, legs: Sequence[int]) -> PairedSamples:
-        keep = np.isin(self.leg_index, np.asarray(list(legs), dtype=int))
-        return PairedSamples(stamp_ns=self.stamp_ns[keep], measured_mps2=self.measured_mps2[keep],
-                             reference_mps2=self.reference_mps2[keep],
-                             table_omega_rad_s=self.table_omega_rad_s[keep], leg_index=self.leg_index[keep])
+        return self._subset(np.isin(self.leg_index, np.asarray(list(legs), dtype=int)))
+
+    def chunks(self, size: int = CHUNK_PAIRS) -> Iterator[PairedSamples]:
+        """Consecutive pieces of ``size`` pairs (views, no copies)."""
+        for start in range(0, len(self), size):
+            yield self._subset(slice(start, start + size))
 
     @classmethod
     def from_lists(cls, *, stamp_ns, measured_mps2, reference_mps2, table_omega_rad_s, leg_index) -> PairedSamples:
@@ -67,22 +87,54 @@ class PairedSamples:
                    leg_index=np.asarray(leg_index, dtype=int))
 
 
+class PairSource(Protocol):
+    """Time-ordered pairs handed out again on every ``chunks()`` call, ``CHUNK_PAIRS`` at a time."""
+
+    def __len__(self) -> int: ...
+
+    def chunks(self, size: int = CHUNK_PAIRS) -> Iterator[PairedSamples]: ...
+
+
+Pairs = Union[PairedSamples, PairSource]
+
+
+class _HoldLabels:
+    """Rest-hold labels across pieces: consecutive at-rest samples of one leg form one hold."""
+
+    def __init__(self) -> None:
+        self._last: tuple[bool, int] | None = None
+        self._next_id = 0
+
+    def label(self, samples: PairedSamples) -> np.ndarray:
+        """A label per at-rest sample of this piece (holds that continue from the last piece keep theirs)."""
+        rest = samples.at_rest
+        if not len(rest):
+            return np.zeros(0, dtype=int)
+        first = True if self._last is None else (bool(rest[0]) != self._last[0] or int(samples.leg_index[0]) != self._last[1])
+        boundary = np.r_[first, (np.diff(rest.astype(int)) != 0) | (np.diff(samples.leg_index) != 0)]
+        ids = self._next_id + np.cumsum(boundary) - 1
+        self._next_id = int(ids[-1]) + 1
+        self._last = (bool(rest[-1]), int(samples.leg_index[-1]))
+        return ids[rest]
+
+
 def rest_hold_ids(samples: PairedSamples) -> np.ndarray:
     """A label per at-rest sample: consecutive at-rest samples of one leg form one hold."""
-    rest = samples.at_rest
-    boundary = np.r_[True, (np.diff(rest.astype(int)) != 0) | (np.diff(samples.leg_index) != 0)]
-    return np.cumsum(boundary)[rest]
+    return _HoldLabels().label(samples)
 
 
-def noise_sigma_mps2(samples: PairedSamples, *, noise_model: str, spec: SensorSpec) -> np.ndarray:
+def noise_sigma_mps2(samples: Pairs, *, noise_model: str, spec: SensorSpec) -> np.ndarray:
     """R's σ per axis by the chosen model (module doc, step 1)."""
     if noise_model == 'appendix_c':
         return np.full(3, appendix_c_noise_sigma_mps2(noise_density_mps2_per_sqrt_hz=spec.noise_density_mps2_per_sqrt_hz,
                                                       bandwidth_hz=spec.bandwidth_hz))
     if noise_model != 'static':
         raise ValueError(f'noise_model must be one of {NOISE_MODELS}, got {noise_model!r}')
-    rest = samples.at_rest
-    return noise_sigma_from_static_mps2(samples.measured_mps2[rest], segment_id=rest_hold_ids(samples))
+    noise, labels = StaticNoise(), _HoldLabels()
+    for chunk in samples.chunks(CHUNK_PAIRS):
+        ids = labels.label(chunk)
+        noise.add(chunk.measured_mps2[chunk.at_rest], segment_id=ids)
+    return noise.sigma_mps2()
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -93,24 +145,71 @@ class RunOutcome:
     report_path: Path | None
 
 
-def calibrate(samples: PairedSamples, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
+class _Series:
+    """What the plots need from a run too long to keep: every ``step``-th pair and the history's pairs."""
+
+    def __init__(self, *, n: int, history_stride: int) -> None:
+        self.step = max(1, n // SERIES_POINTS)
+        self.stride = history_stride
+        self.t0_ns: int | None = None
+        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._history: list[BatchHistory] = []
+
+    def add(self, offset: int, chunk: PairedSamples, history: BatchHistory | None) -> None:
+        if self.t0_ns is None:
+            self.t0_ns = int(chunk.stamp_ns[0])
+        local = np.arange(len(chunk))
+        keep = (offset + local) % self.step == 0
+        if history is not None:
+            history = replace(history, sample_index=history.sample_index + offset,
+                              innovation_sample_index=history.innovation_sample_index + offset)
+            self._history.append(history)
+            keep[history.sample_index - offset] = True
+            keep[history.innovation_sample_index - offset] = True
+        self._parts.append((offset + local[keep], chunk.stamp_ns[keep], chunk.measured_mps2[keep],
+                            chunk.reference_mps2[keep]))
+
+    def run_series(self):
+        from calib_rig.core.report import RunSeries   # matplotlib: imported only when a report is written
+        index, stamps, measured, reference = (np.concatenate(c) for c in zip(*self._parts))
+        history = None
+        if self._history:
+            fields = ('sample_index', 'state', 'sigma', 'innovation_sample_index', 'innovation_mps2',
+                      'innovation_sigma_mps2')
+            joined = {f: np.concatenate([getattr(h, f) for h in self._history]) for f in fields}
+            # Indices into the kept pairs instead of into the whole run.
+            joined['sample_index'] = np.searchsorted(index, joined['sample_index'])
+            joined['innovation_sample_index'] = np.searchsorted(index, joined['innovation_sample_index'])
+            history = BatchHistory(**joined)
+        return RunSeries(time_s=(stamps - self.t0_ns) * 1e-9, reference_mps2=reference, measured_mps2=measured,
+                         history=history)
+
+
+def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
               imu_rate_hz: float | None = None, truth_state: np.ndarray | None = None,
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
               history_points: int = 400, rejected: dict | None = None) -> RunOutcome:
     """Steps 1–3 of the module doc; writes calibration.yaml, report.md and plots into out_dir if given."""
-    if len(samples) == 0:
+    n = len(samples)
+    if n == 0:
         raise ValueError('no paired samples: nothing to calibrate from')
     sigma = noise_sigma_mps2(samples, noise_model=noise_model, spec=spec)
     estimator = ErrorStateEstimator(noise_sigma_mps2=sigma, prior_sigma=prior_sigma,
                                     sensor_range_mps2=spec.range_mps2)
-    stride = max(1, len(samples) // max(history_points, 1))
-    history = estimator.update_batch(measured_mps2=samples.measured_mps2, reference_mps2=samples.reference_mps2,
-                                     history_stride=stride)
+    stride = max(1, n // max(history_points, 1))
+    series = _Series(n=n, history_stride=stride) if out_dir is not None else None
+    n_rest, legs, offset = 0, set(), 0
+    for chunk in samples.chunks(CHUNK_PAIRS):
+        history = estimator.update_batch(measured_mps2=chunk.measured_mps2, reference_mps2=chunk.reference_mps2,
+                                         history_stride=stride if series is not None else 0)
+        n_rest += int(np.count_nonzero(chunk.at_rest))
+        legs.update(int(k) for k in np.unique(chunk.leg_index))
+        if series is not None:
+            series.add(offset, chunk, history)
+        offset += len(chunk)
     estimate = estimator.result()
     calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state)
-    extra = {'noise_model': noise_model, 'n_pairs': int(len(samples)),
-             'n_rest_pairs': int(np.count_nonzero(samples.at_rest)),
-             'legs': sorted(int(k) for k in np.unique(samples.leg_index))}
+    extra = {'noise_model': noise_model, 'n_pairs': int(n), 'n_rest_pairs': n_rest, 'legs': sorted(legs)}
     if rejected:
         extra['rejected'] = {k: int(v) for k, v in rejected.items()}
     calibration = replace(calibration, estimator={**calibration.estimator, **extra})
@@ -119,12 +218,11 @@ def calibrate(samples: PairedSamples, *, spec: SensorSpec, plan: Plan | None, no
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         calibration_path = write_calibration(calibration, out / 'calibration.yaml')
-        t0 = samples.stamp_ns[0]
-        series = RunSeries(time_s=(samples.stamp_ns - t0) * 1e-9, reference_mps2=samples.reference_mps2,
-                           measured_mps2=samples.measured_mps2, history=history)
         crb = None
         if plan is not None and imu_rate_hz:
             crb = predict(plan, rate_hz=imu_rate_hz, noise_sigma_mps2=sigma, prior_sigma=prior_sigma)
-        report_path = write_report(out_dir=out, calibration=calibration, spec=spec, plan=plan, series=series, crb=crb)
+        from calib_rig.core.report import write_report
+        report_path = write_report(out_dir=out, calibration=calibration, spec=spec, plan=plan,
+                                   series=series.run_series(), crb=crb)
     return RunOutcome(estimate=estimate, calibration=calibration, calibration_path=calibration_path,
                       report_path=report_path)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from calib_rig.core.calibration import PairedSamples
 from calib_rig.core.pairing import Pair, StampPairer
@@ -22,8 +22,7 @@ STATE_RUNNING = 1
 STATE_DONE = 3
 
 
-@dataclass(frozen=True)
-class ReferenceSample:
+class ReferenceSample(NamedTuple):  # NamedTuple for speed, as core.pairing.Pair
     accel_mps2: tuple[float, float, float]
     table_omega_rad_s: float
 
@@ -76,6 +75,13 @@ class PairCollector:
         return PairedSamples.from_lists(stamp_ns=self.stamps_ns, measured_mps2=self.measured_mps2,
                                         reference_mps2=self.reference_mps2,
                                         table_omega_rad_s=self.table_omega_rad_s, leg_index=self.legs)
+
+    def take(self) -> PairedSamples:
+        """The pairs kept since the last take, forgotten here: the replay streams a long run in pieces."""
+        samples = self.samples()
+        self.stamps_ns, self.measured_mps2, self.reference_mps2 = [], [], []
+        self.table_omega_rad_s, self.legs = [], []
+        return samples
 
     def rejected(self, *, saturated: int) -> dict[str, int]:
         stats = self.pairer.stats

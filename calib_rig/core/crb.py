@@ -27,6 +27,9 @@ from calib_rig.core.plan import (
 )
 
 
+_PIECE = 16_384
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
 class CrbPrediction:
     plan_name: str
@@ -53,10 +56,18 @@ def plan_reference_mps2(plan: Plan, *, rate_hz: float, **table_kwargs: float) ->
 
 def information_matrix_for_reference(reference_mps2: np.ndarray, *,
                                      noise_sigma_mps2: float | Sequence[float]) -> np.ndarray:
-    """Σ Hᵀ R⁻¹ H for given sensor-frame inputs, R = diag(σ²)."""
+    """Σ Hᵀ R⁻¹ H for given sensor-frame inputs, R = diag(σ²).
+
+    Summed over pieces of 16 Ki samples: the H blocks of a whole long plan at
+    819.2 Hz would be hundreds of MB, far slower to allocate than to multiply.
+    """
     w = 1.0 / np.broadcast_to(np.asarray(noise_sigma_mps2, dtype=float), (3,))
-    rows = (measurement_matrices(reference_mps2) * w[None, :, None]).reshape(-1, N_PARAMETERS)
-    return rows.T @ rows
+    reference = np.asarray(reference_mps2, dtype=float).reshape(-1, 3)
+    information = np.zeros((N_PARAMETERS, N_PARAMETERS))
+    for start in range(0, len(reference), _PIECE):
+        rows = (measurement_matrices(reference[start:start + _PIECE]) * w[None, :, None]).reshape(-1, N_PARAMETERS)
+        information += rows.T @ rows
+    return information
 
 
 def information_matrix_for_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],

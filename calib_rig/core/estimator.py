@@ -73,17 +73,65 @@ def noise_sigma_from_static_mps2(measured_mps2: np.ndarray, *, segment_id: np.nd
     """
     z = np.asarray(measured_mps2, dtype=float).reshape(-1, DIM_Z)
     ids = np.zeros(len(z), dtype=int) if segment_id is None else np.asarray(segment_id)
-    if len(ids) != len(z):
-        raise ValueError('segment_id must have one entry per sample')
-    unique, inverse = np.unique(ids, return_inverse=True)
-    if len(z) - len(unique) < min_samples:
-        raise ValueError(f'only {len(z)} static samples in {len(unique)} hold(s); '
-                         f'need at least {min_samples} degrees of freedom for the noise estimate')
-    sums = np.zeros((len(unique), DIM_Z))
-    np.add.at(sums, inverse, z)
-    counts = np.bincount(inverse)
-    residual = z - (sums / counts[:, None])[inverse]
-    return np.sqrt(np.sum(residual ** 2, axis=0) / (len(z) - len(unique)))
+    noise = StaticNoise()
+    noise.add(z, segment_id=ids)
+    return noise.sigma_mps2(min_samples=min_samples)
+
+
+class StaticNoise:
+    """noise_sigma_from_static_mps2 fed piece by piece: a hold may span several pieces.
+
+    Per hold the count, mean and Σ (z − z̄)² are kept and merged across pieces
+    (Chan et al.: M2 = M2_a + M2_b + δ² n_a n_b / n), so a long run needs
+    memory per hold, not per sample.
+    """
+
+    def __init__(self) -> None:
+        self._holds: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}   # id → (n, mean (3,), M2 (3,))
+
+    def add(self, measured_mps2: np.ndarray, *, segment_id: np.ndarray) -> None:
+        z = np.asarray(measured_mps2, dtype=float).reshape(-1, DIM_Z)
+        ids = np.asarray(segment_id)
+        if len(ids) != len(z):
+            raise ValueError('segment_id must have one entry per sample')
+        if not len(z):
+            return
+        unique, inverse = np.unique(ids, return_inverse=True)
+        sums = np.zeros((len(unique), DIM_Z))
+        np.add.at(sums, inverse, z)
+        counts = np.bincount(inverse)
+        means = sums / counts[:, None]
+        m2 = np.zeros((len(unique), DIM_Z))
+        np.add.at(m2, inverse, (z - means[inverse]) ** 2)
+        for k, hold in enumerate(unique.tolist()):
+            n_b, mean_b, m2_b = int(counts[k]), means[k], m2[k]
+            if hold in self._holds:
+                n_a, mean_a, m2_a = self._holds[hold]
+                n = n_a + n_b
+                delta = mean_b - mean_a
+                self._holds[hold] = (n, mean_a + delta * (n_b / n), m2_a + m2_b + delta ** 2 * (n_a * n_b / n))
+            else:
+                self._holds[hold] = (n_b, mean_b, m2_b)
+
+    @property
+    def n_samples(self) -> int:
+        return sum(n for n, _, _ in self._holds.values())
+
+    def sigma_mps2(self, *, min_samples: int = 20) -> np.ndarray:
+        n_samples, n_holds = self.n_samples, len(self._holds)
+        if n_samples - n_holds < min_samples:
+            raise ValueError(f'only {n_samples} static samples in {n_holds} hold(s); '
+                             f'need at least {min_samples} degrees of freedom for the noise estimate')
+        m2 = np.sum([m2 for _, _, m2 in self._holds.values()], axis=0)
+        return np.sqrt(m2 / (n_samples - n_holds))
+
+
+def saturated_readings(measured_mps2: np.ndarray, *, sensor_range_mps2: float | None) -> np.ndarray:
+    """(N,) bool: a reading with an axis at or beyond the range is clipped (the filter does not use it)."""
+    z = np.asarray(measured_mps2, dtype=float)
+    if sensor_range_mps2 is None:
+        return np.zeros(z.shape[:-1], dtype=bool)
+    return np.any(np.abs(z) >= sensor_range_mps2, axis=-1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -212,6 +260,7 @@ class ErrorStateEstimator:
         self._kf.Q = self._q.copy()
         self._kf.R = np.diag(self._noise_sigma ** 2)
         self._information = np.zeros((N_PARAMETERS, N_PARAMETERS))
+        self._batch_information: tuple[np.ndarray, np.ndarray] | None = None
         self._n_used = 0
         self._n_saturated = 0
 
@@ -297,9 +346,7 @@ class ErrorStateEstimator:
     # ------------------------------------------------------------------ sequential path
 
     def _is_saturated(self, z: np.ndarray) -> np.ndarray:
-        if self._sensor_range_mps2 is None:
-            return np.zeros(z.shape[:-1], dtype=bool)
-        return np.any(np.abs(z) >= self._sensor_range_mps2, axis=-1)
+        return saturated_readings(z, sensor_range_mps2=self._sensor_range_mps2)
 
     def update(self, *, measured_mps2: np.ndarray, reference_mps2: np.ndarray, saturated: bool = False) -> bool:
         """One (z, a) pair. Returns False (and counts it) when the reading is saturated and so not used."""
@@ -374,7 +421,10 @@ class ErrorStateEstimator:
         h = measurement_matrices(a[used])                             # H_k, (M, 3, 12)
         hw = h * w[None, :, None]                                     # R^{-1/2} H
         rw = (z[used] - h @ x0) * w[None, :]                          # R^{-1/2} (z − H x0), (M, 3)
-        lam0 = _spd_inverse(p0, what='update_batch (current P)')      # Λ0 = P⁻¹
+        # Λ0 = P⁻¹. After a batch the posterior Λ is kept with the P it belongs to, so a run fed in
+        # pieces adds up information instead of inverting P back each time (which loses ~1e-11 a piece).
+        kept = self._batch_information
+        lam0 = kept[1] if kept is not None and kept[0] is self._kf.P else _spd_inverse(p0, what='update_batch (current P)')
         rows = hw.reshape(-1, N_PARAMETERS)
         d_lam = rows.T @ rows                                         # Σ Hᵀ R⁻¹ H
         d_eta = rows.T @ rw.reshape(-1)                               # Σ Hᵀ R⁻¹ (z − H x0)
@@ -387,6 +437,7 @@ class ErrorStateEstimator:
         kf.x_prior, kf.P_prior = x0.reshape(-1, 1), p0            # the batch's prior is the state it started from
         kf.x, kf.P = x.reshape(-1, 1), p
         kf.x_post, kf.P_post = kf.x.copy(), kf.P.copy()
+        self._batch_information = (kf.P, lam0 + d_lam)   # valid while kf.P is this very array
         self._information += d_lam
         self._n_used += len(used)
         self._n_saturated += int(np.count_nonzero(skip))

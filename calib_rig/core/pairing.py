@@ -15,7 +15,7 @@ paired is counted and never reaches the filter:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import Generic, NamedTuple, TypeVar
 
 M = TypeVar('M')
 R = TypeVar('R')
@@ -34,8 +34,9 @@ class PairingStats:
         return self.expired_measured + self.expired_reference + self.out_of_order + self.duplicate
 
 
-@dataclass(frozen=True)
-class Pair(Generic[M, R]):
+class Pair(NamedTuple, Generic[M, R]):
+    # A NamedTuple, not a frozen dataclass: one is made per IMU sample, and the replay of a
+    # 10-minute 819.2 Hz bag makes half a million (a frozen dataclass costs 3x as much to build).
     stamp_ns: int
     measured: M
     reference: R
@@ -82,6 +83,10 @@ class StampPairer(Generic[M, R]):
 
     def _expire(self) -> None:
         horizon = self._newest_ns - self.timeout_ns
+        # Fast path (every new stamp comes here): nothing waiting is older than the horizon.
+        if ((not self._measured or next(iter(self._measured)) >= horizon)
+                and (not self._reference or next(iter(self._reference)) >= horizon)):
+            return
         for waiting, counter in ((self._measured, 'expired_measured'), (self._reference, 'expired_reference')):
             # dicts keep insertion order, and both streams arrive in stamp order: stop at the first young one
             stale = []

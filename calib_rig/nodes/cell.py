@@ -24,6 +24,7 @@ from pathlib import Path
 import rclpy
 import yaml
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from calib_rig.core.errors import CalibRigError
@@ -31,7 +32,8 @@ from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, load_truth
 from calib_rig.core.plan import load_plan_for_sensor
 from calib_rig.process import ProcessGroup, stop_process
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
-from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, TOPIC_ERROR_STATE, TOPIC_MOTOR, TOPIC_RESULT
+from calib_rig.nodes.common import (LATCHED_QOS, RELIABLE_QOS, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR,
+                                    TOPIC_REFERENCE, TOPIC_RESULT)
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config'
@@ -78,6 +80,9 @@ def parse_args(argv):
                         help='hardware: YAML naming the real ports (motor, encoder, imu); no simulator then')
     parser.add_argument('--timeout-s', type=float, default=None,
                         help='give up after this long (default: plan duration + 120 s)')
+    parser.add_argument('--bag-version', type=int, choices=(8, 9), default=None,
+                        help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the parameter file) '
+                             'or 8 (for consumers on older ROS 2)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     return parser.parse_args(argv)
 
@@ -85,21 +90,25 @@ def parse_args(argv):
 class CellMonitor(Node):
     """Listens to the cell for the progress line and for the end of the run."""
 
-    def __init__(self, namespace: str):
+    def __init__(self, namespace: str, *, progress: bool = True):
         super().__init__('cell_monitor', namespace=namespace)
         self.motor: MotorState | None = None
         self.error_state: ErrorState | None = None
         self.result: CalibrationResult | None = None
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
-        self.create_subscription(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, RELIABLE_QOS)
+        # Only the progress line reads ErrorState, a few times a second, while it comes with every
+        # n-th update (819 Hz with n = 1): bytes only, deserialised when shown, and none with --quiet.
+        self._error_state_cdr: bytes | None = None
+        if progress:
+            self.create_subscription(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, RELIABLE_QOS, raw=True)
         self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
         self.stop_client = self.create_client(Trigger, 'motor/stop')
 
     def _on_motor(self, msg):
         self.motor = msg
 
-    def _on_error_state(self, msg):
-        self.error_state = msg
+    def _on_error_state(self, data: bytes):
+        self._error_state_cdr = data
 
     def _on_result(self, msg):
         self.result = msg
@@ -118,10 +127,14 @@ class CellMonitor(Node):
             return 'waiting for the motor command node...'
         text = (f'leg {motor.leg_index + 1}/{n_legs} {motor.leg_name:<12.12} {STATE_NAMES.get(motor.state, "?"):<7} '
                 f't={motor.plan_time_s:6.1f} s  ω={motor.omega_reported_rad_s:+7.3f} rad/s')
+        if self._error_state_cdr is not None:
+            self.error_state = deserialize_message(self._error_state_cdr, ErrorState)
+            self._error_state_cdr = None
         est = self.error_state
         if est is not None:
             worst = max(range(12), key=lambda i: est.sigma[i] / _SIGMA_SCALE[i])
-            text += (f'  n={est.samples_used:<7d} rank {est.information_rank:2d}  '
+            undetermined = '' if est.information_rank == 12 else f' ({12 - est.information_rank} not observable)'
+            text += (f'  n={est.samples_used:<7d} rank {est.information_rank:2d}{undetermined}  '
                      f'largest σ {est.sigma[worst] / _SIGMA_SCALE[worst]:.2g}×tol ({_NAMES[worst]})')
         return text
 
@@ -204,6 +217,8 @@ def _node_args(args, run_dir: Path, ports: dict, simulated: bool) -> dict[str, l
         'motor_command': common + [f'port:={ports["motor"]}',
                                    f'sim_control_port:={ports.get("control", "") if simulated else ""}'],
     }
+    if getattr(args, 'bag_version', None) is not None:
+        per_node['recorder'].append(f'bag_version:={args.bag_version}')
     if args.imu_rate_hz is not None:
         per_node['imu_driver'].append(f'sample_rate_hz:={args.imu_rate_hz}')
         per_node['estimator'].append(f'imu_rate_hz:={args.imu_rate_hz}')
@@ -249,7 +264,13 @@ def run(args) -> int:
         else:
             ports = yaml.safe_load(args.ports.read_text()) or {}
         overrides = _node_args(args, run_dir, ports, simulated)
+        rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        monitor = CellMonitor(namespace, progress=not args.quiet)
         for name, module in NODE_MODULES:
+            if name == 'motor_command':
+                # The table moves only once the estimator and the recorder listen to the streams:
+                # an estimator still starting when the plan starts would miss its first pairs.
+                _wait_for_listeners(monitor, group, namespace, interrupted)
             argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
                     '--params-file', str(args.params)]
             for override in overrides[name]:
@@ -257,8 +278,6 @@ def run(args) -> int:
             group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'))
         # Who is who, for an operator (or a test) who must reach one process by its pid.
         (run_dir / 'pids.yaml').write_text(yaml.safe_dump({p.name: p.pid for p in group.processes}))
-        rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        monitor = CellMonitor(namespace)
         timeout_s = args.timeout_s if args.timeout_s is not None else plan.duration_s + 120.0
         deadline = time.monotonic() + timeout_s
         last_print = 0.0
@@ -305,6 +324,36 @@ def run(args) -> int:
         if monitor is not None:
             monitor.destroy_node()
         rclpy.try_shutdown()
+
+
+# Who must listen to what before the table moves (node → relative topics it subscribes to).
+LISTENERS = {'estimator': (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR), 'recorder': (TOPIC_IMU, TOPIC_REFERENCE)}
+
+
+def _wait_for_listeners(monitor: Node, group: ProcessGroup, namespace: str, interrupted: list,
+                        timeout_s: float = 60.0) -> None:
+    """Until the graph shows LISTENERS' subscriptions (a node that dies meanwhile fails the run)."""
+    deadline = time.monotonic() + timeout_s
+    prefix = namespace.rstrip('/') + '/'
+    while True:
+        waiting = []
+        for node, topics in LISTENERS.items():
+            try:
+                subscribed = {name for name, _ in monitor.get_subscriber_names_and_types_by_node(node, namespace)}
+            except Exception:  # rclpy raises NodeNameNonExistentError until the node is in the graph
+                subscribed = set()
+            waiting += [f'{node} on {t}' for t in topics if prefix + t not in subscribed]
+        if not waiting:
+            return
+        dead = group.first_dead()
+        if dead is not None:
+            raise RunFailed(f'node {dead.name} died (exit status {dead.popen.returncode}) before the plan started; '
+                            f'see {dead.log_path}: {_last_line(dead.log_path)}')
+        if interrupted:
+            raise RunFailed(f'interrupted by signal {signal.Signals(interrupted[0]).name}')
+        if time.monotonic() > deadline:
+            raise RunFailed(f'not listening after {timeout_s:.0f} s: {", ".join(waiting)}')
+        rclpy.spin_once(monitor, timeout_sec=0.1)
 
 
 def _stop_all(group: ProcessGroup) -> None:

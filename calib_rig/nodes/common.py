@@ -15,7 +15,7 @@ import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rclpy.exceptions import InvalidParameterValueException, ParameterException
+from rclpy.exceptions import InvalidHandle, InvalidParameterValueException, ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
@@ -41,6 +41,7 @@ TOPIC_TABLE = 'table/state'
 TOPIC_MOTOR = 'motor/state'
 TOPIC_ERROR_STATE = 'calibration/error_state'
 TOPIC_RESULT = 'calibration/result'
+TOPIC_CONFIG = 'calibration/config'   # the estimator's settings and files, latched (core.run_config)
 TOPIC_DIAGNOSTICS = '/diagnostics'  # REP-107: diagnostics are global; the status name carries the namespace
 
 
@@ -138,6 +139,34 @@ class Diagnostics:
 
 OK, WARN, ERROR, STALE = (int.from_bytes(level, 'little') for level in (
     DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
+
+
+def create_batched_subscription(node: Node, msg_type, topic: str, callback: Callable, qos, *,
+                                raw: bool = False, batch: int = 100):
+    """``node.create_subscription``, whose callback also takes what is already queued (up to ``batch``).
+
+    rclpy's executor takes one message per subscription per wait and rebuilds its wait set in
+    Python each time (~0.1-0.3 ms on this machine): a node that fell behind a 819.2 Hz stream
+    paid that per message and did not catch up. Taking the queued messages in the same callback,
+    as the executor's own take does (Subscription.handle.take_message), costs less than half per
+    message when there is a backlog and changes nothing when there is none (bench/RESULTS.md).
+    """
+    subscription = None
+
+    def on_message(msg) -> None:
+        callback(msg)
+        for _ in range(batch - 1):
+            try:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            except InvalidHandle:  # destroyed meanwhile (shutdown)
+                return
+            if taken is None:
+                return
+            callback(taken[0])
+
+    subscription = node.create_subscription(msg_type, topic, on_message, qos, raw=raw)
+    return subscription
 
 
 def run_node(node_factory: Callable[[], Node], args=None, *, spin: Callable[[Node], None] | None = None) -> int:

@@ -16,8 +16,10 @@ import math
 import time
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
+from std_msgs.msg import String
 
 from calib_rig.core.calibration import NOISE_MODELS, calibrate
 from calib_rig.core.collector import PairCollector
@@ -26,11 +28,13 @@ from calib_rig.core.estimator import ErrorStateEstimator
 from calib_rig.core.observability import information_rank
 from calib_rig.core.parameters import PARAMETER_NAMES, load_truth
 from calib_rig.core.plan import load_plan
+from calib_rig.core.run_config import estimator_config
 from calib_rig.core.spec import Verdict, load_spec
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
-from calib_rig.nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, SENSOR_QOS, TOPIC_ERROR_STATE, TOPIC_IMU,
-                                    TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, WARN, Diagnostics, StartupError,
+from calib_rig.nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, SENSOR_QOS, TOPIC_CONFIG, TOPIC_ERROR_STATE,
+                                    TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, WARN, Diagnostics, StartupError,
                                     declare_float, declare_int, declare_str, key_values, run_node, stamp_ns)
+from calib_rig.nodes.common import create_batched_subscription
 
 _VERDICT_CODES = {Verdict.PASS.value: CalibrationResult.VERDICT_PASS, Verdict.FAIL.value: CalibrationResult.VERDICT_FAIL,
                   Verdict.INCONCLUSIVE.value: CalibrationResult.VERDICT_INCONCLUSIVE,
@@ -65,22 +69,32 @@ class EstimatorNode(Node):
             self.truth_state = load_truth(truth_file).state if truth_file else None
             self.filter = ErrorStateEstimator(noise_sigma_mps2=self.spec.noise_sigma_mps2,
                                               sensor_range_mps2=self.spec.range_mps2)
+            # What the result depends on besides the pairs, into the bag: the replay re-estimates from it.
+            config = estimator_config(noise_model=self.noise_model, imu_rate_hz=self.imu_rate_hz,
+                                      pair_timeout_s=pair_timeout_s, finish_grace_s=self.finish_grace_s,
+                                      run_id=self.run_id, plan_file=plan_file, sensor_spec_file=spec_file,
+                                      truth_file=truth_file or None)
         except (CalibRigError, ValueError) as exc:
             raise StartupError(f'estimator: {exc}') from None
         # Every pair, for the final result (≈ 100 B a pair: 819.2 Hz for 10 min is 50 MB).
         self.collector = PairCollector(pair_timeout_s=pair_timeout_s)
         self.pairer = self.collector.pairer
         self.saturated = 0
+        self._rank = 0
         self.done_at: float | None = None
         self.finished = False
         self.failure = ''
         self.exit_status = 0
         self.error_pub = self.create_publisher(ErrorState, TOPIC_ERROR_STATE, RELIABLE_QOS)
         self.result_pub = self.create_publisher(CalibrationResult, TOPIC_RESULT, LATCHED_QOS)
-        self.create_subscription(Imu, TOPIC_IMU, self._on_measured, SENSOR_QOS)
-        self.create_subscription(Imu, TOPIC_REFERENCE, self._on_reference, SENSOR_QOS)
+        self.config_pub = self.create_publisher(String, TOPIC_CONFIG, LATCHED_QOS)
+        self.config_pub.publish(String(data=config.to_yaml()))
+        create_batched_subscription(self, Imu, TOPIC_IMU, self._on_measured, SENSOR_QOS)
+        create_batched_subscription(self, Imu, TOPIC_REFERENCE, self._on_reference, SENSOR_QOS)
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
-        self.create_timer(0.1, self._check_finish)
+        # The grace period is wall time (time.monotonic), so its timer is too: under use_sim_time a
+        # ROS-time timer would stop with /clock when a player reaches the end of its bag.
+        self.create_timer(0.1, self._check_finish, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.diagnostics = Diagnostics(self, hardware_id='12-state error estimator', collect=self._diagnose)
 
     # ------------------------------------------------------------------ inputs
@@ -130,7 +144,10 @@ class EstimatorNode(Node):
         msg.innovation_covariance = np.asarray(self.filter.innovation_covariance, dtype=float).reshape(9).tolist()
         msg.samples_used = self.filter.n_used
         msg.samples_rejected = self.pairer.stats.rejected + self.saturated
-        msg.information_rank = information_rank(information)
+        # Information only accumulates (a sum of PSD terms): once full, the rank stays 12, skip the SVD.
+        if self._rank < 12:
+            self._rank = information_rank(information)
+        msg.information_rank = self._rank
         msg.leg_index = self.collector.legs[-1] if len(self.collector) else 0
         msg.leg_name = self.plan.legs[msg.leg_index].name if msg.leg_index < len(self.plan.legs) else ''
         self.error_pub.publish(msg)

@@ -29,7 +29,7 @@ from calib_rig.devices.serial_port import SerialLink
 from calib_rig_msgs.msg import MotorState
 from calib_rig.nodes.common import (ERROR, OK, RELIABLE_QOS, SENSOR_QOS, TOPIC_IMU, TOPIC_MOTOR, TOPIC_TABLE,
                                     Diagnostics, StartupError, declare_float, declare_int, declare_str,
-                                    key_values, run_node, stats_key_values)
+                                    create_batched_subscription, key_values, run_node, stats_key_values)
 from calib_rig_msgs.msg import TableState
 from sensor_msgs.msg import Imu
 
@@ -133,9 +133,9 @@ class MotorCommandNode(Node):
         self.exit_status = 0
 
         self.state_pub = self.create_publisher(MotorState, TOPIC_MOTOR, RELIABLE_QOS)
-        self.create_subscription(TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
+        create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
         # Only the arrival time matters here: take the bytes, skip deserialisation.
-        self.create_subscription(Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS, raw=True)
+        create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS, raw=True)
         self.create_service(Trigger, 'motor/confirm_remount', self._on_confirm_remount)
         self.create_service(Trigger, 'motor/stop', self._on_stop_request)
         self.create_timer(_TICK_S, self._tick)

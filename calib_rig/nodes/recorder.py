@@ -39,6 +39,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from calib_rig.bag.errors import BagError, MessageDefinitionError
 from calib_rig.bag.qos import Durability, History, Liveliness, QosProfile, Reliability, adapt_request_to_offers
+from calib_rig.nodes.common import create_batched_subscription
 from calib_rig.bag.writer import (DEFAULT_CHUNK_SIZE_BYTES, DEFAULT_FLUSH_PERIOD_S, MAX_CHUNK_SIZE_BYTES,
                                   MIN_CHUNK_SIZE_BYTES, STORAGES, BagWriter)
 
@@ -165,8 +166,8 @@ class Recorder(Node):
                 self._ignore(topic, str(exc))
                 continue
             request = adapt_request_to_offers(offered, depth=SUBSCRIPTION_DEPTH)
-            self._subscriptions_by_topic[topic] = self.create_subscription(
-                cls, topic, partial(self._on_message, topic), request_profile(request), raw=True)
+            self._subscriptions_by_topic[topic] = create_batched_subscription(
+                self, cls, topic, partial(self._on_message, topic), request_profile(request), raw=True)
             self.get_logger().info(f'recording {topic} [{msgtype}] ({request.reliability.name.lower()}, '
                                    f'{request.durability.name.lower()}; {len(offers)} publisher(s))')
 

@@ -27,7 +27,7 @@ from calib_rig.core.reference import (EncoderHistory, NoCoverage, NotReady, refe
 from calib_rig_msgs.msg import MotorState, TableState
 from calib_rig.nodes.common import (OK, RELIABLE_QOS, SENSOR_QOS, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE,
                                     TOPIC_TABLE, WARN, Diagnostics, StartupError, declare_float, declare_str,
-                                    key_values, run_node, stamp_ns)
+                                    create_batched_subscription, key_values, run_node, stamp_ns)
 
 _UNLIMITED = 1e9  # the motor command node enforces the speed limits; here the plan only gives geometry
 
@@ -59,8 +59,8 @@ class ReferenceModelNode(Node):
         self.published = 0
         self.skipped = {'not_running': 0, 'encoder_gap': 0, 'waited_too_long': 0}
         self.publisher = self.create_publisher(Imu, TOPIC_REFERENCE, SENSOR_QOS)
-        self.create_subscription(TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
-        self.create_subscription(Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS)
+        create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
+        create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS)
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
         self.create_timer(0.1, self._expire_pending)
         self.diagnostics = Diagnostics(self, hardware_id='input-acceleration model', collect=self._diagnose)

@@ -1,0 +1,104 @@
+"""The estimator's settings as the run records them, so that its bag re-estimates alone.
+
+The live estimator node publishes this document once, latched, on
+``calibration/config`` (std_msgs/String, YAML); the recorder keeps it in the
+bag like every other topic of the cell. It holds what the final result
+depends on besides the pairs: the noise model, the pairing timeout, the IMU
+rate (for the CRB prediction in the report) and the *text* of the plan, the
+sensor specification and (in simulation) the truth file, so a bag copied
+anywhere, or recovered after a crash, still says how its run was computed::
+
+    format: calib_rig.estimator_config/1
+    run_id: 20261213-173012
+    noise_model: static
+    imu_rate_hz: 200.0
+    pair_timeout_s: 1.0
+    finish_grace_s: 1.0
+    files:
+      plan: {path: /abs/config/plans/short.yaml, text: "name: short ..."}
+      sensor_spec: {path: ..., text: ...}
+      truth: {path: ..., text: ...}         # simulation only
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from calib_rig.core.errors import ParameterFileError
+
+FORMAT = 'calib_rig.estimator_config/1'
+FILE_KINDS = ('plan', 'sensor_spec', 'truth')
+
+
+@dataclass(frozen=True)
+class RecordedFile:
+    path: str
+    text: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class EstimatorConfig:
+    noise_model: str
+    imu_rate_hz: float
+    pair_timeout_s: float
+    finish_grace_s: float
+    run_id: str = ''
+    files: dict[str, RecordedFile] = field(default_factory=dict)   # kind (FILE_KINDS) → file
+
+    def to_yaml(self) -> str:
+        document = {'format': FORMAT, 'run_id': self.run_id, 'noise_model': self.noise_model,
+                    'imu_rate_hz': float(self.imu_rate_hz), 'pair_timeout_s': float(self.pair_timeout_s),
+                    'finish_grace_s': float(self.finish_grace_s),
+                    'files': {kind: {'path': f.path, 'text': f.text} for kind, f in self.files.items()}}
+        return yaml.safe_dump(document, sort_keys=False, width=100)
+
+    def write_files(self, folder: Path | str) -> dict[str, Path]:
+        """Each recorded file as ``folder/<kind>.yaml``; kind → path written."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        written = {}
+        for kind, recorded in self.files.items():
+            path = folder / f'{kind}.yaml'
+            path.write_text(recorded.text)
+            written[kind] = path
+        return written
+
+
+def estimator_config(*, noise_model: str, imu_rate_hz: float, pair_timeout_s: float, finish_grace_s: float,
+                     run_id: str = '', plan_file: str | Path | None = None, sensor_spec_file: str | Path | None = None,
+                     truth_file: str | Path | None = None) -> EstimatorConfig:
+    """The document for these settings, with the files' texts read now (the node has just loaded them)."""
+    files = {}
+    for kind, path in (('plan', plan_file), ('sensor_spec', sensor_spec_file), ('truth', truth_file)):
+        if path:
+            path = Path(path).resolve()
+            try:
+                files[kind] = RecordedFile(str(path), path.read_text())
+            except OSError as exc:
+                raise ParameterFileError(f'{path}: cannot read ({exc.strerror})') from None
+    return EstimatorConfig(noise_model=noise_model, imu_rate_hz=float(imu_rate_hz),
+                           pair_timeout_s=float(pair_timeout_s), finish_grace_s=float(finish_grace_s),
+                           run_id=run_id, files=files)
+
+
+def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:
+    """The document back; ParameterFileError naming ``source`` if it is not one."""
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ParameterFileError(f'{source}: estimator config is not valid YAML ({" ".join(str(exc).split())})') from None
+    if not isinstance(document, dict) or document.get('format') != FORMAT:
+        found = document.get('format') if isinstance(document, dict) else type(document).__name__
+        raise ParameterFileError(f'{source}: not an estimator config of format {FORMAT} (found {found!r})')
+    try:
+        files = {kind: RecordedFile(str(item['path']), str(item['text']))
+                 for kind, item in (document.get('files') or {}).items() if kind in FILE_KINDS}
+        return EstimatorConfig(noise_model=str(document['noise_model']), imu_rate_hz=float(document['imu_rate_hz']),
+                               pair_timeout_s=float(document['pair_timeout_s']),
+                               finish_grace_s=float(document['finish_grace_s']),
+                               run_id=str(document.get('run_id') or ''), files=files)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ParameterFileError(f'{source}: estimator config lacks or mangles {exc}') from None

@@ -139,7 +139,8 @@ class MotorCommandNode(Node):
         self.create_service(Trigger, 'motor/confirm_remount', self._on_confirm_remount)
         self.create_service(Trigger, 'motor/stop', self._on_stop_request)
         self.create_timer(_TICK_S, self._tick)
-        self.create_timer(0.05, self._publish_state)
+        # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor).
+        self.create_timer(0.02, self._publish_state)
         self.diagnostics = Diagnostics(self, hardware_id=f'speed controller on {port}', collect=self._diagnose)
 
     # ------------------------------------------------------------------ inputs

@@ -56,6 +56,7 @@ class ReferenceModelNode(Node):
         self._leg_stamps_ns: list[int] = []
         self._leg_states: list[tuple[int, int]] = []
         self._pending: deque[Imu] = deque()
+        self._motor_latest_ns = -1
         self.published = 0
         self.skipped = {'not_running': 0, 'encoder_gap': 0, 'waited_too_long': 0}
         self.publisher = self.create_publisher(Imu, TOPIC_REFERENCE, SENSOR_QOS)
@@ -68,12 +69,12 @@ class ReferenceModelNode(Node):
     def _on_motor(self, msg: MotorState) -> None:
         key = stamp_ns(msg.header.stamp)
         state = (msg.state, msg.leg_index)
-        if self._leg_states and self._leg_states[-1] == state:
-            return
-        if self._leg_stamps_ns and key < self._leg_stamps_ns[-1]:
-            return
-        self._leg_stamps_ns.append(key)
-        self._leg_states.append(state)
+        changed = not self._leg_states or self._leg_states[-1] != state
+        if changed and (not self._leg_stamps_ns or key >= self._leg_stamps_ns[-1]):
+            self._leg_stamps_ns.append(key)
+            self._leg_states.append(state)
+        self._motor_latest_ns = max(self._motor_latest_ns, key)
+        self._drain()
 
     def _leg_at(self, key_ns: int) -> int | None:
         """The leg index mounted and running at this stamp, or None (remount, idle, fault, unknown)."""
@@ -99,11 +100,13 @@ class ReferenceModelNode(Node):
         while self._pending:
             imu = self._pending[0]
             key_ns = stamp_ns(imu.header.stamp)
+            if key_ns > self._motor_latest_ns:
+                # Which leg is mounted at this stamp is known only once a motor state stamped at or
+                # after it has arrived: a REMOUNT still on its way must not let this sample through
+                # with the previous leg's mounting (seen at 819.2 Hz under load).
+                return
             leg_index = self._leg_at(key_ns)
             if leg_index is None:
-                # The motor state for this stamp may still be on its way: wait for the window anyway.
-                if self.history.latest_stamp_s is None or self.history.latest_stamp_s < key_ns * 1e-9 + self.history.half_window_s:
-                    return
                 self._pending.popleft()
                 self.skipped['not_running'] += 1
                 continue

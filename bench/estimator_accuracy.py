@@ -249,7 +249,7 @@ def machine_facts(*, load_before, load_after, cpu_s) -> list[str]:
             return ''
 
     commit = git('rev-parse', '--short', 'HEAD') or 'unknown'
-    dirty = ' with uncommitted changes' if git('status', '--porcelain', '--untracked-files=no') else ''
+    dirty = ' with uncommitted or untracked changes' if git('status', '--porcelain') else ''
     return [f'CPU: {cpu}, {os.cpu_count()} logical cores; {platform.platform()}; 1-min load average '
             f'{load_before:.1f} at the start, {load_after:.1f} at the end; {cpu_s / 60:.1f} min of CPU in all '
             f'(what an otherwise idle machine would take divided among the workers)',

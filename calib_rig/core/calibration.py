@@ -24,6 +24,8 @@ file): both are cut at the same places, so both compute the same numbers.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -134,7 +136,10 @@ def noise_sigma_mps2(samples: Pairs, *, noise_model: str, spec: SensorSpec) -> n
     for chunk in samples.chunks(CHUNK_PAIRS):
         ids = labels.label(chunk)
         noise.add(chunk.measured_mps2[chunk.at_rest], segment_id=ids)
-    return noise.sigma_mps2()
+    # At rest a quiet axis can read the same count every sample and show σ̂ ≈ 0, yet the moving
+    # samples still carry the output's rounding, uniform over one LSB: σ ≥ LSB/√12. Without this
+    # floor a noiseless (or stuck) axis gave R ≈ 0 and a σ 10¹² times too small.
+    return np.maximum(noise.sigma_mps2(), spec.resolution_mps2 / math.sqrt(12.0))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

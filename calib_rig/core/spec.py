@@ -55,6 +55,7 @@ class SensorSpec:
     misalign_limit_rad: float
     scale_limit: float
     bias_limit_mps2: float
+    resolution_mps2: float = 0.0      # one LSB of the output; its rounding is noise the rest holds may not show
     source: str = '<memory>'
 
     @property
@@ -104,8 +105,8 @@ def load_spec(path: str | Path) -> SensorSpec:
     path = Path(path)
     source = str(path)
     document = load_yaml_file(path, what='sensor spec file')
-    top = _keys(document, required={'name', 'range_mps2', 'noise', 'tolerances'}, optional={'description'},
-                source=source, key='')
+    top = _keys(document, required={'name', 'range_mps2', 'noise', 'tolerances'},
+                optional={'description', 'resolution_mps2'}, source=source, key='')
     noise = _keys(top['noise'], required={'density_mps2_per_sqrt_hz', 'bandwidth_hz'}, source=source, key='noise')
     tol = _keys(top['tolerances'], required={'misalign_rad', 'scale', 'bias_mps2'}, source=source, key='tolerances')
     return SensorSpec(
@@ -117,6 +118,8 @@ def load_spec(path: str | Path) -> SensorSpec:
         misalign_limit_rad=_number(tol['misalign_rad'], source=source, key='tolerances.misalign_rad'),
         scale_limit=_number(tol['scale'], source=source, key='tolerances.scale'),
         bias_limit_mps2=_number(tol['bias_mps2'], source=source, key='tolerances.bias_mps2'),
+        resolution_mps2=(_number(top['resolution_mps2'], source=source, key='resolution_mps2')
+                         if 'resolution_mps2' in top else 0.0),
         source=source)
 
 

@@ -8,6 +8,7 @@ description: >-
   330 Hz give sigma = density * sqrt(1.6 * BW) = 0.113 m/s^2 per sample
   (Appendix C).
 range_mps2: 176.5197            # 18 g
+resolution_mps2: 0.032656       # 3.33 mg/LSB (14-bit output)
 noise:
   density_mps2_per_sqrt_hz: 0.004903325   # 0.5 mg/sqrt(Hz)
   bandwidth_hz: 330.0

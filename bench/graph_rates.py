@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import fcntl
 import json
 import math
 import os
@@ -49,12 +48,12 @@ from pathlib import Path
 
 import yaml
 
+from calib_rig.process import claim_ros_domain
+
 REPO = Path(__file__).resolve().parents[1]
 PYTHON = sys.executable
 DEFAULT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'
 DEFAULT_PARAMS = REPO / 'config' / 'cell.yaml'
-DOMAIN_LOCK_DIR = Path('/tmp/calib_rig_test_domains')  # shared with test/conftest.py
-DOMAIN_RANGE = range(1, 101)
 NAMESPACE = '/bench'
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 STATE_RUNNING, STATE_DONE = 1, 3
@@ -205,19 +204,8 @@ def probe_main(args) -> int:
 
 # ---------------------------------------------------------------------------------------- processes
 def claim_domain():
-    """An exclusive flock on /tmp/calib_rig_test_domains/<id>.lock: the id is ours while the handle lives."""
-    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
-    start = (os.getpid() * 7) % len(DOMAIN_RANGE)
-    for k in range(len(DOMAIN_RANGE)):
-        domain = DOMAIN_RANGE[(start + k) % len(DOMAIN_RANGE)]
-        handle = open(DOMAIN_LOCK_DIR / f'{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        return domain, handle
-    raise RuntimeError('no free ROS domain id in 1..100')
+    """The test suite's domain claim (calib_rig.process.claim_ros_domain), spread by pid."""
+    return claim_ros_domain(seed=os.getpid() * 7)
 
 
 def _ours(pid: int, domain: int) -> bool:

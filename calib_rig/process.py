@@ -7,12 +7,14 @@ SIGTERM, then SIGKILL, each after a grace period.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import subprocess
 import time
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from pathlib import Path
+from typing import IO, Mapping, Sequence
 
 
 @dataclass
@@ -92,3 +94,29 @@ class ProcessGroup:
                 return dead
             time.sleep(poll_s)
         return None
+
+
+DOMAIN_LOCK_DIR = Path('/tmp/calib_rig_test_domains')
+# Domains 1..100 fit Fast DDS's default port mapping with room for many participants.
+DOMAIN_RANGE = range(1, 101)
+
+
+def claim_ros_domain(*, seed: int | None = None) -> tuple[int, IO]:
+    """A ROS_DOMAIN_ID no other holder on this machine has: an exclusive flock on a file per domain.
+
+    The id is the caller's while the returned handle stays open; tests and benchmarks
+    each claim one, so two runs on one machine never hear each other.
+    """
+    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    start = (os.getpid() if seed is None else seed) % len(DOMAIN_RANGE)
+    for k in range(len(DOMAIN_RANGE)):
+        domain = DOMAIN_RANGE[(start + k) % len(DOMAIN_RANGE)]
+        handle = open(DOMAIN_LOCK_DIR / f'{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        return domain, handle
+    raise RuntimeError(f'no free ROS domain id in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1}: '
+                       'too many concurrent test processes')

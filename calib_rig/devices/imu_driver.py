@@ -8,13 +8,11 @@ from typing import Callable
 
 import numpy as np
 
-from calib_rig.devices.errors import PortDisconnectedError
-from calib_rig.devices.framing import SampleClock, StreamStats
 from calib_rig.devices.imu_protocol import (
     ACCEL_RANGE_MPS2, IMU_DEFAULT_BAUDRATE, ImuBurst, ImuFrameDecoder, accel_mps2_from_counts,
     gyro_rad_s_from_counts, supply_v_from_counts, temperature_c_from_counts,
 )
-from calib_rig.devices.serial_port import SerialLink
+from calib_rig.devices.stream_driver import StreamDriver
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -43,58 +41,21 @@ def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int) -
         supply_v=float(supply_v_from_counts(burst.supply_counts)), new_data=burst.new_data)
 
 
-class ImuDriver:
+class ImuDriver(StreamDriver[ImuBurst]):
     """Reads the IMU bridge on ``url``; stamps are offset + k / f_s (see SampleClock)."""
 
     def __init__(self, url: str, *, sample_rate_hz: float, baudrate: int = IMU_DEFAULT_BAUDRATE,
                  clock: Callable[[], float] = time.time):
         if not sample_rate_hz > 0:
             raise ValueError(f'sample rate must be > 0 Hz, got {sample_rate_hz!r}')
-        self._clock = clock
-        self._timing = SampleClock(sample_period_s=1.0 / sample_rate_hz)
-        self._decoder = ImuFrameDecoder()
-        self._link = SerialLink(url, baudrate=baudrate)
-
-    @property
-    def port(self) -> str:
-        return self._link.name
+        super().__init__(url, sample_period_s=1.0 / sample_rate_hz, decoder=ImuFrameDecoder(), baudrate=baudrate,
+                         clock=clock)
 
     @property
     def sample_rate_hz(self) -> float:
         return 1.0 / self._timing.sample_period_s
 
-    @property
-    def connected(self) -> bool:
-        return self._link.is_open
-
-    @property
-    def stats(self) -> StreamStats:
-        return self._timing.stats(self._decoder.stats)
-
     def read_samples(self, timeout_s: float) -> list[ImuSample]:
-        """Every sample that has arrived; waits up to ``timeout_s`` for at least one.
-
-        Raises PortDisconnectedError (every call, once the port is gone); a frame cut off by
-        the disconnection is counted in ``stats.truncated``.
-        """
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                data = self._link.read(max(deadline - time.monotonic(), 0.0))
-            except PortDisconnectedError:
-                self._decoder.flush()
-                raise
-            received_s = self._clock()
-            bursts = self._decoder.feed(data) if data else []
-            stamped = self._timing.stamp_frames(bursts, [b.sample_counter for b in bursts], received_s)
-            if stamped or time.monotonic() >= deadline:
-                return [sample_from_burst(b, stamp_s=stamp, sample_counter=counter) for counter, stamp, b in stamped]
-
-    def close(self) -> None:
-        self._link.close()
-
-    def __enter__(self) -> ImuDriver:
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.close()
+        """Every sample that has arrived; waits up to ``timeout_s`` for at least one (see read_stamped)."""
+        return [sample_from_burst(b, stamp_s=stamp, sample_counter=counter)
+                for counter, stamp, b in self.read_stamped(timeout_s)]

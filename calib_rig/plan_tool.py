@@ -22,6 +22,7 @@ from calib_rig.core.crb import predict, ramp_time_s, shortest_plan
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.estimator import PriorSigma
 from calib_rig.core.kinematics import max_safe_omega_rad_s
+from calib_rig.core.cell_params import motor_limits
 from calib_rig.core.observability import analyse
 from calib_rig.core.parameters import PARAMETER_NAMES, PARAMETER_UNITS
 from calib_rig.core.plan import dump_plan, load_plan_for_sensor
@@ -29,9 +30,10 @@ from calib_rig.core.spec import load_spec
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SENSOR = REPO / 'config' / 'sensors' / 'adis16400.yaml'
-# The simulated rig's table: motor no-load speed 1750 RPM over a 5:1 belt.
-DEFAULT_TABLE_RATING_RAD_S = 36.65
-DEFAULT_MAX_ALPHA_RAD_S2 = 1.0
+# The limits the motor command node enforces (config/cell.yaml), so the tool judges plans as the cell does.
+_CELL_LIMITS = motor_limits()
+DEFAULT_TABLE_RATING_RAD_S = _CELL_LIMITS.table_rating_rad_s
+DEFAULT_MAX_ALPHA_RAD_S2 = _CELL_LIMITS.max_alpha_rad_s2
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--rate-hz', type=float, default=200.0, help='IMU sample rate (default 200)')
     p.add_argument('--table-rating-rad-s', type=float, default=DEFAULT_TABLE_RATING_RAD_S)
     p.add_argument('--max-alpha-rad-s2', type=float, default=DEFAULT_MAX_ALPHA_RAD_S2)
-    p.add_argument('--range-margin', type=float, default=0.9, help='fraction of the sensor range to use (default 0.9)')
+    p.add_argument('--range-margin', type=float, default=_CELL_LIMITS.range_margin,
+                   help='fraction of the sensor range to use (default: config/cell.yaml)')
     p.add_argument('--noise-sigma-mps2', type=float, default=None, help='per-sample σ (default: from the spec)')
     p.add_argument('--target-fraction', type=float, default=0.1, help='target 1σ as a fraction of the tolerance')
     p.add_argument('--shortest', choices=('holds', 'speed'), default=None,

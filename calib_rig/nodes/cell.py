@@ -27,8 +27,9 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
+from calib_rig.core.cell_params import motor_limits
 from calib_rig.core.errors import CalibRigError
-from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, load_truth
+from calib_rig.core.parameters import load_truth
 from calib_rig.core.plan import load_plan_for_sensor
 from calib_rig.process import ProcessGroup, stop_process
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
@@ -151,26 +152,12 @@ def _check_file(path: Path, what: str) -> Path:
     return path.resolve()
 
 
-def _motor_limits(params_file: Path) -> dict:
-    """The motor command node's limit parameters as the cell's parameter file sets them."""
-    try:
-        document = yaml.safe_load(params_file.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise RunFailed(f'{params_file}: not valid YAML ({exc})') from None
-    limits = {'sensor_range_g': 18.0, 'range_margin': 0.9, 'table_rating_rad_s': 36.6, 'max_alpha_rad_s2': 1.2}
-    for key, section in document.items() if isinstance(document, dict) else ():
-        if str(key).rstrip('/').endswith('motor_command') and isinstance(section, dict):
-            params = section.get('ros__parameters') or {}
-            limits.update({k: float(v) for k, v in params.items() if k in limits})
-    return limits
-
-
 def _check_plan(plan_file: Path, params_file: Path):
     """The motor node refuses an unsafe plan too; refusing it here means nothing is even started."""
-    limits = _motor_limits(params_file)
-    return load_plan_for_sensor(plan_file, sensor_range_mps2=limits['sensor_range_g'] * STANDARD_GRAVITY_MPS2,
-                                table_rating_rad_s=limits['table_rating_rad_s'],
-                                max_alpha_rad_s2=limits['max_alpha_rad_s2'], range_margin=limits['range_margin'])
+    limits = motor_limits(params_file)
+    return load_plan_for_sensor(plan_file, sensor_range_mps2=limits.sensor_range_mps2,
+                                table_rating_rad_s=limits.table_rating_rad_s,
+                                max_alpha_rad_s2=limits.max_alpha_rad_s2, range_margin=limits.range_margin)
 
 
 def _check_ports(ports: dict, source: Path) -> None:

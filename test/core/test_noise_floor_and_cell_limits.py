@@ -28,3 +28,11 @@ def test_a_quiet_axis_gets_the_quantisation_floor_and_a_noisy_one_its_own_sigma(
     sigma = noise_sigma_mps2(_rest_samples(measured), noise_model='static', spec=spec)
     assert sigma[2] == pytest.approx(spec.resolution_mps2 / math.sqrt(12.0))
     assert sigma[:2] == pytest.approx([0.113, 0.113], rel=0.1)
+
+
+def test_motor_limits_come_from_the_cell_parameter_file(tmp_path):
+    from calib_rig.core.cell_params import motor_limits
+    limits = motor_limits()
+    assert (limits.sensor_range_g, limits.max_alpha_rad_s2, limits.range_margin) == (18.0, 1.2, 0.9)
+    (tmp_path / 'cell.yaml').write_text('/**/motor_command:\n  ros__parameters:\n    max_alpha_rad_s2: 0.5\n')
+    assert motor_limits(tmp_path / 'cell.yaml').max_alpha_rad_s2 == 0.5

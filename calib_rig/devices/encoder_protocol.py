@@ -18,7 +18,7 @@ import struct
 from dataclasses import dataclass
 
 from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV
-from calib_rig.devices.framing import DecoderStats, FrameScanner, fixed_length, seal
+from calib_rig.devices.framing import DecoderStats, ScannerDecoder, fixed_length, seal
 
 ENCODER_SYNC = b'\xEB\x90'
 ENCODER_FRAME_SIZE = 12
@@ -70,25 +70,8 @@ def _parse(frame: bytes) -> EncoderFrame:
     return EncoderFrame(sample_counter=counter, position_counts=position_counts, status=status)
 
 
-class EncoderFrameDecoder:
+class EncoderFrameDecoder(ScannerDecoder[EncoderFrame]):
     """Host side: ``feed`` bytes as they arrive, get whole frames; bad bytes are counted, not raised."""
 
     def __init__(self) -> None:
-        self._scanner = FrameScanner(sync=ENCODER_SYNC, frame_length=fixed_length(ENCODER_FRAME_SIZE),
-                                     parse=_parse)
-
-    @property
-    def stats(self) -> DecoderStats:
-        return self._scanner.stats
-
-    @property
-    def pending_bytes(self) -> int:
-        return self._scanner.pending_bytes
-
-    def feed(self, data: bytes) -> list[EncoderFrame]:
-        return self._scanner.feed(data)
-
-    def flush(self) -> None:
-        self._scanner.flush()
-
-    close = flush
+        super().__init__(sync=ENCODER_SYNC, frame_length=fixed_length(ENCODER_FRAME_SIZE), parse=_parse)

@@ -167,6 +167,32 @@ class FrameScanner(Generic[FrameT]):
 COUNTER_MODULUS = 1 << 32  # the uint32 sample counter of both streaming devices
 
 
+class ScannerDecoder(Generic[FrameT]):
+    """A protocol's decoder: a FrameScanner with the protocol's sync, length rule and parser.
+
+    ``feed`` bytes as they arrive, get whole frames; bad bytes are counted in ``stats``, never raised.
+    """
+
+    def __init__(self, *, sync: bytes, frame_length: FrameLength, parse: Callable[[bytes], FrameT]):
+        self._scanner = FrameScanner(sync=sync, frame_length=frame_length, parse=parse)
+
+    @property
+    def stats(self) -> DecoderStats:
+        return self._scanner.stats
+
+    @property
+    def pending_bytes(self) -> int:
+        return self._scanner.pending_bytes
+
+    def feed(self, data: bytes | bytearray | memoryview) -> list[FrameT]:
+        return self._scanner.feed(data)
+
+    def flush(self) -> None:
+        self._scanner.flush()
+
+    close = flush
+
+
 @dataclass(frozen=True, kw_only=True)
 class StreamStats:
     """Decoder counts plus what the driver learns from the sample counter."""

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
-from calib_rig.devices.framing import DecoderStats, FrameScanner, fixed_length, seal
+from calib_rig.devices.framing import DecoderStats, ScannerDecoder, fixed_length, seal
 
 IMU_SYNC = b'\xA5\x5A'
 IMU_FRAME_SIZE = 34
@@ -151,27 +151,11 @@ def _parse(frame: bytes) -> ImuBurst:
     )
 
 
-class ImuFrameDecoder:
+class ImuFrameDecoder(ScannerDecoder[ImuBurst]):
     """Host side: ``feed`` bytes as they arrive, get whole bursts; bad bytes are counted, not raised."""
 
     def __init__(self) -> None:
-        self._scanner = FrameScanner(sync=IMU_SYNC, frame_length=fixed_length(IMU_FRAME_SIZE), parse=_parse)
-
-    @property
-    def stats(self) -> DecoderStats:
-        return self._scanner.stats
-
-    @property
-    def pending_bytes(self) -> int:
-        return self._scanner.pending_bytes
-
-    def feed(self, data: bytes) -> list[ImuBurst]:
-        return self._scanner.feed(data)
-
-    def flush(self) -> None:
-        self._scanner.flush()
-
-    close = flush
+        super().__init__(sync=IMU_SYNC, frame_length=fixed_length(IMU_FRAME_SIZE), parse=_parse)
 
 
 # --- scale conversions -------------------------------------------------------------------------

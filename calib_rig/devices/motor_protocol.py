@@ -21,7 +21,7 @@ import math
 import struct
 from dataclasses import dataclass
 
-from calib_rig.devices.framing import DecoderStats, FrameScanner, seal
+from calib_rig.devices.framing import DecoderStats, ScannerDecoder, seal
 
 COMMAND_SYNC = b'MC'
 REPLY_SYNC = b'MR'
@@ -184,22 +184,9 @@ def _parse_reply(frame: bytes) -> MotorReply:
     return MotorReply(kind=kind, sequence=sequence)
 
 
-class _Decoder:
+class _Decoder(ScannerDecoder):
     def __init__(self, sync: bytes, table: dict[int, int], parse) -> None:
-        self._scanner = FrameScanner(sync=sync, frame_length=_length_rule(table), parse=parse)
-
-    @property
-    def stats(self) -> DecoderStats:
-        return self._scanner.stats
-
-    @property
-    def pending_bytes(self) -> int:
-        return self._scanner.pending_bytes
-
-    def flush(self) -> None:
-        self._scanner.flush()
-
-    close = flush
+        super().__init__(sync=sync, frame_length=_length_rule(table), parse=parse)
 
 
 class MotorCommandDecoder(_Decoder):

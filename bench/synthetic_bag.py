@@ -52,7 +52,7 @@ MOTOR_PERIOD_S = 0.05
 
 def stretched_default_plan(duration_s: float):
     """config/plans/default.yaml with every hold scaled so the plan lasts at least ``duration_s``."""
-    plan = load_plan(REPO / 'config' / 'plans' / 'default.yaml', max_safe_omega_rad_s=1e9, max_alpha_rad_s2=1e9)
+    plan = load_plan(REPO / 'config' / 'plans' / 'default.yaml')
     holds = sum(s.hold_s for leg in plan.legs for s in leg.profile if hasattr(s, 'hold_s'))
     factor = max(1.0, 1.0 + (duration_s - plan.duration_s) / holds)
     return scale_holds(plan, factor=math.ceil(factor * 100) / 100)

@@ -14,7 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPTS = REPO / 'test' / 'scripts'
-PURE_PACKAGES = ('core', 'devices', 'sim', 'bag')
+PURE_PACKAGES = ('core', 'devices', 'sim', 'bag', 'replay')
 
 
 def test_custom_messages_cross_two_processes(ros_env, processes):

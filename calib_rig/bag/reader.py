@@ -206,6 +206,11 @@ class BagReader:
         files = self.storage_files()
         return files[0] if len(files) == 1 else self.path
 
+    @property
+    def where(self) -> Path:
+        """The file to name in a message about this bag (read-only): the storage file when there is one."""
+        return self._where
+
     def storage_files(self) -> list[Path]:
         if isinstance(self._storage, DirectoryReader):
             return [Path(s.path) for s in self._storage.storages]

@@ -15,8 +15,7 @@ from calib_rig.bag.reader import BagReader, schema_type_hash
 from calib_rig.bag.writer import BagWriter
 from calib_rig.core.estimator import appendix_c_noise_sigma_mps2
 from calib_rig.core.spec import load_spec
-from calib_rig.replay import TOPIC_CONFIG, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, \
-    TOPIC_RESULT, main, replay
+from calib_rig.replay import main, replay
 
 
 def rewrite(src: Path, dst: Path, *, version: int = 9, definitions: dict[str, str] | None = None) -> Path:
@@ -34,13 +33,6 @@ def rewrite(src: Path, dst: Path, *, version: int = 9, definitions: dict[str, st
 
 def _sigmas(result):
     return {p.name: p.sigma for p in result.outcome.calibration.parameters}
-
-
-def test_topic_names_are_the_nodes_names():
-    from calib_rig.nodes import common
-    assert (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR, TOPIC_CONFIG, TOPIC_RESULT, TOPIC_ERROR_STATE) == (
-        common.TOPIC_IMU, common.TOPIC_REFERENCE, common.TOPIC_MOTOR, common.TOPIC_CONFIG, common.TOPIC_RESULT,
-        common.TOPIC_ERROR_STATE)
 
 
 def test_another_noise_model_uses_the_spec_sigma(tmp_path):

@@ -19,7 +19,7 @@ SEED = 20261213
 
 def _run(n_min: int = 2 * CHUNK_PAIRS + 1000) -> tuple[PairedSamples, object, object]:
     """A seeded two-mounting run of more than two pieces (config/plans/default.yaml at 200 Hz, longer holds)."""
-    plan = load_plan(REPO / 'config' / 'plans' / 'default.yaml', max_safe_omega_rad_s=1e9, max_alpha_rad_s2=1e9)
+    plan = load_plan(REPO / 'config' / 'plans' / 'default.yaml')
     plan = scale_holds(plan, factor=3.0)
     traj = sample_trajectory(plan, rate_hz=200.0)
     keep = traj.leg_index >= 0

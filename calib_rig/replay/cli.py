@@ -1,0 +1,79 @@
+"""``python -m calib_rig.replay``: the options, the summary a person reads, and the exit status."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib import import_module
+from pathlib import Path
+
+from calib_rig.core.calibration import NOISE_MODELS
+from calib_rig.core.errors import CalibRigError
+from calib_rig.replay.run import ReplayResult, replay
+
+
+def _legs(text: str) -> list[int]:
+    try:
+        legs = [int(part) for part in text.split(',') if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'--legs wants leg indices like 0,1, not {text!r}') from None
+    if not legs or any(k < 0 for k in legs):
+        raise argparse.ArgumentTypeError(f'--legs wants leg indices like 0,1, not {text!r}')
+    return legs
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not 0.01 <= value <= 60.0:
+        raise argparse.ArgumentTypeError(f'--pair-timeout-s must be in [0.01, 60] (as the node), not {text}')
+    return value
+
+
+def summary_lines(result: ReplayResult) -> list[str]:
+    calibration = result.outcome.calibration
+    s = result.settings
+    legs = ','.join(map(str, calibration.estimator.get('legs', [])))
+    lines = [f'replay: {result.bag}: {sum(result.messages.values())} messages, {result.n_pairs} pairs '
+             f'({", ".join(f"{k} {v}" for k, v in result.rejected.items() if v) or "none rejected"}); legs {legs}; '
+             f'noise {s.noise_model}; settings {s.source}',
+             f'replay: {result.data_span_s:.1f} s of data in {result.elapsed_s:.2f} s '
+             f'({result.real_time_factor:.0f}x real time)',
+             f'calibration {calibration.verdict.upper()}; rank {calibration.observability.get("rank")}/12; '
+             f'written to {result.out_dir / "calibration.yaml"}']
+    undetermined = [p.name for p in calibration.parameters if not p.observable]
+    if undetermined:
+        lines.append(f'not determined by these data: {", ".join(undetermined)}')
+    lines += [f'note: {n}' for n in result.notes]
+    if result.live is not None:
+        lines.append(result.live.line())
+        lines += [f'  {n}' for n in result.live.explanation]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    # The package's docstring is the tool's description, one line of it as --help shows it.
+    description = (import_module(__package__).__doc__ or '').split('\n')[0]
+    parser = argparse.ArgumentParser(prog='python -m calib_rig.replay', description=description)
+    parser.add_argument('bag', type=Path, help='the run\'s bag (folder with metadata.yaml, or the .mcap file)')
+    parser.add_argument('--out', type=Path, required=True, help='output folder (new or empty)')
+    parser.add_argument('--noise-model', choices=NOISE_MODELS, default=None,
+                        help='R from the rest holds (static) or from the spec (appendix_c); default: as the live run')
+    parser.add_argument('--legs', type=_legs, default=None, help='use only these legs, e.g. 0 or 0,1 (default: all)')
+    parser.add_argument('--sensor-spec', type=Path, default=None, help='sensor specification (default: as recorded)')
+    parser.add_argument('--plan', type=Path, default=None, help='test plan (default: as recorded)')
+    parser.add_argument('--truth', type=Path, default=None, help='simulation truth file (default: as recorded)')
+    parser.add_argument('--pair-timeout-s', type=_positive, default=None,
+                        help='pairing timeout, s (default: as recorded, else 1.0)')
+    parser.add_argument('--as-live', action='store_true',
+                        help='leave out the first pairs the live estimator did not hear (when its ErrorState says so)')
+    parser.add_argument('--no-report', action='store_true', help='calibration.yaml only: no report.md, no plots')
+    args = parser.parse_args(argv)
+    try:
+        result = replay(args.bag, out_dir=args.out, noise_model=args.noise_model, legs=args.legs,
+                        sensor_spec=args.sensor_spec, plan=args.plan, truth=args.truth,
+                        pair_timeout_s=args.pair_timeout_s, as_live=args.as_live, report=not args.no_report)
+    except (CalibRigError, ValueError) as exc:
+        print(f'replay: {" ".join(str(exc).split())}', file=sys.stderr)
+        return 1
+    print('\n'.join(summary_lines(result)))
+    return 0

@@ -1,0 +1,288 @@
+"""One replay: the bag's pairs through the live estimator's collector and calibrate, with the run's settings.
+
+The settings are those the live estimator recorded on ``calibration/config``
+(core.run_config), each replaced by its option when given. The recorded plan,
+sensor spec and truth are parsed from their recorded texts; a copy of each
+goes to ``DIR/config/`` for a person (and for the player's estimator), and
+the replay never reads it back.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from calib_rig.bag.errors import BagError
+from calib_rig.bag.reader import BagReader
+from calib_rig.core.calibration import CHUNK_PAIRS, NOISE_MODELS, RunOutcome, calibrate
+from calib_rig.core.collector import PairCollector
+from calib_rig.core.estimator import saturated_readings
+from calib_rig.core.parameters import SensorTruth, load_truth, parse_truth
+from calib_rig.core.plan import Plan, load_plan, parse_plan
+from calib_rig.core.results import write_calibration
+from calib_rig.core.run_config import EstimatorConfig, parse_estimator_config
+from calib_rig.core.spec import SensorSpec, load_spec, parse_spec
+from calib_rig.replay.cdr import EXPECTED_TYPES, make_decoder, stamp_ns
+from calib_rig.replay.compare import LiveComparison, compare_with_live, explain
+from calib_rig.replay.errors import ReplayError
+from calib_rig.replay.spool import PairSpool
+from calib_rig.topics import TOPIC_CONFIG, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT
+
+# The estimator node's defaults, for a bag that did not record its settings.
+DEFAULT_PAIR_TIMEOUT_S = 1.0
+DEFAULT_NOISE_MODEL = 'static'
+
+
+@dataclass(kw_only=True)
+class ReplaySettings:
+    noise_model: str
+    pair_timeout_s: float
+    imu_rate_hz: float | None
+    spec: SensorSpec
+    plan: Plan | None
+    truth: SensorTruth | None
+    # Where a person finds each text: the option's file, or the copy of the recorded one in DIR/config/.
+    spec_file: Path
+    plan_file: Path | None
+    truth_file: Path | None
+    legs: tuple[int, ...] | None
+    source: str   # where the settings came from, for the report line
+
+
+@dataclass
+class ReplayResult:
+    bag: Path
+    out_dir: Path
+    settings: ReplaySettings
+    outcome: RunOutcome
+    messages: dict[str, int]          # recorded topic → messages read
+    rejected: dict[str, int]
+    n_pairs: int                      # pairs the collector made (before a leg selection)
+    data_span_s: float                # first to last message read
+    elapsed_s: float
+    notes: list[str]
+    live: LiveComparison | None
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.data_span_s / self.elapsed_s if self.elapsed_s > 0 else math.inf
+
+
+def _optional(bag: BagReader, relative: str) -> str | None:
+    try:
+        return bag.resolve(relative)
+    except BagError:
+        return None
+
+
+def _last_message(bag: BagReader, topic: str | None):
+    if topic is None:
+        return None
+    last = None
+    for message in bag.messages([topic]):
+        last = message.msg
+    return last
+
+
+def _error_states(bag: BagReader, topic: str | None) -> list[tuple[int, int]]:
+    """The live estimator's recorded (stamp ns, samples_used) stream, for explain."""
+    if topic is None:
+        return []
+    states = []
+    for message in bag.messages([topic]):
+        msg: Any = message.msg   # an ErrorState as rosbags deserialized it: no static type
+        states.append((stamp_ns(msg), int(msg.samples_used)))
+    return states
+
+
+def recorded_config(bag: BagReader) -> EstimatorConfig | None:
+    msg = _last_message(bag, _optional(bag, TOPIC_CONFIG))
+    return None if msg is None else parse_estimator_config(msg.data, source=f'{bag.where} ({TOPIC_CONFIG})')
+
+
+def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
+                      sensor_spec: Path | str | None, plan: Path | str | None, truth: Path | str | None,
+                      pair_timeout_s: float | None, config: EstimatorConfig | None) -> ReplaySettings:
+    """Each setting from its option, else as recorded, else the node's default; the files parsed."""
+    recorded = config.files if config is not None else {}
+    copies = config.write_files(out_dir / 'config') if config is not None else {}
+    if not sensor_spec and 'sensor_spec' not in recorded:
+        raise ReplayError(f'{bag.path}: no {TOPIC_CONFIG} recorded (the estimator was not running or is older than '
+                          'the recorded settings): give --sensor-spec FILE (and --plan FILE)')
+
+    def source(kind: str) -> str:
+        return f'{bag.where} ({TOPIC_CONFIG}: {kind})'
+
+    # The plan is parsed without the cell's limits: the replay drives no table, it only tags legs and predicts.
+    spec_obj = load_spec(sensor_spec) if sensor_spec else parse_spec(recorded['sensor_spec'].text,
+                                                                     source=source('sensor_spec'))
+    plan_obj = (load_plan(plan) if plan else
+                parse_plan(recorded['plan'].text, source=source('plan')) if 'plan' in recorded else None)
+    truth_obj = (load_truth(truth) if truth else
+                 parse_truth(recorded['truth'].text, source=source('truth')) if 'truth' in recorded else None)
+    return ReplaySettings(
+        noise_model=noise_model or (config.noise_model if config else DEFAULT_NOISE_MODEL),
+        pair_timeout_s=pair_timeout_s if pair_timeout_s is not None else (
+            config.pair_timeout_s if config else DEFAULT_PAIR_TIMEOUT_S),
+        imu_rate_hz=config.imu_rate_hz if config is not None else None,
+        spec=spec_obj, plan=plan_obj, truth=truth_obj,
+        spec_file=Path(sensor_spec) if sensor_spec else copies['sensor_spec'],
+        plan_file=Path(plan) if plan else copies.get('plan'),
+        truth_file=Path(truth) if truth else copies.get('truth'),
+        legs=tuple(sorted(set(legs))) if legs is not None else None,
+        source='recorded in the bag' if config is not None else 'from the options')
+
+
+def _check_out_dir(bag_path: Path, out_dir: Path) -> None:
+    bag_dir = bag_path.resolve() if bag_path.is_dir() else bag_path.resolve().parent
+    out = out_dir.resolve()
+    if out == bag_dir or bag_dir in out.parents:
+        raise ReplayError(f'{out_dir}: the output must not be inside the bag {bag_path} (the input stays untouched)')
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ReplayError(f'{out_dir}: exists and is not empty (a replay never overwrites a run folder): '
+                          'choose another --out')
+
+
+def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None = None,
+           legs: Sequence[int] | None = None, sensor_spec: Path | str | None = None, plan: Path | str | None = None,
+           truth: Path | str | None = None, pair_timeout_s: float | None = None, as_live: bool = False,
+           report: bool = True, compare: bool = True) -> ReplayResult:
+    """Re-estimate the run of ``bag_path`` into ``out_dir`` (package doc). Raises BagError/CalibRigError.
+
+    A replay that fails leaves no output folder behind (if it made it).
+    """
+    bag_path, out_dir = Path(bag_path), Path(out_dir)
+    if noise_model is not None and noise_model not in NOISE_MODELS:
+        raise ReplayError(f'noise model {noise_model!r} is not one of {", ".join(NOISE_MODELS)}')
+    _check_out_dir(bag_path, out_dir)
+    made = not out_dir.exists()
+    try:
+        return _replay(bag_path, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec, plan=plan,
+                       truth=truth, pair_timeout_s=pair_timeout_s, as_live=as_live, report=report, compare=compare)
+    except BaseException:
+        if made:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+
+
+def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
+            sensor_spec: Path | str | None, plan: Path | str | None, truth: Path | str | None,
+            pair_timeout_s: float | None, as_live: bool, report: bool, compare: bool) -> ReplayResult:
+    started = time.perf_counter()
+    with BagReader(bag_path, required_topics=()) as bag:
+        missing = [t for t in EXPECTED_TYPES if _optional(bag, t) is None]
+        if missing:
+            raise ReplayError(f'{bag.path}: not a bag of the cell: it lacks {", ".join(missing)} '
+                              f'(it has: {", ".join(bag.topics) or "no topic"})')
+        topics = {bag.resolve(t): t for t in EXPECTED_TYPES}
+        decoders = {recorded: make_decoder(bag, recorded, relative) for recorded, relative in topics.items()}
+        notes = [d.note for d in decoders.values() if d.note]
+        config = recorded_config(bag)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        settings = _resolve_settings(bag, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec,
+                                     plan=plan, truth=truth, pair_timeout_s=pair_timeout_s, config=config)
+        spec, plan_obj = settings.spec, settings.plan
+        truth_state = settings.truth.state if settings.truth is not None else None
+        if settings.imu_rate_hz is None:
+            imu = bag.topics[bag.resolve(TOPIC_IMU)]
+            settings.imu_rate_hz = imu.count / (bag.duration_ns * 1e-9) if bag.duration_ns > 0 else None
+            notes.append(f'IMU rate not recorded: {settings.imu_rate_hz:.4g} Hz from the bag')
+        if plan_obj is not None and settings.legs:
+            bad = [k for k in settings.legs if not 0 <= k < len(plan_obj.legs)]
+            if bad:
+                raise ReplayError(f'--legs {",".join(map(str, bad))}: the plan {plan_obj.name} has legs '
+                                  f'0..{len(plan_obj.legs) - 1}')
+
+        spool = PairSpool(out_dir)
+        try:
+            collector = PairCollector(pair_timeout_s=settings.pair_timeout_s)
+            counts = dict.fromkeys(topics, 0)
+            saturated, n_pairs = 0, 0
+            imu_decode = decoders[bag.resolve(TOPIC_IMU)].decode
+            ref_decode = decoders[bag.resolve(TOPIC_REFERENCE)].decode
+            motor_decode = decoders[bag.resolve(TOPIC_MOTOR)].decode
+            kind = {bag.resolve(TOPIC_IMU): 0, bag.resolve(TOPIC_REFERENCE): 1, bag.resolve(TOPIC_MOTOR): 2}
+            add_measured, add_reference, keep = collector.add_measured, collector.add_reference, collector.keep
+
+            def flush() -> None:
+                nonlocal saturated
+                piece = collector.take()
+                if settings.legs is not None:
+                    piece = piece.select_legs(settings.legs)
+                saturated += int(np.count_nonzero(saturated_readings(piece.measured_mps2,
+                                                                     sensor_range_mps2=spec.range_mps2)))
+                spool.append(piece)
+
+            pending = 0
+            for topic, _, data in bag.records(list(topics)):
+                k = kind[topic]
+                # The node's callbacks (nodes/estimator.py _on_measured/_on_reference/_on_motor), in bag order.
+                if k == 0:
+                    stamp, accel, _ = imu_decode(data)
+                    pair = add_measured(stamp, accel)
+                elif k == 1:
+                    stamp, accel, rate = ref_decode(data)
+                    pair = add_reference(stamp, accel, rate)
+                else:
+                    stamp, state, leg = motor_decode(data)
+                    collector.add_motor_state(stamp_ns=stamp, state=state, leg_index=leg)
+                    continue
+                if pair is not None:
+                    keep(pair)
+                    pending += 1
+                    if pending == CHUNK_PAIRS:
+                        flush()
+                        n_pairs += pending
+                        pending = 0
+            collector.pairer.flush()
+            flush()
+            n_pairs += pending
+            counts = {t: bag.topics[t].count for t in topics}   # all read (metadata's count, or the scan's)
+            first_ns, last_ns = bag.start_ns, bag.end_ns   # the bag's span: the real time it recorded
+            if not len(spool):
+                which = f' of legs {",".join(map(str, settings.legs))}' if settings.legs is not None else ''
+                raise ReplayError(f'{bag.path}: no measured/reference pair{which} in the bag '
+                                  f'({counts[bag.resolve(TOPIC_IMU)]} measured, {counts[bag.resolve(TOPIC_REFERENCE)]} '
+                                  'reference samples): nothing to calibrate from')
+            rejected = collector.rejected(saturated=saturated)
+            live_msg = _last_message(bag, _optional(bag, TOPIC_RESULT)) if compare else None
+            outcome = calibrate(spool, spec=spec, plan=plan_obj, noise_model=settings.noise_model,
+                                imu_rate_hz=settings.imu_rate_hz, truth_state=truth_state,
+                                out_dir=out_dir if report else None, rejected=rejected)
+            live = compare_with_live(outcome, live_msg) if live_msg is not None else None
+            if live is not None and not live.agrees and settings.legs is None:
+                explain(live, error_states=_error_states(bag, _optional(bag, TOPIC_ERROR_STATE)),
+                        used_stamps_ns=spool.stamps_ns(used_with_range_mps2=spec.range_mps2),
+                        kept_stamps_ns=spool.stamps_ns())
+                if as_live and live.skip_for_live:
+                    spool.skip = live.skip_for_live
+                    if report:
+                        for name in ('calibration.yaml', 'report.md', 'inputs.png', 'convergence.png',
+                                     'innovations.png'):
+                            (out_dir / name).unlink(missing_ok=True)
+                    outcome = calibrate(spool, spec=spec, plan=plan_obj, noise_model=settings.noise_model,
+                                        imu_rate_hz=settings.imu_rate_hz, truth_state=truth_state,
+                                        out_dir=out_dir if report else None, rejected=rejected)
+                    explanation = live.explanation
+                    live = compare_with_live(outcome, live_msg)
+                    live.explanation = explanation + [f'with the first {spool.skip} pairs left out (--as-live)']
+                elif as_live:
+                    live.explanation.append('--as-live: the missing pairs are not (only) the first ones; '
+                                            'the replay keeps every pair of the bag')
+            elif live is None and as_live:
+                notes.append('--as-live: the bag holds no live result to match')
+        finally:
+            spool.close()
+    if not report:   # calibration.yaml alone (calibrate writes it only with the report)
+        write_calibration(outcome.calibration, out_dir / 'calibration.yaml')
+    span_s = ((last_ns or 0) - (first_ns or 0)) * 1e-9
+    return ReplayResult(bag=bag_path, out_dir=out_dir, settings=settings, outcome=outcome, messages=counts,
+                        rejected=rejected, n_pairs=n_pairs, data_span_s=span_s,
+                        elapsed_s=time.perf_counter() - started, notes=notes, live=live)

@@ -15,13 +15,18 @@ import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rclpy.exceptions import InvalidHandle, InvalidParameterValueException, ParameterException
+from rclpy.exceptions import (InvalidHandle, InvalidParameterValueException, ParameterException,
+                              ParameterUninitializedException)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
+from calib_rig.core.cell_config import CellConfig, load_cell_config
 from calib_rig.core.errors import CalibRigError
+from calib_rig.core.node_params import NODE_PARAMETERS, NodeParameter
+from calib_rig.topics import TOPIC_DIAGNOSTICS
 
 # Sensor streams: best effort, keep last (REP-2003 sensor data); the IMU at 819.2 Hz
 # needs a deeper queue than rclpy's 5 to ride out a scheduling hiccup.
@@ -33,17 +38,6 @@ RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 assert qos_profile_sensor_data.reliability == SENSOR_QOS.reliability
-
-# Topic names, relative so a namespace (/cell_07/...) holds the whole cell.
-TOPIC_IMU = 'imu/data_raw'
-TOPIC_REFERENCE = 'imu/reference'
-TOPIC_TABLE = 'table/state'
-TOPIC_MOTOR = 'motor/state'
-TOPIC_ERROR_STATE = 'calibration/error_state'
-TOPIC_RESULT = 'calibration/result'
-TOPIC_CONFIG = 'calibration/config'   # the estimator's settings and files, latched (core.run_config)
-TOPIC_DIAGNOSTICS = '/diagnostics'  # REP-107: diagnostics are global; the status name carries the namespace
-
 
 class StartupError(CalibRigError):
     """A node cannot start: a parameter, file or port is wrong. One line names it."""
@@ -76,8 +70,9 @@ def declare_int(node: Node, name: str, default: int, *, low: int, high: int, des
 
 
 def declare_str(node: Node, name: str, default: str, *, description: str,
-                choices: Iterable[str] | None = None) -> str:
-    descriptor = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING, description=description)
+                choices: Iterable[str] | None = None, read_only: bool = False) -> str:
+    descriptor = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING, description=description,
+                                     read_only=read_only)
     value = str(_declare(node, name, default, descriptor, 'a string'))
     if choices is not None and value not in choices:
         raise StartupError(f'{node.get_name()}: parameter {name} = {value!r} is not one of {sorted(choices)}')
@@ -96,6 +91,81 @@ def _declare(node: Node, name: str, default, descriptor: ParameterDescriptor, ex
         raise StartupError(f'{node.get_name()}: parameter {name} out of range {expected}: {exc}') from None
     except ParameterException as exc:  # wrong type in the params file, and friends
         raise StartupError(f'{node.get_name()}: parameter {name} is not {expected}: {exc}') from None
+
+
+_PARAMETER_TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
+                    str: ParameterType.PARAMETER_STRING, bool: ParameterType.PARAMETER_BOOL,
+                    list: ParameterType.PARAMETER_STRING_ARRAY}
+
+
+def _descriptor(parameter: NodeParameter) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(name=parameter.name, type=_PARAMETER_TYPES[parameter.kind], read_only=True,
+                                     description=parameter.description)
+    if parameter.kind is float and parameter.low is not None and parameter.high is not None:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(parameter.low),
+                                                              to_value=float(parameter.high), step=0.0)]
+    if parameter.kind is int and parameter.low is not None and parameter.high is not None:
+        descriptor.integer_range = [IntegerRange(from_value=int(parameter.low), to_value=int(parameter.high), step=1)]
+    if parameter.choices is not None:
+        descriptor.additional_constraints = 'one of ' + ', '.join(parameter.choices)
+    return descriptor
+
+
+def declare_node_parameters(node: Node, parameters: Iterable[NodeParameter], values: dict, *,
+                            overridable: bool = False) -> dict:
+    """Declare each parameter (read-only, typed, ranged: core.node_params) with its validated value.
+
+    The value is the cell configuration's; a different one given on the node's command line
+    (``-p name:=value``) is refused: the params file is where the runner checks it, so two
+    sources for one setting would let them disagree. ``overridable``: a tool run on its own
+    (the recorder outside the cell), where the command line is the only source: the given
+    value is checked against the table instead.
+    """
+    out = {}
+    for parameter in parameters:
+        wanted = values[parameter.name]
+        initial = Parameter.Type.STRING_ARRAY if parameter.kind is list and not wanted else wanted
+        try:
+            node.declare_parameter(parameter.name, initial, _descriptor(parameter))
+            value = node.get_parameter(parameter.name).value
+        except ParameterUninitializedException:
+            value = []
+        except (InvalidParameterValueException, ParameterException) as exc:
+            raise StartupError(f'{node.get_name()}: parameter {parameter.name}: {exc}') from None
+        value = list(value) if parameter.kind is list else value
+        if overridable:
+            try:
+                value = parameter.check(value, where=f'{node.get_name()}: parameter {parameter.name}')
+            except CalibRigError as exc:
+                raise StartupError(str(exc)) from None
+        elif value != wanted:
+            raise StartupError(f'{node.get_name()}: parameter {parameter.name} = {value!r} on the command line, but '
+                               f'the cell configuration says {wanted!r}: set it in the params file (--params)')
+        out[parameter.name] = value
+    return out
+
+
+def node_configuration(node: Node) -> tuple[CellConfig, dict]:
+    """The run's cell configuration (parameter ``cell_config_file``) and this node's own parameters."""
+    name = node.get_name()
+    path = declare_str(node, 'cell_config_file', '', read_only=True,
+                       description='the run\'s cell_config.yaml, written by the runner (core.cell_config)')
+    if not path:
+        raise StartupError(f'{name}: parameter cell_config_file is empty: the runner writes the run\'s '
+                           'cell_config.yaml and passes it (scripts/run_cell.sh)')
+    try:
+        config = load_cell_config(path)
+    except CalibRigError as exc:
+        raise StartupError(f'{name}: {exc}') from None
+    return config, declare_node_parameters(node, NODE_PARAMETERS[name], dict(config.nodes[name]))
+
+
+def device_configuration(config: CellConfig):
+    """(Sampling, Ports) of the run, or StartupError: a driver needs both."""
+    try:
+        return config.require_devices()
+    except CalibRigError as exc:
+        raise StartupError(str(exc)) from None
 
 
 def key_values(**items) -> list[KeyValue]:
@@ -248,3 +318,15 @@ class StreamReader:
     def stop(self, timeout_s: float = 1.0) -> None:
         self._stop.set()
         self._thread.join(timeout_s)
+
+
+def message_class(msgtype: str):
+    """The Python class of a ROS message type name (``sensor_msgs/msg/Imu`` → ``sensor_msgs.msg.Imu``).
+
+    For the nodes that move serialized bytes of any type (the recorder subscribes raw, the player
+    publishes raw) but still need the class for the middleware's type support. ImportError,
+    AttributeError or ValueError (not ``package/kind/Name``) when it is not importable here.
+    """
+    import importlib
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)

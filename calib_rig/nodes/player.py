@@ -36,23 +36,24 @@ from pathlib import Path
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterUninitializedException
 from rosgraph_msgs.msg import Clock
 
 from calib_rig.bag.errors import BagError
 from calib_rig.bag.qos import INFINITE_NS, QosProfile
 from calib_rig.bag.reader import BagReader
-from calib_rig.nodes.common import StartupError, declare_bool, declare_float, declare_int, declare_str, run_node
-from calib_rig.nodes.recorder import message_class
+from calib_rig.core.node_params import NodeParameter
+from calib_rig.nodes.common import (StartupError, declare_bool, declare_float, declare_int, declare_node_parameters,
+                                    declare_str, message_class, run_node)
 
 # Topics that belong to the whole graph, never to one cell's namespace.
 GLOBAL_TOPICS = ('/diagnostics', '/rosout', '/parameter_events', '/clock', '/tf', '/tf_static')
 _SLEEP_SLICE_S = 0.05
 PUBLISHER_DEPTH = 100
+# A list of strings: declared as the cell's nodes declare theirs (nodes.common.declare_node_parameters).
+TOPICS_PARAMETER = NodeParameter(name='topics', kind=list, default=[],
+                                 description='topics to play, recorded or relative names; empty: all')
 
 
 def rclpy_profile(profile: QosProfile) -> QoSProfile:
@@ -113,13 +114,8 @@ class PlayerNode(Node):
         self.rate = declare_float(self, 'rate', d['rate'], low=0.01, high=1000.0,
                                   description='playback speed: recorded time / rate')
         self.fast = declare_bool(self, 'fast', d['fast'], description='as fast as possible (no timing)')
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            name='topics', type=ParameterType.PARAMETER_STRING_ARRAY,
-            description='topics to play, recorded or relative names; empty: all'))
-        try:
-            selection = list(self.get_parameter('topics').value)
-        except ParameterUninitializedException:
-            selection = list(d['topics'])
+        selection = declare_node_parameters(self, (TOPICS_PARAMETER,), {'topics': list(d['topics'])},
+                                            overridable=True)['topics']
         self.start_offset_s = declare_float(self, 'start_offset_s', d['start_offset_s'], low=0.0, high=1e7,
                                             description='skip this much of the bag from its start, s')
         self.duration_s = declare_float(self, 'duration_s', d['duration_s'], low=0.0, high=1e7,

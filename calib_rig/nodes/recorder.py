@@ -12,7 +12,18 @@ What ``ros2 bag record`` would have done, kept to what the cell needs:
   published before the recorder started is still recorded); the publishers'
   offered QoS goes into metadata.yaml.
 - Messages are stamped with the receive time (node clock, ns).
-- Status on ``/diagnostics`` (absolute: one aggregator for all cells) once a second.
+- Parameters from core.node_params (``NODE_PARAMETERS['recorder']``): in the cell,
+  the values of the run's cell configuration (``cell_config_file``, written by the
+  runner); run on its own (``cell_config_file`` empty), the table's defaults, which
+  ``-p name:=value`` may change within the table's types and ranges. ``output_dir``
+  is the run's: the bag folder to create.
+- Status ``<namespace>/recorder`` on ``/diagnostics`` (absolute: one aggregator for
+  all cells) once a second (nodes.common.Diagnostics): topics, messages written,
+  bytes, bag path, count per topic; WARN listing the topics it refused (several
+  types, type not importable, no definition: never retried, an operator must act),
+  ERROR once a write failed (the recorder then stops writing, keeps reporting, and
+  exits 1 when stopped).
+- A bad parameter or an existing output folder: one line, exit 2 (nodes.common.run_node).
 - SIGINT/SIGTERM close the bag cleanly (last chunk, MCAP summary, metadata.yaml).
   A harder death loses at most the open chunk; see calib_rig.bag.writer for the
   bound, and calib_rig.bag.recover to make such a bag readable.
@@ -20,28 +31,22 @@ What ``ros2 bag record`` would have done, kept to what the cell needs:
 
 from __future__ import annotations
 
-import importlib
-import sys
 import time
 from functools import partial
 
 import rclpy
 import rclpy.logging
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
-                              ParameterUninitializedException)
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from calib_rig.bag.errors import BagError, MessageDefinitionError
 from calib_rig.bag.qos import Durability, History, Liveliness, QosProfile, Reliability, adapt_request_to_offers
-from calib_rig.nodes.common import create_batched_subscription
-from calib_rig.bag.writer import (DEFAULT_CHUNK_SIZE_BYTES, DEFAULT_FLUSH_PERIOD_S, MAX_CHUNK_SIZE_BYTES,
-                                  MIN_CHUNK_SIZE_BYTES, STORAGES, BagWriter)
+from calib_rig.bag.writer import BagWriter
+from calib_rig.core.cell_config import load_cell_config
+from calib_rig.core.errors import CalibRigError
+from calib_rig.core.node_params import NODE_PARAMETERS, defaults
+from calib_rig.nodes.common import (ERROR, OK, WARN, Diagnostics, StartupError, create_batched_subscription,
+                                    declare_node_parameters, declare_str, key_values, message_class, run_node)
 
 # Deep enough to ride out a GIL pause at 819 Hz (≈ 1.2 s) without the middleware dropping samples.
 SUBSCRIPTION_DEPTH = 1000
@@ -64,72 +69,59 @@ def request_profile(profile: QosProfile) -> QoSProfile:
                       durability=DurabilityPolicy(profile.durability.value))
 
 
-def message_class(msgtype: str):
-    package, kind, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.{kind}'), name)
-
-
 class Recorder(Node):
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        text = ParameterType.PARAMETER_STRING
-        self.declare_parameter('output_dir', '', ParameterDescriptor(
-            type=text, read_only=True,
-            description='bag folder to create; refused if it exists (default: rosbag2_<date>-<time>)'))
-        self.declare_parameter('storage', 'mcap', ParameterDescriptor(
-            type=text, read_only=True, description='storage plugin', additional_constraints=' or '.join(STORAGES)))
-        self.declare_parameter('bag_version', 9, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description='rosbag2 metadata version: 9 (Jazzy) or 8 (older consumers)',
-            integer_range=[IntegerRange(from_value=8, to_value=9, step=1)]))
-        # Typed but without a default: an empty list default would make rclpy infer BYTE_ARRAY.
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description='topic names to record, relative to the namespace; empty: all under the namespace'))
-        self.declare_parameter('extra_topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            name='extra_topics', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description='absolute topics outside the namespace to record too, e.g. /diagnostics'))
-        self.declare_parameter('discovery_period_s', 1.0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, read_only=True, description='graph poll period for new topics (s)',
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)]))
-        self.declare_parameter('chunk_size_bytes', DEFAULT_CHUNK_SIZE_BYTES, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description='MCAP chunk size: a crash loses at most one open chunk (bytes)',
-            integer_range=[IntegerRange(from_value=MIN_CHUNK_SIZE_BYTES, to_value=MAX_CHUNK_SIZE_BYTES, step=1)]))
-        self.declare_parameter('flush_period_s', DEFAULT_FLUSH_PERIOD_S, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-            description='the open chunk goes to disk when its first message is this old (s)',
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)]))
-
-        value = lambda name: self.get_parameter(name).value  # noqa: E731
-        output_dir = value('output_dir') or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
-        storage = value('storage')
-        if storage not in STORAGES:
-            raise BagError(f'{output_dir}: storage {storage!r} not supported ({" or ".join(STORAGES)})')
-        self._writer = BagWriter(output_dir, version=value('bag_version'), storage=storage,
-                                 chunk_size_bytes=value('chunk_size_bytes'), flush_period_s=value('flush_period_s'))
+        params = self._settings()
+        self._explicit = {self._resolve(t) for t in params['topics']}
+        self._extra = set(params['extra_topics'])
+        output_dir = declare_str(self, 'output_dir', '', read_only=True,
+                                 description='bag folder to create; refused if it exists '
+                                             '(default: rosbag2_<date>-<time>)')
+        output_dir = output_dir or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+        try:
+            self._writer = BagWriter(output_dir, version=params['bag_version'], storage=params['storage'],
+                                     chunk_size_bytes=params['chunk_size_bytes'],
+                                     flush_period_s=params['flush_period_s'])
+        except BagError as exc:  # the folder exists already, or cannot be created
+            raise StartupError(f'{self.get_name()}: {" ".join(str(exc).split())}') from None
         namespace = self.get_namespace()
         self._prefix = namespace.rstrip('/') + '/'
-        try:
-            topics = value('topics')
-        except ParameterUninitializedException:  # not given, or given as [] (which rclpy leaves unset)
-            topics = []
-        self._explicit = {self.resolve_topic_name(t) for t in topics}
-        try:
-            self._extra = set(value('extra_topics'))
-        except ParameterUninitializedException:
-            self._extra = set()
         self._subscriptions_by_topic = {}
-        self._ignored: set[str] = set()
+        self._ignored: dict[str, str] = {}    # topic → why it is not recorded
+        self.failure = ''                     # the first write that failed; nothing is written after it
+        self.lost = 0                         # messages received from that failure on
+        self.exit_status = 0
+        self._closed = False
 
-        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(value('discovery_period_s'), self._discover)
-        self.create_timer(value('flush_period_s') / 2, self._writer.flush_if_due)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(params['discovery_period_s'], self._discover)
+        self.create_timer(params['flush_period_s'] / 2, self._flush_if_due)
+        self.diagnostics = Diagnostics(self, hardware_id=f'{params["storage"]} bag writer', collect=self._diagnose)
         what = ', '.join(sorted(self._explicit)) if self._explicit else f'every topic under {namespace}'
         self.get_logger().info(f'recording {what} into {self._writer.path}')
         self._discover()
+
+    def _settings(self) -> dict:
+        """The recorder's settings: the run's cell configuration's, or (run on its own) the command line's."""
+        path = declare_str(self, 'cell_config_file', '', read_only=True,
+                           description="the run's cell_config.yaml, written by the runner (core.cell_config); "
+                                       'empty: a recorder on its own, set by -p within core.node_params')
+        table = NODE_PARAMETERS['recorder']
+        if not path:
+            return declare_node_parameters(self, table, defaults('recorder'), overridable=True)
+        try:
+            config = load_cell_config(path)
+        except CalibRigError as exc:
+            raise StartupError(f'{self.get_name()}: {exc}') from None
+        return declare_node_parameters(self, table, dict(config.nodes['recorder']))
+
+    def _resolve(self, topic: str) -> str:
+        try:
+            return self.resolve_topic_name(topic)
+        except RuntimeError as exc:  # rclpy's RCLError: not a valid name
+            why = str(exc).split(', at ')[0]
+            raise StartupError(f'{self.get_name()}: parameter topics: {topic!r} is not a topic name ({why})') from None
 
     @property
     def bag_path(self) -> str:
@@ -172,59 +164,84 @@ class Recorder(Node):
                                    f'{request.durability.name.lower()}; {len(offers)} publisher(s))')
 
     def _ignore(self, topic: str, why: str) -> None:
-        self._ignored.add(topic)
+        self._ignored[topic] = why
         self.get_logger().warning(f'not recording {topic}: {why}')
 
     def _on_message(self, topic: str, data: bytes) -> None:
-        self._writer.write(topic, self.get_clock().now().nanoseconds, data)
+        if self.failure:
+            self.lost += 1
+            return
+        try:
+            self._writer.write(topic, self.get_clock().now().nanoseconds, data)
+        except (BagError, OSError) as exc:
+            self._fail(f'writing {topic} failed: {exc}')
 
-    def _publish_diagnostics(self) -> None:
+    def _flush_if_due(self) -> None:
+        if self.failure:
+            return
+        try:
+            self._writer.flush_if_due()
+        except (BagError, OSError) as exc:
+            self._fail(f'flushing {self._writer.path} failed: {exc}')
+
+    def _fail(self, why: str) -> None:
+        """Stop writing: what reached the file stays readable (calib_rig.bag.recover), nothing is appended."""
+        self.failure = ' '.join(why.split())
+        self.lost += 1
+        self.exit_status = 1
+        self.get_logger().error(f'{self.failure}; not writing any more')
+
+    def _diagnose(self):
         counts = self._writer.counts
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{self.get_fully_qualified_name()}: bag recorder',
-            message=f'recording {len(counts)} topics', hardware_id='')
-        status.values = [KeyValue(key='topics', value=str(len(counts))),
-                         KeyValue(key='messages written', value=str(sum(counts.values()))),
-                         KeyValue(key='bytes', value=str(self._writer.bytes_written)),
-                         KeyValue(key='bag path', value=str(self._writer.path))]
-        status.values += [KeyValue(key=f'count {topic}', value=str(n)) for topic, n in sorted(counts.items())]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(array)
+        values = key_values(**{'topics': len(counts), 'messages written': sum(counts.values()),
+                               'bytes': self._writer.bytes_written, 'bag path': self._writer.path})
+        values += key_values(**{f'count {topic}': n for topic, n in sorted(counts.items())})
+        values += key_values(**{f'not recorded {topic}': why for topic, why in sorted(self._ignored.items())})
+        if self.failure:
+            values = key_values(**{'messages lost': self.lost}) + values
+            return ERROR, f'{self.failure} ({self.lost} messages lost)', values
+        if self._ignored:
+            return WARN, f'recording {len(counts)} topics; not recording {", ".join(sorted(self._ignored))}', values
+        return OK, f'recording {len(counts)} topics', values
 
     def close(self) -> None:
-        """Close the bag (metadata.yaml written); called once spinning has stopped."""
-        self._writer.close()
-        counts = self._writer.counts
+        """Close the bag (metadata.yaml written) once spinning has stopped; a failure makes the exit status 1."""
+        if self._closed:
+            return
+        self._closed = True
         # Not the node's logger: after a signal the context is gone and /rosout with it.
-        rclpy.logging.get_logger('calib_rig_recorder').info(
-            f'closed {self._writer.path}: {sum(counts.values())} messages on {len(counts)} topics')
+        logger = rclpy.logging.get_logger('calib_rig_recorder')
+        try:
+            self._writer.close()
+        except BagError as exc:
+            self.exit_status = 1
+            logger.error(' '.join(str(exc).split()))
+            return
+        counts = self._writer.counts
+        logger.info(f'closed {self._writer.path}: {sum(counts.values())} messages on {len(counts)} topics'
+                    + (f'; {self.lost} messages not written ({self.failure})' if self.failure else ''))
+
+
+def spin(recorder: Recorder) -> None:
+    """rclpy.spin, where a failure to wait after SIGINT/SIGTERM is a shutdown too; then close the bag.
+
+    rclpy's signal handler shuts the context down; an executor caught between two waits then
+    fails to build its wait set (RCLError, a RuntimeError). Anything else, or with the context
+    still up, is a failure. The bag is closed here, before run_node reads the exit status, so
+    a bag that could not be closed makes it 1 (run_node's close() is then a no-op).
+    """
+    try:
+        rclpy.spin(recorder)
+    except RuntimeError:
+        if rclpy.ok():
+            raise
+    finally:
+        recorder.close()
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    recorder = None
-    code = 0
-    try:
-        recorder = Recorder()
-        rclpy.spin(recorder)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # rclpy's SIGINT/SIGTERM handler shuts the context down; an executor caught between two
-        # waits then fails to build its wait set. That is a shutdown too; anything else is not.
-        if rclpy.ok():
-            raise
-    except (BagError, InvalidParameterValueException, InvalidParameterTypeException) as exc:
-        print(f'recorder: {" ".join(str(exc).split())}', file=sys.stderr)
-        code = 2 if recorder is None else 1  # 2: could not start (bad parameter, existing bag), as the other nodes
-    finally:
-        if recorder is not None:
-            recorder.close()
-            recorder.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(Recorder, args, spin=spin)
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    raise SystemExit(main())

@@ -89,9 +89,22 @@ def test_recorder_refuses_to_overwrite_an_existing_bag(tmp_path, ros_env, proces
     recorder = _recorder(processes, ros_env, f'output_dir:={bag}')
     out, _ = recorder.popen.communicate(timeout=30)
     assert recorder.popen.returncode == 2  # a startup error
-    lines = [line for line in out.decode().splitlines() if line.startswith('recorder:')]
+    lines = [line for line in out.decode().splitlines() if line.startswith('error: recorder:')]  # run_node's line
     assert len(lines) == 1 and str(bag) in lines[0] and 'exists already' in lines[0], out.decode()
     assert sorted(p.name for p in bag.iterdir()) == ['keep.txt']
+
+
+@pytest.mark.parametrize('param, says', [('storage:=zip', 'storage'), ('bag_version:=7', 'bag_version'),
+                                         ('discovery_period_s:=abc', 'discovery_period_s'),
+                                         ('topics:=[bad name]', 'topics')])
+def test_recorder_refuses_a_bad_parameter_in_one_line(tmp_path, ros_env, processes, param, says):
+    bag = tmp_path / 'never'
+    recorder = _recorder(processes, ros_env, f'output_dir:={bag}', param)
+    out, _ = recorder.popen.communicate(timeout=30)
+    assert recorder.popen.returncode == 2, out.decode()  # a startup error (nodes.common.run_node)
+    lines = [line for line in out.decode().splitlines() if line.startswith('error: recorder:')]
+    assert len(lines) == 1 and f'parameter {says}' in lines[0], out.decode()
+    assert not bag.exists()
 
 
 def test_recorder_records_only_the_listed_topics_and_closes_on_sigterm(tmp_path, ros_env, processes):
@@ -105,7 +118,8 @@ def test_recorder_records_only_the_listed_topics_and_closes_on_sigterm(tmp_path,
     recorder = _recorder(processes, ros_env, f'output_dir:={bag}', 'discovery_period_s:=0.2', 'bag_version:=8',
                          'topics:=[calibration_result]')
     log = Lines(recorder.popen.stdout)
-    assert log.wait_for(lambda s: 'recording /cell_test/calibration_result' in s, 20), log.seen
+    # The subscription's line ('recording TOPIC [TYPE] ...'), not the start line naming the list.
+    assert log.wait_for(lambda s: 'recording /cell_test/calibration_result [' in s, 20), log.seen
     time.sleep(1.0)  # the latched sample reaches a new transient-local reader within milliseconds on localhost
     os.kill(recorder.pid, signal.SIGTERM)  # what a service manager sends: a clean close too
     assert recorder.popen.wait(timeout=10) == 0, log.drain()

@@ -1,7 +1,7 @@
 """A stand-in for the cell's nodes: a latched CalibrationResult at start, then N Imu samples (sensor-data QoS).
 
 Prints 'latched' once the result is published, 'done N' after the last sample,
-then 'diag {json}' for every recorder status on /diagnostics after that.
+then 'diag {json}' for every recorder status (``<namespace>/recorder``) on /diagnostics after that.
 Spins until ended by its pid. Usage: publish_cell_topics.py COUNT RATE_HZ SEED [--ros-args ...]
 """
 
@@ -40,10 +40,11 @@ def main():
     result_pub.publish(result)
     print('latched', flush=True)
     state = {'done': False}
+    recorder_status = node.get_namespace().strip('/') + '/recorder'   # nodes.common.Diagnostics
 
     def on_diagnostics(msg):
         for status in msg.status:
-            if state['done'] and status.name.endswith('bag recorder'):
+            if state['done'] and status.name == recorder_status:
                 print('diag ' + json.dumps({kv.key: kv.value for kv in status.values}), flush=True)
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)

@@ -29,7 +29,7 @@ def _stamp(ns: int) -> str:
 
 def info_lines(bag: BagReader) -> list[str]:
     files = bag.storage_files()
-    label = '%-19s' % 'Topic information:'
+    label = f'{"Topic information:":<19}'
     lines = [
         f'{"Files:":<19}{", ".join(f.name for f in files)}',
         f'{"Bag size:":<19}{_size(sum(f.stat().st_size for f in files))}',

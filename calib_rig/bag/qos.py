@@ -18,12 +18,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Union
+from typing import TYPE_CHECKING, TypeAlias, cast
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 
 from calib_rig.bag.errors import BagError
+
+if TYPE_CHECKING:
+    from rosbags.rosbag2.metadata import QosDict
 
 History = QosHistory
 Reliability = QosReliability
@@ -66,16 +69,17 @@ class QosProfile:
                    liveliness=qos.liveliness, liveliness_lease_duration_ns=ns(qos.liveliness_lease_duration),
                    avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> QosDict:
         """The rosbag2 version-9 mapping of this profile."""
         return dump_qos_v9([self.to_rosbags()])[0]
 
     @classmethod
-    def from_dict(cls, item: Mapping) -> QosProfile:
+    def from_dict(cls, item: Mapping[str, object]) -> QosProfile:
         """A mapping in the rosbag2 v8 (integer enums) or v9 (names) form; missing keys take defaults."""
         full = {**DEFAULT.to_dict(), **dict(item)}
         try:
-            return cls.from_rosbags(parse_qos([full])[0])
+            # parse_qos checks every key and value: the cast is what it verifies.
+            return cls.from_rosbags(parse_qos([cast('QosDict', full)])[0])
         except (KeyError, TypeError, ValueError) as exc:
             raise BagError(f'QoS profile {dict(item)!r} is malformed ({exc})') from exc
 
@@ -85,7 +89,7 @@ DEFAULT = QosProfile()
 SENSOR_DATA = QosProfile(reliability=Reliability.BEST_EFFORT, depth=5)
 LATCHED = QosProfile(durability=Durability.TRANSIENT_LOCAL, depth=1)
 
-QosLike = Union[QosProfile, Qos, Mapping]
+QosLike: TypeAlias = QosProfile | Qos | Mapping[str, object]
 
 
 def as_profile(qos: QosLike) -> QosProfile:

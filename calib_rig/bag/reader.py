@@ -19,17 +19,17 @@ from dataclasses import dataclass
 from operator import itemgetter
 from pathlib import Path
 from types import TracebackType
+from typing import TypeAlias
 
 from rosbags.interfaces import Connection, ConnectionExtRosbag2
 from rosbags.rosbag2 import ReaderError
 from rosbags.rosbag2.reader import DirectoryReader
-from rosbags.rosbag2.storage_mcap import McapReader, decompress
+from rosbags.rosbag2.storage_mcap import ChunkInfo, McapReader, decompress
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from calib_rig.bag.errors import (BagError, MessageDefinitionError, MissingTopicsError, NotABagError,
-                                  TruncatedBagError)
+from calib_rig.bag.errors import BagError, MessageDefinitionError, MissingTopicsError, NotABagError, TruncatedBagError
 from calib_rig.bag.qos import QosProfile
 from calib_rig.bag.typestore import cell_typestore
 
@@ -91,7 +91,10 @@ def check_mcap_file(path: Path, *, bag: Path | None = None) -> None:
                                 f'was killed?): recover it with {RECOVER_HINT} {bag or path}')
 
 
-def _open_storage(path: Path):
+_Storage: TypeAlias = DirectoryReader | McapReader | Sqlite3Reader
+
+
+def _open_storage(path: Path) -> tuple[Path, _Storage]:
     """The rosbags storage reader for a bag folder or file, after our own checks of the input."""
     if not path.exists():
         raise NotABagError(f'{path}: no such file or folder')
@@ -122,6 +125,12 @@ def _open_storage(path: Path):
     if head == SQLITE_MAGIC:
         return path, Sqlite3Reader(path)
     raise NotABagError(f'{path}: not a bag (neither a rosbag2 folder nor an MCAP or sqlite3 file)')
+
+
+def _storage_file(storage: object) -> Path:
+    """The file of one storage of a DirectoryReader (rosbags' ReaderProtocol does not declare ``path``)."""
+    assert isinstance(storage, (McapReader, Sqlite3Reader)) and isinstance(storage.path, Path), storage
+    return storage.path
 
 
 def schema_type_hash(msgdef: str, msgtype: str) -> str | None:
@@ -213,7 +222,7 @@ class BagReader:
 
     def storage_files(self) -> list[Path]:
         if isinstance(self._storage, DirectoryReader):
-            return [Path(s.path) for s in self._storage.storages]
+            return [_storage_file(s) for s in self._storage.storages]
         return [self.file]
 
     def _match(self, name: str) -> str | None:
@@ -295,7 +304,7 @@ class BagReader:
         return scan
 
     def _chunk_scan(self, connections: list[Connection]) -> Iterator[tuple[str, int, bytes]] | None:
-        storage = self._storage
+        storage: object = self._storage   # the bag's reader, then the one file's inside a folder's
         if isinstance(storage, DirectoryReader):
             if len(storage.storages) != 1 or storage.metadata.compression_mode == 'message':
                 return None
@@ -311,8 +320,10 @@ class BagReader:
         return self._scan_chunks(storage, [k for k in chunks if any(k.channel_count.get(i) for i in channels)],
                                  channels)
 
-    def _scan_chunks(self, storage: McapReader, chunks, channels: dict[int, str]) -> Iterator[tuple[str, int, bytes]]:
+    def _scan_chunks(self, storage: McapReader, chunks: list[ChunkInfo],
+                     channels: dict[int, str]) -> Iterator[tuple[str, int, bytes]]:
         bio = storage.bio
+        assert bio is not None, 'an open McapReader (_chunk_scan checked)'
         record, message, by_time = _RECORD.unpack_from, _MESSAGE.unpack_from, itemgetter(1)
         try:
             for chunk in chunks:

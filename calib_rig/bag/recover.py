@@ -35,9 +35,10 @@ from calib_rig.bag.errors import BagError, BagExistsError, UnrecoverableBagError
 from calib_rig.bag.qos import QosProfile
 from calib_rig.bag.reader import MCAP_MAGIC, schema_type_hash
 from calib_rig.bag.typestore import cell_typestore
-from calib_rig.bag.writer import BagWriter
+from calib_rig.bag.writer import DEFAULT_CHUNK_SIZE_BYTES, BagWriter
 
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x0F
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL = 0x01, 0x02, 0x03, 0x04
+OP_MESSAGE, OP_CHUNK, OP_DATA_END = 0x05, 0x06, 0x0F
 _RECORD = struct.Struct('<BQ')  # opcode, body length
 _CHUNK_HEAD = struct.Struct('<QQQI')  # message_start_time, message_end_time, uncompressed_size, uncompressed_crc
 _MAX_PARTIAL_BYTES = 64 * 2**20
@@ -51,7 +52,8 @@ def _decompress(data: bytes, compression: str, size: int) -> bytes:
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if compression == 'lz4':
         import lz4.frame
-        return lz4.frame.decompress(data)
+        decompressed: bytes = lz4.frame.decompress(data)   # lz4 ships no type information
+        return decompressed
     raise ValueError(f'unsupported chunk compression {compression!r}')
 
 
@@ -125,12 +127,15 @@ class McapScan:
     @staticmethod
     def _parse(opcode: int, body: bytes) -> Schema | Channel | Message | None:
         stream = ReadDataStream(BytesIO(body))
+        record: Schema | Channel | Message   # mcap's read() methods are unannotated: they build these
         try:
             if opcode == OP_SCHEMA:
-                return Schema.read(stream)
-            if opcode == OP_CHANNEL:
-                return Channel.read(stream)
-            return Message.read(stream, len(body))
+                record = Schema.read(stream)
+            elif opcode == OP_CHANNEL:
+                record = Channel.read(stream)
+            else:
+                record = Message.read(stream, len(body))
+            return record
         except Exception:  # struct, decode and mcap's EndOfFile errors: the record is corrupt
             return None
 
@@ -164,8 +169,8 @@ class McapScan:
             if len(data) != size or (crc and zlib.crc32(data) != crc):
                 raise ValueError('size or CRC mismatch')
         except Exception as exc:  # struct, decode, decompressor errors: the chunk is corrupt, skip it
-            span = struct.unpack_from('<QQ', body) if len(body) >= 16 else (None, None)
-            self.lost_chunks.append(LostChunk(offset, *span, 0, f'corrupt chunk ({exc})'))
+            first_ns, last_ns = struct.unpack_from('<QQ', body) if len(body) >= 16 else (None, None)
+            self.lost_chunks.append(LostChunk(offset, first_ns, last_ns, 0, f'corrupt chunk ({exc})'))
             return
         yield from self._inner(data)
 
@@ -282,7 +287,7 @@ def recover_bag(source: Path | str, out: Path | str | None = None, *, version: i
     topics: dict[str, TopicRecovery] = {}
     skipped: list[str] = []
     writer: BagWriter | None = None
-    kwargs = {} if chunk_size_bytes is None else {'chunk_size_bytes': chunk_size_bytes}
+    chunk_size = DEFAULT_CHUNK_SIZE_BYTES if chunk_size_bytes is None else chunk_size_bytes
 
     def add(writer: BagWriter, channel: Channel) -> bool:
         schema = schemas.get(channel.schema_id)
@@ -317,7 +322,7 @@ def recover_bag(source: Path | str, out: Path | str | None = None, *, version: i
             elif isinstance(record, Message):
                 if writer is None:
                     # The output exists only once there is something to put in it.
-                    writer = BagWriter(out, version=version, typestore=typestore, **kwargs)
+                    writer = BagWriter(out, version=version, typestore=typestore, chunk_size_bytes=chunk_size)
                     usable = {cid for cid, ch in channels.items() if add(writer, ch)}
                 if record.channel_id not in usable:
                     orphans += 1

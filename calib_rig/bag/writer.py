@@ -47,7 +47,9 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from types import TracebackType
+from typing import Literal
 
+from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
@@ -120,18 +122,20 @@ class BagWriter:
         self._clock = clock
         self._originals = dict(message_definitions or {})
         self._lock = threading.Lock()
-        self._connections = {}
+        self._connections: dict[str, Connection] = {}
         self._counts: dict[str, int] = {}
         self._bytes = 0
         self._on_disk = 0
         self._pending = 0
         self._pending_since: float | None = None
-        self._writer = Writer(self.path, version=version, storage_plugin=STORAGES[storage])
+        rosbag2_version: Literal[8, 9] = 8 if version == 8 else 9   # version is in VERSIONS (checked above)
+        self._writer = Writer(self.path, version=rosbag2_version, storage_plugin=STORAGES[storage])
         try:
             self._writer.open()
         except (WriterError, OSError) as exc:
             raise BagError(f'{self.path}: cannot create the bag ({exc})') from exc
         self._sync()  # the MCAP header reaches the file at once: a crashed bag is recognisably MCAP
+        assert self._writer.storage is not None, 'an open rosbags Writer has its storage'
         self.storage_path = Path(self._writer.storage.path)
 
     # -- topics ----------------------------------------------------------------

@@ -14,10 +14,11 @@ It is the generalisation to twelve unknowns of the thesis's single-axis LS
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
 from calib_rig.core.error_model import measurement_matrices
@@ -26,13 +27,13 @@ from calib_rig.core.parameters import N_PARAMETERS
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class WlsResult:
-    state: np.ndarray          # (12,)
-    covariance: np.ndarray     # (12, 12)
+    state: npt.NDArray[np.float64]          # (12,)
+    covariance: npt.NDArray[np.float64]     # (12, 12)
     n_used: int
     residual_chi2: float       # Σ (z − H x)ᵀ R⁻¹ (z − H x) at the solution (data rows only)
 
     @property
-    def sigma(self) -> np.ndarray:
+    def sigma(self) -> npt.NDArray[np.float64]:
         return np.sqrt(np.diag(self.covariance))
 
     @property
@@ -40,9 +41,9 @@ class WlsResult:
         return 3 * self.n_used - N_PARAMETERS
 
 
-def solve_wls(*, measured_mps2: np.ndarray, reference_mps2: np.ndarray,
-              noise_sigma_mps2: float | Sequence[float] | np.ndarray, prior_state: np.ndarray,
-              prior_covariance: np.ndarray, saturated: np.ndarray | None = None) -> WlsResult:
+def solve_wls(*, measured_mps2: npt.ArrayLike, reference_mps2: npt.ArrayLike,
+              noise_sigma_mps2: float | Sequence[float] | npt.NDArray[np.float64], prior_state: npt.ArrayLike,
+              prior_covariance: npt.ArrayLike, saturated: npt.ArrayLike | None = None) -> WlsResult:
     """Minimise J(x) of the module docstring. ``noise_sigma_mps2``: scalar, (3,) or per sample (N, 3)."""
     z = np.asarray(measured_mps2, dtype=float).reshape(-1, 3)
     a = np.asarray(reference_mps2, dtype=float).reshape(-1, 3)

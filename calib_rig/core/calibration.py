@@ -25,20 +25,29 @@ file): both are cut at the same places, so both compute the same numbers.
 from __future__ import annotations
 
 import math
-
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Protocol, Sequence, Union
+from typing import TYPE_CHECKING, Protocol, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.crb import predict
-from calib_rig.core.estimator import (BatchHistory, ErrorStateEstimator, EstimateResult, PriorSigma, StaticNoise,
-                                      appendix_c_noise_sigma_mps2)
+from calib_rig.core.estimator import (
+    BatchHistory,
+    ErrorStateEstimator,
+    EstimateResult,
+    PriorSigma,
+    StaticNoise,
+    appendix_c_noise_sigma_mps2,
+)
 from calib_rig.core.plan import Plan
 from calib_rig.core.results import CalibrationResult, conclude, write_calibration
 from calib_rig.core.spec import SensorSpec
+
+if TYPE_CHECKING:
+    from calib_rig.core.report import RunSeries
 
 NOISE_MODELS = ('static', 'appendix_c')
 # A pair is "at rest" when the table's spin is below this (rad/s): the input is gravity alone.
@@ -54,20 +63,20 @@ SERIES_POINTS = 20_000
 class PairedSamples:
     """Time-ordered pairs of the run (arrays of length N)."""
 
-    stamp_ns: np.ndarray          # (N,) int64, the IMU sample's stamp
-    measured_mps2: np.ndarray     # (N, 3) imu/data_raw linear_acceleration
-    reference_mps2: np.ndarray    # (N, 3) imu/reference linear_acceleration
-    table_omega_rad_s: np.ndarray  # (N,) |table spin| from the reference's angular_velocity
-    leg_index: np.ndarray         # (N,) int
+    stamp_ns: npt.NDArray[np.int64]             # (N,) the IMU sample's stamp
+    measured_mps2: npt.NDArray[np.float64]      # (N, 3) imu/data_raw linear_acceleration
+    reference_mps2: npt.NDArray[np.float64]     # (N, 3) imu/reference linear_acceleration
+    table_omega_rad_s: npt.NDArray[np.float64]  # (N,) |table spin| from the reference's angular_velocity
+    leg_index: npt.NDArray[np.int64]            # (N,)
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
 
     @property
-    def at_rest(self) -> np.ndarray:
+    def at_rest(self) -> npt.NDArray[np.bool_]:
         return self.table_omega_rad_s < REST_OMEGA_RAD_S
 
-    def _subset(self, index) -> PairedSamples:
+    def _subset(self, index: npt.NDArray[np.bool_] | slice) -> PairedSamples:
         return PairedSamples(stamp_ns=self.stamp_ns[index], measured_mps2=self.measured_mps2[index],
                              reference_mps2=self.reference_mps2[index],
                              table_omega_rad_s=self.table_omega_rad_s[index], leg_index=self.leg_index[index])
@@ -81,7 +90,8 @@ class PairedSamples:
             yield self._subset(slice(start, start + size))
 
     @classmethod
-    def from_lists(cls, *, stamp_ns, measured_mps2, reference_mps2, table_omega_rad_s, leg_index) -> PairedSamples:
+    def from_lists(cls, *, stamp_ns: npt.ArrayLike, measured_mps2: npt.ArrayLike, reference_mps2: npt.ArrayLike,
+                   table_omega_rad_s: npt.ArrayLike, leg_index: npt.ArrayLike) -> PairedSamples:
         return cls(stamp_ns=np.asarray(stamp_ns, dtype=np.int64),
                    measured_mps2=np.asarray(measured_mps2, dtype=float).reshape(-1, 3),
                    reference_mps2=np.asarray(reference_mps2, dtype=float).reshape(-1, 3),
@@ -97,7 +107,7 @@ class PairSource(Protocol):
     def chunks(self, size: int = CHUNK_PAIRS) -> Iterator[PairedSamples]: ...
 
 
-Pairs = Union[PairedSamples, PairSource]
+Pairs: TypeAlias = PairedSamples | PairSource
 
 
 class _HoldLabels:
@@ -107,29 +117,31 @@ class _HoldLabels:
         self._last: tuple[bool, int] | None = None
         self._next_id = 0
 
-    def label(self, samples: PairedSamples) -> np.ndarray:
+    def label(self, samples: PairedSamples) -> npt.NDArray[np.int64]:
         """A label per at-rest sample of this piece (holds that continue from the last piece keep theirs)."""
         rest = samples.at_rest
         if not len(rest):
             return np.zeros(0, dtype=int)
-        first = True if self._last is None else (bool(rest[0]) != self._last[0] or int(samples.leg_index[0]) != self._last[1])
+        first = True if self._last is None else (bool(rest[0]) != self._last[0]
+                                                 or int(samples.leg_index[0]) != self._last[1])
         boundary = np.r_[first, (np.diff(rest.astype(int)) != 0) | (np.diff(samples.leg_index) != 0)]
         ids = self._next_id + np.cumsum(boundary) - 1
         self._next_id = int(ids[-1]) + 1
         self._last = (bool(rest[-1]), int(samples.leg_index[-1]))
-        return ids[rest]
+        at_rest_ids: npt.NDArray[np.int64] = ids[rest]
+        return at_rest_ids
 
 
-def rest_hold_ids(samples: PairedSamples) -> np.ndarray:
+def rest_hold_ids(samples: PairedSamples) -> npt.NDArray[np.int64]:
     """A label per at-rest sample: consecutive at-rest samples of one leg form one hold."""
     return _HoldLabels().label(samples)
 
 
-def noise_sigma_mps2(samples: Pairs, *, noise_model: str, spec: SensorSpec) -> np.ndarray:
+def noise_sigma_mps2(samples: Pairs, *, noise_model: str, spec: SensorSpec) -> npt.NDArray[np.float64]:
     """R's σ per axis by the chosen model (module doc, step 1)."""
     if noise_model == 'appendix_c':
-        return np.full(3, appendix_c_noise_sigma_mps2(noise_density_mps2_per_sqrt_hz=spec.noise_density_mps2_per_sqrt_hz,
-                                                      bandwidth_hz=spec.bandwidth_hz))
+        return np.full(3, appendix_c_noise_sigma_mps2(
+            noise_density_mps2_per_sqrt_hz=spec.noise_density_mps2_per_sqrt_hz, bandwidth_hz=spec.bandwidth_hz))
     if noise_model != 'static':
         raise ValueError(f'noise_model must be one of {NOISE_MODELS}, got {noise_model!r}')
     noise, labels = StaticNoise(), _HoldLabels()
@@ -139,7 +151,8 @@ def noise_sigma_mps2(samples: Pairs, *, noise_model: str, spec: SensorSpec) -> n
     # At rest a quiet axis can read the same count every sample and show σ̂ ≈ 0, yet the moving
     # samples still carry the output's rounding, uniform over one LSB: σ ≥ LSB/√12. Without this
     # floor a noiseless (or stuck) axis gave R ≈ 0 and a σ 10¹² times too small.
-    return np.maximum(noise.sigma_mps2(), spec.resolution_mps2 / math.sqrt(12.0))
+    sigma: npt.NDArray[np.float64] = np.maximum(noise.sigma_mps2(), spec.resolution_mps2 / math.sqrt(12.0))
+    return sigma
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -157,7 +170,9 @@ class _Series:
         self.step = max(1, n // SERIES_POINTS)
         self.stride = history_stride
         self.t0_ns: int | None = None
-        self._parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        # (index into the run, stamp_ns, measured, reference) of the kept pairs of each piece
+        self._parts: list[tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64],
+                                npt.NDArray[np.float64]]] = []
         self._history: list[BatchHistory] = []
 
     def add(self, offset: int, chunk: PairedSamples, history: BatchHistory | None) -> None:
@@ -174,8 +189,8 @@ class _Series:
         self._parts.append((offset + local[keep], chunk.stamp_ns[keep], chunk.measured_mps2[keep],
                             chunk.reference_mps2[keep]))
 
-    def run_series(self):
-        from calib_rig.core.report import RunSeries   # matplotlib: imported only when a report is written
+    def run_series(self) -> RunSeries:
+        from calib_rig.core.report import RunSeries  # matplotlib: imported only when a report is written
         index, stamps, measured, reference = (np.concatenate(c) for c in zip(*self._parts))
         history = None
         if self._history:
@@ -191,9 +206,9 @@ class _Series:
 
 
 def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
-              imu_rate_hz: float | None = None, truth_state: np.ndarray | None = None,
+              imu_rate_hz: float | None = None, truth_state: npt.ArrayLike | None = None,
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
-              history_points: int = 400, rejected: dict | None = None) -> RunOutcome:
+              history_points: int = 400, rejected: Mapping[str, int] | None = None) -> RunOutcome:
     """Steps 1–3 of the module doc; writes calibration.yaml, report.md and plots into out_dir if given."""
     n = len(samples)
     if n == 0:
@@ -203,7 +218,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
                                     sensor_range_mps2=spec.range_mps2)
     stride = max(1, n // max(history_points, 1))
     series = _Series(n=n, history_stride=stride) if out_dir is not None else None
-    n_rest, legs, offset = 0, set(), 0
+    n_rest, offset = 0, 0
+    legs: set[int] = set()
     for chunk in samples.chunks(CHUNK_PAIRS):
         history = estimator.update_batch(measured_mps2=chunk.measured_mps2, reference_mps2=chunk.reference_mps2,
                                          history_stride=stride if series is not None else 0)
@@ -227,6 +243,7 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         if plan is not None and imu_rate_hz:
             crb = predict(plan, rate_hz=imu_rate_hz, noise_sigma_mps2=sigma, prior_sigma=prior_sigma)
         from calib_rig.core.report import write_report
+        assert series is not None   # kept whenever out_dir is given
         report_path = write_report(out_dir=out, calibration=calibration, spec=spec, plan=plan,
                                    series=series.run_series(), crb=crb)
     return RunOutcome(estimate=estimate, calibration=calibration, calibration_path=calibration_path,

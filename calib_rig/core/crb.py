@@ -14,18 +14,27 @@ real table motion and between the assumed and the real noise.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.error_model import measurement_matrices
-from calib_rig.core.estimator import PriorSigma
+from calib_rig.core.estimator import NoiseSigma, PriorSigma
 from calib_rig.core.parameters import N_PARAMETERS
 from calib_rig.core.plan import (
-    Hold, Leg, Plan, Ramp, reference_input_mps2, sample_trajectory, scale_holds, segment_timing,
+    Hold,
+    Leg,
+    Plan,
+    Ramp,
+    Segment,
+    reference_input_mps2,
+    sample_trajectory,
+    scale_holds,
+    segment_timing,
 )
-
 
 _PIECE = 16_384
 
@@ -36,17 +45,18 @@ class CrbPrediction:
     duration_s: float
     rate_hz: float
     n_samples: int
-    noise_sigma_mps2: np.ndarray          # (3,)
-    information_matrix: np.ndarray        # Σ Hᵀ R⁻¹ H, data only
-    prior_covariance: np.ndarray
-    covariance: np.ndarray                # (P0⁻¹ + information)⁻¹
+    noise_sigma_mps2: npt.NDArray[np.float64]      # (3,)
+    information_matrix: npt.NDArray[np.float64]    # Σ Hᵀ R⁻¹ H, data only
+    prior_covariance: npt.NDArray[np.float64]
+    covariance: npt.NDArray[np.float64]            # (P0⁻¹ + information)⁻¹
 
     @property
-    def sigma(self) -> np.ndarray:
+    def sigma(self) -> npt.NDArray[np.float64]:
         return np.sqrt(np.diag(self.covariance))
 
 
-def plan_reference_mps2(plan: Plan, *, rate_hz: float, **table_kwargs: float) -> tuple[np.ndarray, np.ndarray]:
+def plan_reference_mps2(plan: Plan, *, rate_hz: float,
+                        **table_kwargs: float) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """The sensor-frame input of every sample taken during a leg: (a (N, 3), leg index (N,))."""
     trajectory = sample_trajectory(plan, rate_hz=rate_hz)
     reference = reference_input_mps2(plan, trajectory, **table_kwargs)
@@ -54,8 +64,8 @@ def plan_reference_mps2(plan: Plan, *, rate_hz: float, **table_kwargs: float) ->
     return reference[in_leg], trajectory.leg_index[in_leg]
 
 
-def information_matrix_for_reference(reference_mps2: np.ndarray, *,
-                                     noise_sigma_mps2: float | Sequence[float]) -> np.ndarray:
+def information_matrix_for_reference(reference_mps2: npt.ArrayLike, *,
+                                     noise_sigma_mps2: NoiseSigma) -> npt.NDArray[np.float64]:
     """Σ Hᵀ R⁻¹ H for given sensor-frame inputs, R = diag(σ²).
 
     Summed over pieces of 16 Ki samples: the H blocks of a whole long plan at
@@ -70,14 +80,14 @@ def information_matrix_for_reference(reference_mps2: np.ndarray, *,
     return information
 
 
-def information_matrix_for_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],
-                                **table_kwargs: float) -> np.ndarray:
+def information_matrix_for_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
+                                **table_kwargs: float) -> npt.NDArray[np.float64]:
     reference, _ = plan_reference_mps2(plan, rate_hz=rate_hz, **table_kwargs)
     return information_matrix_for_reference(reference, noise_sigma_mps2=noise_sigma_mps2)
 
 
-def predict(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],
-            prior_sigma: PriorSigma = PriorSigma(), prior_covariance: np.ndarray | None = None) -> CrbPrediction:
+def predict(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
+            prior_sigma: PriorSigma = PriorSigma(), prior_covariance: npt.ArrayLike | None = None) -> CrbPrediction:
     """The 1σ each parameter reaches if the run goes as planned."""
     reference, _ = plan_reference_mps2(plan, rate_hz=rate_hz)
     information = information_matrix_for_reference(reference, noise_sigma_mps2=noise_sigma_mps2)
@@ -97,7 +107,7 @@ def scale_speeds(plan: Plan, *, factor: float) -> Plan:
     if factor <= 0:
         raise ValueError('factor must be > 0')
 
-    def scaled(segment):
+    def scaled(segment: Segment) -> Segment:
         if isinstance(segment, Hold):
             return replace(segment, omega_rad_s=segment.omega_rad_s * factor)
         return replace(segment, ramp_to_rad_s=segment.ramp_to_rad_s * factor)
@@ -107,7 +117,7 @@ def scale_speeds(plan: Plan, *, factor: float) -> Plan:
 
 def _with_min_static(plan: Plan, *, min_static_hold_s: float) -> Plan:
     """Static holds no shorter than ``min_static_hold_s`` (the noise estimate needs them)."""
-    def fixed(segment):
+    def fixed(segment: Segment) -> Segment:
         if isinstance(segment, Hold) and segment.omega_rad_s == 0.0:
             return replace(segment, hold_s=max(segment.hold_s, min_static_hold_s))
         return segment
@@ -125,8 +135,8 @@ class ShortestPlan:
     reached: bool            # False when even the largest factor tried misses the target
 
 
-def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],
-                  target_sigma: np.ndarray, knob: Literal['holds', 'speed'] = 'holds',
+def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
+                  target_sigma: npt.ArrayLike, knob: Literal['holds', 'speed'] = 'holds',
                   max_factor: float = 20.0, max_speed_rad_s: float | None = None,
                   min_static_hold_s: float = 2.0, prior_sigma: PriorSigma = PriorSigma(),
                   rel_tol: float = 1e-3) -> ShortestPlan:
@@ -139,6 +149,7 @@ def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: float | Seque
     """
     target = np.broadcast_to(np.asarray(target_sigma, dtype=float), (N_PARAMETERS,))
     top = plan.max_abs_omega_rad_s
+    build: Callable[[float], Plan]
     if knob == 'holds':
         low, high = 0.0, max_factor
         build = lambda f: _with_min_static(scale_holds(plan, factor=f), min_static_hold_s=min_static_hold_s)  # noqa: E731

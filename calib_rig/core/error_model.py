@@ -12,12 +12,15 @@ correction a user applies to a raw reading is a = M⁻¹ (z + β).
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.parameters import BIAS_SLICE, N_PARAMETERS
 
 
-def scale_misalignment_matrix(state: np.ndarray) -> np.ndarray:
+def scale_misalignment_matrix(state: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """M of the module docstring from a 12-vector in eq. 2.55 order."""
     th_xy, th_xz, th_yx, th_yz, th_zx, th_zy, sf_x, sf_y, sf_z = state[:9]
     return np.array([
@@ -27,28 +30,31 @@ def scale_misalignment_matrix(state: np.ndarray) -> np.ndarray:
     ])
 
 
-def apply_errors(state: np.ndarray, accel_true_mps2: np.ndarray) -> np.ndarray:
+def apply_errors(state: npt.NDArray[np.float64], accel_true_mps2: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Sensor output without noise, z = M a − β, for one (3,) or many (N, 3) inputs."""
-    accel = np.asarray(accel_true_mps2, dtype=float)
+    accel = np.asarray(accel_true_mps2, dtype=np.float64)
     return accel @ scale_misalignment_matrix(state).T - state[BIAS_SLICE]
 
 
-def correct_reading(state: np.ndarray, accel_measured_mps2: np.ndarray) -> np.ndarray:
+def correct_reading(state: npt.NDArray[np.float64], accel_measured_mps2: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """The user's correction a = M⁻¹ (z + β), for (3,) or (N, 3) readings."""
-    measured = np.asarray(accel_measured_mps2, dtype=float)
-    return np.linalg.solve(scale_misalignment_matrix(state), (measured + state[BIAS_SLICE]).T).T
+    measured = np.asarray(accel_measured_mps2, dtype=np.float64)
+    # numpy's stubs type linalg results as floating[Any]; float64 in, float64 out.
+    solved = np.linalg.solve(scale_misalignment_matrix(state), (measured + state[BIAS_SLICE]).T)
+    return cast('npt.NDArray[np.float64]', solved.T)
 
 
-def measurement_matrix(accel_ref_mps2: np.ndarray) -> np.ndarray:
+def measurement_matrix(accel_ref_mps2: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """The 3x12 H row block of eq. 2.57 for one reference input a = (ax, ay, az).
 
     Row i holds a_j, a_k in its two misalignment columns, a_i in its scale
     column and −1 in its bias column, so that H @ x = M a − β.
     """
-    return measurement_matrices(np.asarray(accel_ref_mps2, dtype=float)[np.newaxis, :])[0]
+    block: npt.NDArray[np.float64] = measurement_matrices(np.asarray(accel_ref_mps2, dtype=float)[np.newaxis, :])[0]
+    return block
 
 
-def measurement_matrices(accel_ref_mps2: np.ndarray) -> np.ndarray:
+def measurement_matrices(accel_ref_mps2: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """H blocks for N inputs at once: shape (N, 3, 12), same layout as measurement_matrix."""
     accel = np.atleast_2d(np.asarray(accel_ref_mps2, dtype=float))
     n = accel.shape[0]

@@ -36,23 +36,47 @@ information matrix Σ Hᵀ R⁻¹ H for observability.py.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Protocol, TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 from filterpy.kalman import KalmanFilter
 
 from calib_rig.core.error_model import measurement_matrices, measurement_matrix
 from calib_rig.core.errors import EstimatorError
-from calib_rig.core.parameters import (
-    BIAS_SLICE, MISALIGN_SLICE, N_PARAMETERS, SCALE_SLICE, nominal_state,
-)
+from calib_rig.core.parameters import BIAS_SLICE, MISALIGN_SLICE, N_PARAMETERS, SCALE_SLICE, nominal_state
 
 DIM_Z = 3
+# R's σ: one for all three axes, or one per axis.
+NoiseSigma: TypeAlias = float | Sequence[float] | npt.NDArray[np.float64]
 # P is "symmetric" while max|P − Pᵀ| <= this × max|P|; Joseph form keeps it
 # there to rounding (~1e-16), so anything larger means the numbers broke.
 SYMMETRY_RTOL = 1e-8
+
+
+class _KalmanFilter(Protocol):
+    """What this module uses of filterpy's KalmanFilter (filterpy ships no types): float64 arrays,
+    x and y as columns."""
+
+    x: npt.NDArray[np.float64]
+    P: npt.NDArray[np.float64]
+    x_prior: npt.NDArray[np.float64]
+    P_prior: npt.NDArray[np.float64]
+    x_post: npt.NDArray[np.float64]
+    P_post: npt.NDArray[np.float64]
+    F: npt.NDArray[np.float64]
+    Q: npt.NDArray[np.float64]
+    R: npt.NDArray[np.float64]
+    y: npt.NDArray[np.float64]
+    S: npt.NDArray[np.float64]
+
+    def predict(self) -> None: ...
+
+    def update(self, z: npt.NDArray[np.float64], R: npt.NDArray[np.float64] | None = None,
+               H: npt.NDArray[np.float64] | None = None) -> None: ...
 
 
 def appendix_c_noise_sigma_mps2(*, noise_density_mps2_per_sqrt_hz: float, bandwidth_hz: float) -> float:
@@ -62,8 +86,8 @@ def appendix_c_noise_sigma_mps2(*, noise_density_mps2_per_sqrt_hz: float, bandwi
     return noise_density_mps2_per_sqrt_hz * math.sqrt(1.6 * bandwidth_hz)
 
 
-def noise_sigma_from_static_mps2(measured_mps2: np.ndarray, *, segment_id: np.ndarray | None = None,
-                                 min_samples: int = 20) -> np.ndarray:
+def noise_sigma_from_static_mps2(measured_mps2: npt.ArrayLike, *, segment_id: npt.ArrayLike | None = None,
+                                 min_samples: int = 20) -> npt.NDArray[np.float64]:
     """Per-axis white-noise σ from samples taken with the table at rest.
 
     At rest the input is gravity alone, constant within a hold, so the scatter
@@ -87,9 +111,10 @@ class StaticNoise:
     """
 
     def __init__(self) -> None:
-        self._holds: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}   # id → (n, mean (3,), M2 (3,))
+        # id → (n, mean (3,), M2 (3,))
+        self._holds: dict[int, tuple[int, npt.NDArray[np.float64], npt.NDArray[np.float64]]] = {}
 
-    def add(self, measured_mps2: np.ndarray, *, segment_id: np.ndarray) -> None:
+    def add(self, measured_mps2: npt.ArrayLike, *, segment_id: npt.ArrayLike) -> None:
         z = np.asarray(measured_mps2, dtype=float).reshape(-1, DIM_Z)
         ids = np.asarray(segment_id)
         if len(ids) != len(z):
@@ -117,21 +142,22 @@ class StaticNoise:
     def n_samples(self) -> int:
         return sum(n for n, _, _ in self._holds.values())
 
-    def sigma_mps2(self, *, min_samples: int = 20) -> np.ndarray:
+    def sigma_mps2(self, *, min_samples: int = 20) -> npt.NDArray[np.float64]:
         n_samples, n_holds = self.n_samples, len(self._holds)
         if n_samples - n_holds < min_samples:
             raise ValueError(f'only {n_samples} static samples in {n_holds} hold(s); '
                              f'need at least {min_samples} degrees of freedom for the noise estimate')
-        m2 = np.sum([m2 for _, _, m2 in self._holds.values()], axis=0)
+        m2: npt.NDArray[np.float64] = np.sum([m2 for _, _, m2 in self._holds.values()], axis=0)
         return np.sqrt(m2 / (n_samples - n_holds))
 
 
-def saturated_readings(measured_mps2: np.ndarray, *, sensor_range_mps2: float | None) -> np.ndarray:
+def saturated_readings(measured_mps2: npt.ArrayLike, *, sensor_range_mps2: float | None) -> npt.NDArray[np.bool_]:
     """(N,) bool: a reading with an axis at or beyond the range is clipped (the filter does not use it)."""
     z = np.asarray(measured_mps2, dtype=float)
     if sensor_range_mps2 is None:
         return np.zeros(z.shape[:-1], dtype=bool)
-    return np.any(np.abs(z) >= sensor_range_mps2, axis=-1)
+    saturated: npt.NDArray[np.bool_] = np.any(np.abs(z) >= sensor_range_mps2, axis=-1)
+    return saturated
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -142,7 +168,7 @@ class PriorSigma:
     scale: float = 0.1
     bias_mps2: float = 1.0
 
-    def covariance(self) -> np.ndarray:
+    def covariance(self) -> npt.NDArray[np.float64]:
         sigma = np.empty(N_PARAMETERS)
         sigma[MISALIGN_SLICE], sigma[SCALE_SLICE], sigma[BIAS_SLICE] = self.misalign_rad, self.scale, self.bias_mps2
         if not np.all(sigma > 0) or not np.all(np.isfinite(sigma)):
@@ -154,17 +180,17 @@ class PriorSigma:
 class EstimateResult:
     """Where the estimate stands: posterior state and covariance plus the bookkeeping."""
 
-    state: np.ndarray                 # (12,), eq. 2.55 order, SI units
-    covariance: np.ndarray            # (12, 12) posterior P
-    prior_state: np.ndarray           # x0 the run started from
-    prior_covariance: np.ndarray      # P0 the run started from
-    information_matrix: np.ndarray    # Σ Hᵀ R⁻¹ H over the used samples, without the prior
-    noise_sigma_mps2: np.ndarray      # (3,) σ of R when the last sample was used
+    state: npt.NDArray[np.float64]                 # (12,), eq. 2.55 order, SI units
+    covariance: npt.NDArray[np.float64]            # (12, 12) posterior P
+    prior_state: npt.NDArray[np.float64]           # x0 the run started from
+    prior_covariance: npt.NDArray[np.float64]      # P0 the run started from
+    information_matrix: npt.NDArray[np.float64]    # Σ Hᵀ R⁻¹ H over the used samples, without the prior
+    noise_sigma_mps2: npt.NDArray[np.float64]      # (3,) σ of R when the last sample was used
     n_used: int
     n_saturated: int
 
     @property
-    def sigma(self) -> np.ndarray:
+    def sigma(self) -> npt.NDArray[np.float64]:
         return np.sqrt(np.diag(self.covariance))
 
 
@@ -180,22 +206,22 @@ class BatchHistory:
     what the sequential filter computes at that sample.
     """
 
-    sample_index: np.ndarray            # (K,)
-    state: np.ndarray                   # (K, 12)
-    sigma: np.ndarray                   # (K, 12)
-    innovation_sample_index: np.ndarray  # (K,)
-    innovation_mps2: np.ndarray         # (K, 3)
-    innovation_sigma_mps2: np.ndarray   # (K, 3) √diag(S)
+    sample_index: npt.NDArray[np.intp]             # (K,)
+    state: npt.NDArray[np.float64]                 # (K, 12)
+    sigma: npt.NDArray[np.float64]                 # (K, 12)
+    innovation_sample_index: npt.NDArray[np.intp]  # (K,)
+    innovation_mps2: npt.NDArray[np.float64]       # (K, 3)
+    innovation_sigma_mps2: npt.NDArray[np.float64]  # (K, 3) √diag(S)
 
 
-def _as_noise_sigma(noise_sigma_mps2: float | Sequence[float]) -> np.ndarray:
+def _as_noise_sigma(noise_sigma_mps2: NoiseSigma) -> npt.NDArray[np.float64]:
     sigma = np.broadcast_to(np.asarray(noise_sigma_mps2, dtype=float), (DIM_Z,)).copy()
     if not np.all(np.isfinite(sigma)) or not np.all(sigma > 0):
         raise ValueError(f'noise sigma must be finite and > 0, got {noise_sigma_mps2!r}')
     return sigma
 
 
-def _as_process_noise(process_noise: np.ndarray | Sequence[float] | float | None) -> np.ndarray:
+def _as_process_noise(process_noise: npt.ArrayLike | None) -> npt.NDArray[np.float64]:
     if process_noise is None:
         return np.zeros((N_PARAMETERS, N_PARAMETERS))
     q = np.asarray(process_noise, dtype=float)
@@ -208,7 +234,7 @@ def _as_process_noise(process_noise: np.ndarray | Sequence[float] | float | None
     return q
 
 
-def check_covariance(covariance: np.ndarray, *, what: str) -> None:
+def check_covariance(covariance: npt.ArrayLike, *, what: str) -> None:
     """Raise EstimatorError unless ``covariance`` is finite, symmetric and positive definite."""
     p = np.asarray(covariance)
     if p.shape != (N_PARAMETERS, N_PARAMETERS) or not np.all(np.isfinite(p)):
@@ -236,9 +262,9 @@ class ErrorStateEstimator:
         result = est.result()                                    # EstimateResult
     """
 
-    def __init__(self, *, noise_sigma_mps2: float | Sequence[float], prior_sigma: PriorSigma = PriorSigma(),
-                 prior_state: np.ndarray | None = None, prior_covariance: np.ndarray | None = None,
-                 process_noise: np.ndarray | Sequence[float] | float | None = None,
+    def __init__(self, *, noise_sigma_mps2: NoiseSigma, prior_sigma: PriorSigma = PriorSigma(),
+                 prior_state: npt.ArrayLike | None = None, prior_covariance: npt.ArrayLike | None = None,
+                 process_noise: npt.ArrayLike | None = None,
                  sensor_range_mps2: float | None = None) -> None:
         """``prior_covariance`` overrides ``prior_sigma``; ``process_noise`` is Q per sample (variances);
         ``sensor_range_mps2`` (if given) marks any reading with an axis at or beyond it as saturated."""
@@ -251,7 +277,7 @@ class ErrorStateEstimator:
         self._noise_sigma = _as_noise_sigma(noise_sigma_mps2)
         self._q = _as_process_noise(process_noise)
         self._sensor_range_mps2 = sensor_range_mps2
-        self._kf = KalmanFilter(dim_x=N_PARAMETERS, dim_z=DIM_Z)
+        self._kf: _KalmanFilter = KalmanFilter(dim_x=N_PARAMETERS, dim_z=DIM_Z)
         self._kf.x = x0.reshape(-1, 1).copy()
         self._kf.P = p0.copy()
         self._kf.x_prior, self._kf.P_prior = self._kf.x.copy(), p0.copy()
@@ -260,56 +286,56 @@ class ErrorStateEstimator:
         self._kf.Q = self._q.copy()
         self._kf.R = np.diag(self._noise_sigma ** 2)
         self._information = np.zeros((N_PARAMETERS, N_PARAMETERS))
-        self._batch_information: tuple[np.ndarray, np.ndarray] | None = None
+        self._batch_information: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None = None
         self._n_used = 0
         self._n_saturated = 0
 
     # ------------------------------------------------------------------ state
 
     @property
-    def state(self) -> np.ndarray:
+    def state(self) -> npt.NDArray[np.float64]:
         return self._kf.x[:, 0].copy()
 
     @property
-    def covariance(self) -> np.ndarray:
+    def covariance(self) -> npt.NDArray[np.float64]:
         return self._kf.P.copy()
 
     @property
-    def predicted_state(self) -> np.ndarray:
+    def predicted_state(self) -> npt.NDArray[np.float64]:
         """x⁻ of the last update, before the measurement (filterpy's x_prior; a batch's starting state)."""
         return self._kf.x_prior[:, 0].copy()
 
     @property
-    def predicted_covariance(self) -> np.ndarray:
+    def predicted_covariance(self) -> npt.NDArray[np.float64]:
         """P⁻ of the last update (filterpy's P_prior)."""
         return self._kf.P_prior.copy()
 
     @property
-    def initial_state(self) -> np.ndarray:
+    def initial_state(self) -> npt.NDArray[np.float64]:
         """x0 the run started from."""
         return self._prior_state.copy()
 
     @property
-    def initial_covariance(self) -> np.ndarray:
+    def initial_covariance(self) -> npt.NDArray[np.float64]:
         """P0 the run started from: what unobservable directions fall back to."""
         return self._prior_covariance.copy()
 
     @property
-    def innovation_mps2(self) -> np.ndarray:
+    def innovation_mps2(self) -> npt.NDArray[np.float64]:
         """y = z − H x⁻ of the last sequential update (eq. 2.45)."""
         return self._kf.y[:, 0].copy()
 
     @property
-    def innovation_covariance(self) -> np.ndarray:
+    def innovation_covariance(self) -> npt.NDArray[np.float64]:
         """S = H P⁻ Hᵀ + R of the last sequential update."""
         return np.array(self._kf.S, dtype=float)
 
     @property
-    def information_matrix(self) -> np.ndarray:
+    def information_matrix(self) -> npt.NDArray[np.float64]:
         return self._information.copy()
 
     @property
-    def noise_sigma_mps2(self) -> np.ndarray:
+    def noise_sigma_mps2(self) -> npt.NDArray[np.float64]:
         return self._noise_sigma.copy()
 
     @property
@@ -324,12 +350,12 @@ class ErrorStateEstimator:
     def has_process_noise(self) -> bool:
         return bool(np.any(self._q))
 
-    def set_noise_sigma_mps2(self, noise_sigma_mps2: float | Sequence[float]) -> None:
+    def set_noise_sigma_mps2(self, noise_sigma_mps2: NoiseSigma) -> None:
         """R = diag(σ²) for the samples that follow (e.g. once the first static hold has measured σ)."""
         self._noise_sigma = _as_noise_sigma(noise_sigma_mps2)
         self._kf.R = np.diag(self._noise_sigma ** 2)
 
-    def set_state(self, *, state: np.ndarray, covariance: np.ndarray) -> None:
+    def set_state(self, *, state: npt.ArrayLike, covariance: npt.ArrayLike) -> None:
         """Replace x and P (e.g. to resume a run); the covariance is checked first."""
         x = np.asarray(state, dtype=float)
         if x.shape != (N_PARAMETERS,) or not np.all(np.isfinite(x)):
@@ -340,15 +366,16 @@ class ErrorStateEstimator:
 
     def result(self) -> EstimateResult:
         return EstimateResult(state=self.state, covariance=self.covariance, prior_state=self._prior_state.copy(),
-                              prior_covariance=self._prior_covariance.copy(), information_matrix=self.information_matrix,
-                              noise_sigma_mps2=self.noise_sigma_mps2, n_used=self._n_used, n_saturated=self._n_saturated)
+                              prior_covariance=self._prior_covariance.copy(),
+                              information_matrix=self.information_matrix, noise_sigma_mps2=self.noise_sigma_mps2,
+                              n_used=self._n_used, n_saturated=self._n_saturated)
 
     # ------------------------------------------------------------------ sequential path
 
-    def _is_saturated(self, z: np.ndarray) -> np.ndarray:
+    def _is_saturated(self, z: npt.ArrayLike) -> npt.NDArray[np.bool_]:
         return saturated_readings(z, sensor_range_mps2=self._sensor_range_mps2)
 
-    def update(self, *, measured_mps2: np.ndarray, reference_mps2: np.ndarray, saturated: bool = False) -> bool:
+    def update(self, *, measured_mps2: npt.ArrayLike, reference_mps2: npt.ArrayLike, saturated: bool = False) -> bool:
         """One (z, a) pair. Returns False (and counts it) when the reading is saturated and so not used."""
         z = np.asarray(measured_mps2, dtype=float).reshape(DIM_Z)
         a = np.asarray(reference_mps2, dtype=float).reshape(DIM_Z)
@@ -387,8 +414,8 @@ class ErrorStateEstimator:
 
     # ------------------------------------------------------------------ batch path
 
-    def update_batch(self, *, measured_mps2: np.ndarray, reference_mps2: np.ndarray,
-                     saturated: np.ndarray | None = None, history_stride: int = 0) -> BatchHistory | None:
+    def update_batch(self, *, measured_mps2: npt.ArrayLike, reference_mps2: npt.ArrayLike,
+                     saturated: npt.ArrayLike | None = None, history_stride: int = 0) -> BatchHistory | None:
         """N pairs at once, the same result as N calls of ``update``.
 
         ``saturated`` (N,) bool marks readings not to use (they are counted).
@@ -411,8 +438,8 @@ class ErrorStateEstimator:
             return self._update_batch_sequential(z, a, skip, history_stride)
         used = np.flatnonzero(~skip)
         if not np.all(np.isfinite(z[used])) or not np.all(np.isfinite(a[used])):
-            raise EstimatorError(f'update_batch: a measurement or reference is NaN/inf '
-                                 f'(first at sample {int(used[~np.all(np.isfinite(np.c_[z[used], a[used]]), axis=1)][0])})')
+            bad = used[~np.all(np.isfinite(np.c_[z[used], a[used]]), axis=1)]
+            raise EstimatorError(f'update_batch: a measurement or reference is NaN/inf (first at sample {int(bad[0])})')
         # Error-state form: with δx = x − x0 the prior mean of δx is 0, so
         # δx = (P0⁻¹ + Σ Hᵀ R⁻¹ H)⁻¹ Σ Hᵀ R⁻¹ (z − H x0). The residuals z − H x0 are
         # ~100 times smaller than z, which keeps the sums free of cancellation.
@@ -424,7 +451,8 @@ class ErrorStateEstimator:
         # Λ0 = P⁻¹. After a batch the posterior Λ is kept with the P it belongs to, so a run fed in
         # pieces adds up information instead of inverting P back each time (which loses ~1e-11 a piece).
         kept = self._batch_information
-        lam0 = kept[1] if kept is not None and kept[0] is self._kf.P else _spd_inverse(p0, what='update_batch (current P)')
+        lam0 = (kept[1] if kept is not None and kept[0] is self._kf.P
+                else _spd_inverse(p0, what='update_batch (current P)'))
         rows = hw.reshape(-1, N_PARAMETERS)
         d_lam = rows.T @ rows                                         # Σ Hᵀ R⁻¹ H
         d_eta = rows.T @ rw.reshape(-1)                               # Σ Hᵀ R⁻¹ (z − H x0)
@@ -443,8 +471,8 @@ class ErrorStateEstimator:
         self._n_saturated += int(np.count_nonzero(skip))
         return history
 
-    def _history(self, used: np.ndarray, hw: np.ndarray, rw: np.ndarray, lam0: np.ndarray, x0: np.ndarray,
-                 stride: int) -> BatchHistory:
+    def _history(self, used: npt.NDArray[np.intp], hw: npt.NDArray[np.float64], rw: npt.NDArray[np.float64],
+                 lam0: npt.NDArray[np.float64], x0: npt.NDArray[np.float64], stride: int) -> BatchHistory:
         """Estimate after each chunk of ``stride`` used samples (error-state information form as in update_batch)."""
         m = len(used)
         n_chunks = -(-m // stride)
@@ -476,8 +504,8 @@ class ErrorStateEstimator:
                             innovation_sample_index=used[first], innovation_mps2=innovation,
                             innovation_sigma_mps2=np.sqrt(np.einsum('cii->ci', s)))
 
-    def _update_batch_sequential(self, z: np.ndarray, a: np.ndarray, skip: np.ndarray,
-                                 stride: int) -> BatchHistory | None:
+    def _update_batch_sequential(self, z: npt.NDArray[np.float64], a: npt.NDArray[np.float64],
+                                 skip: npt.NDArray[np.bool_], stride: int) -> BatchHistory | None:
         rows = []
         first_index, first_y, first_s = -1, np.zeros(DIM_Z), np.zeros(DIM_Z)
         count, last_index = 0, -1
@@ -500,7 +528,7 @@ class ErrorStateEstimator:
                             innovation_sigma_mps2=np.array(cols[5]))
 
 
-def _spd_inverse(matrix: np.ndarray, *, what: str) -> np.ndarray:
+def _spd_inverse(matrix: npt.NDArray[np.float64], *, what: str) -> npt.NDArray[np.float64]:
     check_covariance(matrix, what=what)
     scale = 1.0 / np.sqrt(np.diag(matrix))
     factor = scipy.linalg.cho_factor(matrix * scale[:, None] * scale[None, :])
@@ -508,7 +536,8 @@ def _spd_inverse(matrix: np.ndarray, *, what: str) -> np.ndarray:
     return 0.5 * (inv + inv.T)
 
 
-def _solve_information(lam: np.ndarray, eta: np.ndarray, *, what: str) -> tuple[np.ndarray, np.ndarray]:
+def _solve_information(lam: npt.NDArray[np.float64], eta: npt.NDArray[np.float64], *,
+                       what: str) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Λ⁻¹ η and P = Λ⁻¹ by Cholesky of the Jacobi-scaled Λ (units differ by ~10⁴ between columns)."""
     if not np.all(np.isfinite(lam)) or not np.all(np.isfinite(eta)):
         raise EstimatorError(f'{what}: information matrix or vector is not finite')

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.errors import SpeedLimitError
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
@@ -35,39 +36,39 @@ from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
 ENCODER_COUNTS_PER_REV = 524_288  # 19-bit absolute encoder (Table 4.1)
 
 
-def rotation_3(phi_rad: float) -> np.ndarray:
+def rotation_3(phi_rad: float) -> npt.NDArray[np.float64]:
     """R3(φ), eq. 3.4: frame rotation about axis 3."""
     c, s = math.cos(phi_rad), math.sin(phi_rad)
     return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def rotation_2(theta_rad: float) -> np.ndarray:
+def rotation_2(theta_rad: float) -> npt.NDArray[np.float64]:
     """R2(θ), eq. 3.5: frame rotation about axis 2."""
     c, s = math.cos(theta_rad), math.sin(theta_rad)
     return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
 
 
-def rotation_1(psi_rad: float) -> np.ndarray:
+def rotation_1(psi_rad: float) -> npt.NDArray[np.float64]:
     """R1(ψ), eq. 3.6: frame rotation about axis 1."""
     c, s = math.cos(psi_rad), math.sin(psi_rad)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
 
 
-def mounting_transform(*, phi_rad: float, psi_rad: float, theta_rad: float) -> np.ndarray:
+def mounting_transform(*, phi_rad: float, psi_rad: float, theta_rad: float) -> npt.NDArray[np.float64]:
     """T = R3(φ) R1(ψ) R2(θ), eq. 3.7: table frame → sensor frame."""
     return rotation_3(phi_rad) @ rotation_1(psi_rad) @ rotation_2(theta_rad)
 
 
 def specific_force_table_frame_mps2(
-    omega_rad_s: np.ndarray | float,
-    alpha_rad_s2: np.ndarray | float,
+    omega_rad_s: npt.ArrayLike,
+    alpha_rad_s2: npt.ArrayLike,
     *,
     radius_m: float,
-    table_angle_rad: np.ndarray | float = 0.0,
+    table_angle_rad: npt.ArrayLike = 0.0,
     tilt_rad: float = 0.0,
     tilt_azimuth_rad: float = 0.0,
     gravity_mps2: float = STANDARD_GRAVITY_MPS2,
-) -> np.ndarray:
+) -> npt.NDArray[np.float64]:
     """f = (α r, ω² r, g) in the table frame, shape (N, 3) (or (3,) for scalars).
 
     A table whose spin axis is tilted by λ from vertical sees gravity turn
@@ -86,20 +87,22 @@ def specific_force_table_frame_mps2(
     ], axis=-1)
 
 
-def sensor_frame_input_mps2(transform: np.ndarray, specific_force_table_mps2: np.ndarray) -> np.ndarray:
+def sensor_frame_input_mps2(transform: npt.ArrayLike,
+                            specific_force_table_mps2: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """a = T f for one (3,) or many (N, 3) table-frame inputs."""
-    return np.asarray(specific_force_table_mps2, dtype=float) @ np.asarray(transform).T
+    return np.asarray(specific_force_table_mps2, dtype=np.float64) @ np.asarray(transform, dtype=np.float64).T
 
 
-def wrapped_count_difference(later_counts, earlier_counts, *, counts_per_rev: int = ENCODER_COUNTS_PER_REV):
+def wrapped_count_difference(later_counts: npt.ArrayLike, earlier_counts: npt.ArrayLike, *,
+                             counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> npt.NDArray[np.int64]:
     """m_e of eq. 3.1 for an absolute encoder: the shortest signed step, modulo one revolution."""
     half = counts_per_rev // 2
     diff = (np.asarray(later_counts, dtype=np.int64) - np.asarray(earlier_counts, dtype=np.int64) + half)
     return np.mod(diff, counts_per_rev) - half
 
 
-def m_method_omega_rad_s(delta_counts, *, sample_period_s: float,
-                         counts_per_rev: int = ENCODER_COUNTS_PER_REV):
+def m_method_omega_rad_s(delta_counts: npt.ArrayLike, *, sample_period_s: float,
+                         counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> npt.NDArray[np.float64]:
     """ω̄ = 2π m_e / (P T_s), eq. 3.1 (T_m = T_s, eq. 3.3)."""
     return 2.0 * math.pi * np.asarray(delta_counts, dtype=float) / (counts_per_rev * sample_period_s)
 
@@ -109,7 +112,7 @@ def velocity_resolution_rad_s(*, sample_period_s: float, counts_per_rev: int = E
     return 2.0 * math.pi / (counts_per_rev * sample_period_s)
 
 
-def alpha_from_omega_rad_s2(omega_rad_s, *, sample_period_s: float):
+def alpha_from_omega_rad_s2(omega_rad_s: npt.ArrayLike, *, sample_period_s: float) -> npt.NDArray[np.float64]:
     """α_k = (ω_k − ω_{k−1}) / T_s for successive M-method velocities; one fewer element."""
     return np.diff(np.asarray(omega_rad_s, dtype=float)) / sample_period_s
 

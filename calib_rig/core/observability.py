@@ -30,13 +30,19 @@ must not be reported as a result (results.py writes null for it).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
 from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_NAMES, PARAMETER_UNITS
+
+if TYPE_CHECKING:
+    from calib_rig.core.estimator import NoiseSigma
+    from calib_rig.core.plan import Mounting, Plan
 
 RANK_RTOL = 1e-9
 SIGMA_REDUCTION = 0.1
@@ -59,7 +65,7 @@ class ParameterObservability:
 class UnobservableDirection:
     """x and x + t·vector give data that differ by at most the noise along this direction."""
 
-    vector: np.ndarray           # (12,) physical units, largest |component| = 1
+    vector: npt.NDArray[np.float64]   # (12,) physical units, largest |component| = 1
     information_ratio: float     # μ: data information / prior information along it
     text: str                    # e.g. '1·misalign_xy − 2·misalign_xz + 1·scale_x − 24 m/s^2·bias_x'
 
@@ -67,7 +73,7 @@ class UnobservableDirection:
 @dataclass(frozen=True, kw_only=True, eq=False)
 class MountingCandidate:
     name: str
-    mounting: object             # plan.Mounting
+    mounting: Mounting
     rank: int
     condition_number: float
     worst_sigma_ratio: float     # max over parameters of posterior σ / prior σ with the extra leg
@@ -80,7 +86,7 @@ class ObservabilityReport:
     n_parameters: int
     condition_number: float               # λmax/λmin of the Jacobi-scaled Λ; inf when rank < 12
     condition_number_observable: float    # λmax / smallest λ above the rank tolerance
-    eigenvalues: np.ndarray               # of the Jacobi-scaled Λ, ascending
+    eigenvalues: npt.NDArray[np.float64]  # of the Jacobi-scaled Λ, ascending
     rank_rtol: float
     parameters: tuple[ParameterObservability, ...]
     directions: tuple[UnobservableDirection, ...]
@@ -99,7 +105,7 @@ class ObservabilityReport:
     def all_observable(self) -> bool:
         return self.rank == self.n_parameters and not self.directions and all(p.determined for p in self.parameters)
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, object]:
         """Plain-YAML form for calibration.yaml and the report."""
         return {
             'rank': self.rank,
@@ -114,7 +120,7 @@ class ObservabilityReport:
         }
 
 
-def _direction_text(vector: np.ndarray) -> str:
+def _direction_text(vector: npt.NDArray[np.float64]) -> str:
     """'δ = t·(a unit name + ...)': each coefficient in its parameter's unit."""
     terms = []
     for name, value in zip(PARAMETER_NAMES, vector):
@@ -129,23 +135,25 @@ def _direction_text(vector: np.ndarray) -> str:
 
 
 
-def _scaled_spectrum(lam: np.ndarray, *, rank_rtol: float) -> tuple[np.ndarray, np.ndarray]:
+def _scaled_spectrum(lam: npt.NDArray[np.float64], *,
+                     rank_rtol: float) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
     """Eigenvalues of Λ̃ = D^{-1/2} Λ D^{-1/2} (ascending) and which of them count as non-zero."""
     diag = np.diag(lam).copy()
     scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))       # a column the data never touch stays zero
-    eig = np.linalg.eigvalsh(lam * scale[:, None] * scale[None, :])
+    # numpy's stubs type linalg results as floating[Any]; float64 in, float64 out.
+    eig = cast('npt.NDArray[np.float64]', np.linalg.eigvalsh(lam * scale[:, None] * scale[None, :]))
     top = max(float(eig[-1]), 0.0)
-    nonzero = eig > rank_rtol * top if top > 0 else np.zeros_like(eig, dtype=bool)
+    nonzero: npt.NDArray[np.bool_] = eig > rank_rtol * top if top > 0 else np.zeros_like(eig, dtype=bool)
     return eig, nonzero
 
 
-def information_rank(information_matrix: np.ndarray, *, rank_rtol: float = RANK_RTOL) -> int:
+def information_rank(information_matrix: npt.ArrayLike, *, rank_rtol: float = RANK_RTOL) -> int:
     """Rank of the information matrix, counted as analyse_information counts it."""
     lam = np.asarray(information_matrix, dtype=float)
     return int(np.count_nonzero(_scaled_spectrum(0.5 * (lam + lam.T), rank_rtol=rank_rtol)[1]))
 
 
-def analyse_information(information_matrix: np.ndarray, *, prior_covariance: np.ndarray,
+def analyse_information(information_matrix: npt.ArrayLike, *, prior_covariance: npt.ArrayLike,
                         rank_rtol: float = RANK_RTOL, sigma_reduction: float = SIGMA_REDUCTION,
                         null_component: float = NULL_COMPONENT) -> ObservabilityReport:
     """Rank, conditioning, per-parameter verdict and unobservable directions (module docstring)."""
@@ -212,7 +220,7 @@ def analyse_information(information_matrix: np.ndarray, *, prior_covariance: np.
 _FLIP_DIAGONAL = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
-def candidate_mountings(base) -> list[tuple[str, object]]:
+def candidate_mountings(base: Mounting) -> list[tuple[str, Mounting]]:
     """Second mountings to try, derived from ``base`` (a plan.Mounting)."""
     from calib_rig.core.plan import Mounting, mounting_from_transform
 
@@ -230,9 +238,9 @@ def candidate_mountings(base) -> list[tuple[str, object]]:
     ]
 
 
-def advise_extra_mounting(plan, *, rate_hz: float, noise_sigma_mps2: float | Sequence[float],
-                          prior_covariance: np.ndarray, base_leg: int = 0,
-                          candidates: Sequence[tuple[str, object]] | None = None) -> tuple[MountingCandidate, ...]:
+def advise_extra_mounting(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
+                          prior_covariance: npt.ArrayLike, base_leg: int = 0,
+                          candidates: Sequence[tuple[str, Mounting]] | None = None) -> tuple[MountingCandidate, ...]:
     """Append one leg (the base leg's profile at each candidate mounting) and analyse the result.
 
     Returned best first: full rank and every parameter determined, then by condition number.
@@ -253,8 +261,8 @@ def advise_extra_mounting(plan, *, rate_hz: float, noise_sigma_mps2: float | Seq
     return tuple(sorted(results, key=lambda c: (not c.all_determined, -c.rank, c.condition_number)))
 
 
-def analyse(information_matrix: np.ndarray, *, prior_covariance: np.ndarray, plan=None, rate_hz: float | None = None,
-            noise_sigma_mps2: float | Sequence[float] | None = None) -> ObservabilityReport:
+def analyse(information_matrix: npt.ArrayLike, *, prior_covariance: npt.ArrayLike, plan: Plan | None = None,
+            rate_hz: float | None = None, noise_sigma_mps2: NoiseSigma | None = None) -> ObservabilityReport:
     """analyse_information plus, when something is undetermined and the plan is given, mounting advice."""
     report = analyse_information(information_matrix, prior_covariance=prior_covariance)
     if report.all_observable:

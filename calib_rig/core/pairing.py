@@ -19,6 +19,8 @@ from typing import Generic, NamedTuple, TypeVar
 
 M = TypeVar('M')
 R = TypeVar('R')
+_Mine = TypeVar('_Mine')
+_Other = TypeVar('_Other')
 
 
 @dataclass
@@ -52,20 +54,24 @@ class StampPairer(Generic[M, R]):
     _last_emitted_ns: int | None = None
 
     def add_measured(self, stamp_ns: int, sample: M) -> Pair[M, R] | None:
-        return self._add(stamp_ns, sample, mine=self._measured, other=self._reference, measured_side=True)
+        found = self._partner(stamp_ns, sample, mine=self._measured, other=self._reference)
+        return None if found is None else Pair(stamp_ns, sample, found[0])
 
     def add_reference(self, stamp_ns: int, sample: R) -> Pair[M, R] | None:
-        return self._add(stamp_ns, sample, mine=self._reference, other=self._measured, measured_side=False)
+        found = self._partner(stamp_ns, sample, mine=self._reference, other=self._measured)
+        return None if found is None else Pair(stamp_ns, found[0], sample)
 
     @property
     def waiting(self) -> tuple[int, int]:
         """(measured, reference) samples waiting for their partner."""
         return len(self._measured), len(self._reference)
 
-    def _add(self, stamp_ns: int, sample, *, mine: dict, other: dict, measured_side: bool):
+    def _partner(self, stamp_ns: int, sample: _Mine, *, mine: dict[int, _Mine],
+                 other: dict[int, _Other]) -> tuple[_Other] | None:
+        """The new sample's partner (in a 1-tuple: a sample may be None) when they make a pair to emit."""
         if self._newest_ns is None or stamp_ns > self._newest_ns:
             self._newest_ns = stamp_ns
-            self._expire()
+            self._expire(stamp_ns)
         if stamp_ns in other:
             partner = other.pop(stamp_ns)
             if self._last_emitted_ns is not None and stamp_ns <= self._last_emitted_ns:
@@ -73,16 +79,15 @@ class StampPairer(Generic[M, R]):
                 return None
             self._last_emitted_ns = stamp_ns
             self.stats.pairs += 1
-            measured, reference = (sample, partner) if measured_side else (partner, sample)
-            return Pair(stamp_ns, measured, reference)
+            return (partner,)
         if stamp_ns in mine:
             self.stats.duplicate += 1
             return None
         mine[stamp_ns] = sample
         return None
 
-    def _expire(self) -> None:
-        horizon = self._newest_ns - self.timeout_ns
+    def _expire(self, newest_ns: int) -> None:
+        horizon = newest_ns - self.timeout_ns
         # Fast path (every new stamp comes here): nothing waiting is older than the horizon.
         if ((not self._measured or next(iter(self._measured)) >= horizon)
                 and (not self._reference or next(iter(self._reference)) >= horizon)):

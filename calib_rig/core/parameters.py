@@ -15,14 +15,16 @@ Sign convention (eq. 2.57, also written into every calibration.yaml):
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
-from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.core.errors import ParameterFileError
+from calib_rig.core.yaml_files import load_yaml_file
 
 PARAMETER_NAMES: tuple[str, ...] = (
     'misalign_xy', 'misalign_xz',
@@ -47,7 +49,7 @@ SIGN_CONVENTION = ('z_i = scale_i * a_i + misalign_ij * a_j + misalign_ik * a_k 
 STANDARD_GRAVITY_MPS2 = 9.80665
 
 
-def nominal_state() -> np.ndarray:
+def nominal_state() -> npt.NDArray[np.float64]:
     """The error-free sensor: unit scale factors, no misalignment, no bias."""
     state = np.zeros(N_PARAMETERS)
     state[SCALE_SLICE] = 1.0
@@ -58,7 +60,7 @@ def nominal_state() -> np.ndarray:
 class SensorTruth:
     """Injected sensor errors and noise for the simulator (a ``--truth`` file)."""
 
-    state: np.ndarray
+    state: npt.NDArray[np.float64]
     noise_density_mps2_per_sqrt_hz: float
     bandwidth_hz: float
 
@@ -66,7 +68,7 @@ class SensorTruth:
         return float(self.state[PARAMETER_INDEX[name]])
 
 
-def state_from_mapping(parameters: Mapping[str, object], *, source: str) -> np.ndarray:
+def state_from_mapping(parameters: Mapping[str, object], *, source: str) -> npt.NDArray[np.float64]:
     """Parse a ``parameters:`` mapping (``name: value`` or ``name: {value: v}``)."""
     unknown = sorted(set(parameters) - set(PARAMETER_NAMES))
     if unknown:
@@ -74,7 +76,7 @@ def state_from_mapping(parameters: Mapping[str, object], *, source: str) -> np.n
                                  f'expected names from {list(PARAMETER_NAMES)}')
     state = nominal_state()
     for name, entry in parameters.items():
-        raw = entry.get('value') if isinstance(entry, Mapping) else entry
+        raw: Any = entry.get('value') if isinstance(entry, Mapping) else entry   # YAML: float() decides
         try:
             state[PARAMETER_INDEX[name]] = float(raw)
         except (TypeError, ValueError):

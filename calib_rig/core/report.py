@@ -11,11 +11,12 @@ object API on the Agg canvas: no display, no global pyplot state.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -33,9 +34,9 @@ _MAX_PLOT_POINTS = 20_000
 class RunSeries:
     """What the plots need: the paired samples and, optionally, the filter's history."""
 
-    time_s: np.ndarray               # (N,)
-    reference_mps2: np.ndarray       # (N, 3)
-    measured_mps2: np.ndarray        # (N, 3)
+    time_s: npt.NDArray[np.float64]          # (N,)
+    reference_mps2: npt.NDArray[np.float64]  # (N, 3)
+    measured_mps2: npt.NDArray[np.float64]   # (N, 3)
     history: BatchHistory | None = None   # indices refer to the N samples above
 
 
@@ -129,6 +130,7 @@ def plot_inputs(series: RunSeries, path: Path) -> Path:
 
 def plot_convergence(series: RunSeries, path: Path, *, truth: Sequence[float] | None = None) -> Path:
     history = series.history
+    assert history is not None, 'plot_convergence needs the filter history (RunSeries.history)'
     t = series.time_s[history.sample_index]
     fig = Figure(figsize=(13, 9), constrained_layout=True)
     FigureCanvasAgg(fig)
@@ -152,6 +154,7 @@ def plot_convergence(series: RunSeries, path: Path, *, truth: Sequence[float] | 
 
 def plot_innovations(series: RunSeries, path: Path) -> Path:
     history = series.history
+    assert history is not None, 'plot_innovations needs the filter history (RunSeries.history)'
     t = series.time_s[history.innovation_sample_index]
     fig = Figure(figsize=(10, 7), constrained_layout=True)
     FigureCanvasAgg(fig)

@@ -28,20 +28,25 @@
 from __future__ import annotations
 
 import datetime as _dt
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 
 from calib_rig.core.error_model import scale_misalignment_matrix
-from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import EstimateResult
 from calib_rig.core.observability import ObservabilityReport, analyse
 from calib_rig.core.parameters import BIAS_SLICE, PARAMETER_NAMES, SIGN_CONVENTION
 from calib_rig.core.spec import SensorSpec, SpecVerdict, judge
+from calib_rig.core.yaml_files import load_yaml_file
+
+if TYPE_CHECKING:
+    from calib_rig.core.plan import Plan
 
 FORMAT = 'calib_rig.calibration/1'
 CORRECTION_EQUATION = 'a = M^-1 (z + beta)'
@@ -65,9 +70,9 @@ class Correction:
     In code: error_model.correct_reading(state_from_calibration(result), z).
     """
 
-    m: np.ndarray            # (3, 3) scale-and-misalignment matrix
-    m_inverse: np.ndarray    # (3, 3)
-    beta_mps2: np.ndarray    # (3,)
+    m: npt.NDArray[np.float64]            # (3, 3) scale-and-misalignment matrix
+    m_inverse: npt.NDArray[np.float64]    # (3, 3)
+    beta_mps2: npt.NDArray[np.float64]    # (3,)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -93,7 +98,7 @@ class CalibrationResult:
 
 
 def build_calibration(*, estimate: EstimateResult, observability: ObservabilityReport, verdict: SpecVerdict,
-                      sensor: str, plan: str, truth_state: np.ndarray | None = None,
+                      sensor: str, plan: str, truth_state: npt.ArrayLike | None = None,
                       extra_estimator_info: Mapping[str, Any] | None = None) -> CalibrationResult:
     """Assemble the result; parameters observability.py calls undetermined get value and sigma None."""
     determined = observability.determined
@@ -105,17 +110,20 @@ def build_calibration(*, estimate: EstimateResult, observability: ObservabilityR
     correction = None
     if all(p.observable for p in parameters):
         m = scale_misalignment_matrix(estimate.state)
-        correction = Correction(m=m, m_inverse=np.linalg.inv(m), beta_mps2=estimate.state[BIAS_SLICE].copy())
-    simulation = None
+        # numpy's stubs type linalg results as floating[Any]; float64 in, float64 out.
+        m_inverse = cast('npt.NDArray[np.float64]', np.linalg.inv(m))
+        correction = Correction(m=m, m_inverse=m_inverse, beta_mps2=estimate.state[BIAS_SLICE].copy())
+    simulation: dict[str, Any] | None = None
     if truth_state is not None:
         truth = np.asarray(truth_state, dtype=float)
-        simulation = {'truth': {name: float(truth[k]) for k, name in enumerate(PARAMETER_NAMES)}, 'error': {}}
+        errors: dict[str, dict[str, float | None]] = {}
+        simulation = {'truth': {name: float(truth[k]) for k, name in enumerate(PARAMETER_NAMES)}, 'error': errors}
         for k, name in enumerate(PARAMETER_NAMES):
             if determined[name]:
                 error = float(estimate.state[k] - truth[k])
-                simulation['error'][name] = {'error': error, 'error_over_sigma': error / float(sigma[k])}
+                errors[name] = {'error': error, 'error_over_sigma': error / float(sigma[k])}
             else:
-                simulation['error'][name] = {'error': None, 'error_over_sigma': None}
+                errors[name] = {'error': None, 'error_over_sigma': None}
     estimator = {'n_samples_used': int(estimate.n_used), 'n_saturated': int(estimate.n_saturated),
                  'noise_sigma_mps2': [float(s) for s in estimate.noise_sigma_mps2],
                  'prior_sigma': {name: float(s) for name, s in
@@ -127,12 +135,12 @@ def build_calibration(*, estimate: EstimateResult, observability: ObservabilityR
                             for p in verdict.parameters},
         correction=correction, observability=observability.summary(), sensor=sensor, plan=plan,
         estimator=estimator, simulation=simulation,
-        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds'),
+        created=_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds'),
         confidence_sigma=float(verdict.confidence_sigma))
 
 
-def conclude(*, estimate: EstimateResult, spec: SensorSpec, plan=None, rate_hz: float | None = None,
-             truth_state: np.ndarray | None = None, k_sigma: float = 2.0) -> CalibrationResult:
+def conclude(*, estimate: EstimateResult, spec: SensorSpec, plan: Plan | None = None, rate_hz: float | None = None,
+             truth_state: npt.ArrayLike | None = None, k_sigma: float = 2.0) -> CalibrationResult:
     """Observability → verdict → result in one call (what the estimator node and the replay do at the end).
 
     With ``plan`` and ``rate_hz`` the observability advice proposes extra mountings when needed.
@@ -185,26 +193,28 @@ def calibration_to_mapping(result: CalibrationResult) -> dict[str, Any]:
     document['estimator'] = result.estimator
     if result.simulation is not None:
         document['simulation'] = result.simulation
-    return _plain(document)
+    plain: dict[str, Any] = _plain(document)
+    return plain
 
 
 class _Dumper(yaml.SafeDumper):
     """Flow style for lists of numbers or names and mappings of scalars (one line per parameter or
     matrix row); block style for lists of sentences (directions, advice), which would wrap badly inline."""
 
-    def represent_list(self, data):
+    def represent_list_by_content(self, data: list[object]) -> yaml.SequenceNode:
         flow = all((isinstance(v, (int, float)) and not isinstance(v, bool)) or (isinstance(v, str) and len(v) < 20)
                    for v in data)
         return self.represent_sequence('tag:yaml.org,2002:seq', data, flow_style=flow)
 
-    def represent_dict(self, data):
+    def represent_dict_by_content(self, data: dict[object, object]) -> yaml.MappingNode:
         flow = all(v is None or isinstance(v, (int, float, bool)) or (isinstance(v, str) and len(v) < 20)
                    for v in data.values()) and len(data) <= 4
         return self.represent_mapping('tag:yaml.org,2002:map', data.items(), flow_style=flow)
 
 
-_Dumper.add_representer(list, _Dumper.represent_list)
-_Dumper.add_representer(dict, _Dumper.represent_dict)
+# Registered under their own names: SafeRepresenter's represent_list/represent_dict take any iterable.
+_Dumper.add_representer(list, _Dumper.represent_list_by_content)
+_Dumper.add_representer(dict, _Dumper.represent_dict_by_content)
 
 
 def write_calibration(result: CalibrationResult, path: str | Path) -> Path:
@@ -252,7 +262,7 @@ def read_calibration(path: str | Path) -> CalibrationResult:
                              confidence_sigma=float(verdict.get('confidence_sigma', 2.0)))
 
 
-def state_from_calibration(result: CalibrationResult) -> np.ndarray:
+def state_from_calibration(result: CalibrationResult) -> npt.NDArray[np.float64]:
     """The 12-vector of a fully observable result (for correct_reading)."""
     if not result.all_observable:
         raise ParameterFileError('the calibration does not determine all 12 parameters')

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 AXES = ('x', 'y', 'z')
 
@@ -40,7 +41,7 @@ class LineFit:
     n_samples: int
 
 
-def line_fit(x: np.ndarray, y: np.ndarray, *, noise_sigma: float | None = None) -> LineFit:
+def line_fit(x: npt.ArrayLike, y: npt.ArrayLike, *, noise_sigma: float | None = None) -> LineFit:
     """Least-squares line (eq. 2.11–2.16 solved in closed form, eq. 2.29–2.30).
 
     ``noise_sigma`` None: the σ of y is estimated from the residuals (N − 2 dof).
@@ -88,12 +89,12 @@ class SingleAxisFit:
         return out
 
 
-def hold_mask(alpha_rad_s2: np.ndarray, *, tolerance_rad_s2: float = 1e-9) -> np.ndarray:
+def hold_mask(alpha_rad_s2: npt.ArrayLike, *, tolerance_rad_s2: float = 1e-9) -> npt.NDArray[np.bool_]:
     """Samples at constant speed (|α| ≤ tolerance): those the single-axis LS assumes."""
-    return np.abs(np.asarray(alpha_rad_s2, dtype=float)) <= tolerance_rad_s2
+    return np.abs(np.asarray(alpha_rad_s2, dtype=np.float64)) <= tolerance_rad_s2
 
 
-def fit_single_axis(*, axis: str, reference_mps2: np.ndarray, measured_mps2: np.ndarray,
+def fit_single_axis(*, axis: str, reference_mps2: npt.ArrayLike, measured_mps2: npt.ArrayLike,
                     noise_sigma_mps2: float | None = None) -> SingleAxisFit:
     """LS lines of all three outputs against the radial axis's input a_i (eq. 2.7, 2.9, 2.10)."""
     if axis not in AXES:

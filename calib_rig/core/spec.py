@@ -24,16 +24,17 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Mapping, Sequence, Set
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
-from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import appendix_c_noise_sigma_mps2
 from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_NAMES, nominal_state
+from calib_rig.core.yaml_files import load_yaml_file
 
 DEFAULT_CONFIDENCE_SIGMA = 2.0
 
@@ -64,7 +65,7 @@ class SensorSpec:
         return appendix_c_noise_sigma_mps2(noise_density_mps2_per_sqrt_hz=self.noise_density_mps2_per_sqrt_hz,
                                            bandwidth_hz=self.bandwidth_hz)
 
-    def limits(self) -> np.ndarray:
+    def limits(self) -> npt.NDArray[np.float64]:
         """Allowed |value − nominal| per parameter, eq. 2.55 order."""
         return np.array([self.limit(name) for name in PARAMETER_NAMES])
 
@@ -76,11 +77,11 @@ class SensorSpec:
         return self.bias_limit_mps2
 
     @staticmethod
-    def nominal() -> np.ndarray:
+    def nominal() -> npt.NDArray[np.float64]:
         return nominal_state()
 
 
-def _number(value: Any, *, source: str, key: str, positive: bool = True) -> float:
+def _number(value: object, *, source: str, key: str, positive: bool = True) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ParameterFileError(f'{source}: {key} is {value!r}; expected a finite number')
     if positive and value <= 0:
@@ -88,7 +89,8 @@ def _number(value: Any, *, source: str, key: str, positive: bool = True) -> floa
     return float(value)
 
 
-def _keys(mapping: Any, *, required: set[str], optional: set[str] = frozenset(), source: str, key: str) -> Mapping:
+def _keys(mapping: object, *, required: Set[str], optional: Set[str] = frozenset(), source: str,
+          key: str) -> Mapping[str, object]:
     if not isinstance(mapping, Mapping):
         raise ParameterFileError(f'{source}: {key or "top level"} must be a mapping')
     prefix = f'{key}.' if key else ''
@@ -168,7 +170,7 @@ def overall_verdict(verdicts: Sequence[Verdict]) -> Verdict:
     return Verdict.INCONCLUSIVE
 
 
-def judge(*, state: np.ndarray, sigma: np.ndarray, observable: Sequence[bool], spec: SensorSpec,
+def judge(*, state: npt.ArrayLike, sigma: npt.ArrayLike, observable: Sequence[bool], spec: SensorSpec,
           k_sigma: float = DEFAULT_CONFIDENCE_SIGMA) -> SpecVerdict:
     """Verdict on every parameter and overall; unobservable values are ignored, never judged."""
     state, sigma = np.asarray(state, dtype=float), np.asarray(sigma, dtype=float)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV
 from calib_rig.devices.encoder_protocol import ENCODER_DEFAULT_BAUDRATE, EncoderFrame, EncoderFrameDecoder

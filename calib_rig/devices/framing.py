@@ -26,8 +26,9 @@ So at any moment ``bytes_received == Σ frame sizes of frames_ok + bytes_discard
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Generic, TypeVar
+from typing import Generic, TypeVar
 
 CRC16_POLYNOMIAL = 0x1021
 CRC16_INITIAL = 0xFFFF
@@ -299,7 +300,8 @@ class SampleClock:
         return (self._last_raw is not None
                 and (raw_counter - self._last_raw) % COUNTER_MODULUS >= COUNTER_MODULUS // 2)
 
-    def _stamp_segment(self, segment, receive_time_s):
+    def _stamp_segment(self, segment: list[tuple[int, FrameT]],
+                       receive_time_s: float) -> list[tuple[int, float, FrameT]]:
         if segment:
             # Every frame of a read shares its receive time; the last one waited least,
             # so it alone bounds the offset (earlier frames give strictly larger candidates).

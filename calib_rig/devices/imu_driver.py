@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from calib_rig.devices.imu_protocol import (
-    ACCEL_RANGE_MPS2, IMU_DEFAULT_BAUDRATE, ImuBurst, ImuFrameDecoder, accel_mps2_from_counts,
-    gyro_rad_s_from_counts, supply_v_from_counts, temperature_c_from_counts,
+    ACCEL_RANGE_MPS2,
+    IMU_DEFAULT_BAUDRATE,
+    ImuBurst,
+    ImuFrameDecoder,
+    accel_mps2_from_counts,
+    gyro_rad_s_from_counts,
+    supply_v_from_counts,
+    temperature_c_from_counts,
 )
 from calib_rig.devices.stream_driver import StreamDriver
 
@@ -31,10 +37,12 @@ class ImuSample:
 
 def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int) -> ImuSample:
     accel = accel_mps2_from_counts(burst.accel_counts)
+    ax, ay, az = (float(a) for a in accel)
+    wx, wy, wz = (float(w) for w in gyro_rad_s_from_counts(burst.gyro_counts))
     return ImuSample(
         stamp_s=stamp_s, sample_counter=sample_counter,
-        accel_mps2=tuple(float(a) for a in accel),
-        gyro_rad_s=tuple(float(w) for w in gyro_rad_s_from_counts(burst.gyro_counts)),
+        accel_mps2=(ax, ay, az),
+        gyro_rad_s=(wx, wy, wz),
         temperature_c=float(temperature_c_from_counts(burst.temp_counts)),
         saturated=bool(np.any(np.abs(accel) > ACCEL_RANGE_MPS2)),
         error_alarm=burst.error_alarm, diag_stat=burst.diag_stat,

@@ -23,6 +23,7 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
 from calib_rig.devices.framing import DecoderStats, ScannerDecoder, fixed_length, seal
@@ -134,14 +135,20 @@ def encode_imu_frame(burst: ImuBurst) -> bytes:
     return seal(IMU_SYNC, _BODY.pack(burst.sample_counter, *words, burst.diag_stat))
 
 
+def _axes14(words: list[int]) -> tuple[int, int, int]:
+    """The three sign-extended 14-bit values of one sensor's X, Y, Z registers."""
+    x, y, z = (_sign_extend(w, 14) for w in words)
+    return x, y, z
+
+
 def _parse(frame: bytes) -> ImuBurst:
     counter, *words, diag = _BODY.unpack_from(frame, 2)
     return ImuBurst(
         sample_counter=counter,
         supply_counts=words[0] & UINT12_MAX,
-        gyro_counts=tuple(_sign_extend(w, 14) for w in words[1:4]),
-        accel_counts=tuple(_sign_extend(w, 14) for w in words[4:7]),
-        magn_counts=tuple(_sign_extend(w, 14) for w in words[7:10]),
+        gyro_counts=_axes14(words[1:4]),
+        accel_counts=_axes14(words[4:7]),
+        magn_counts=_axes14(words[7:10]),
         temp_counts=_sign_extend(words[10], 12),
         aux_adc_counts=words[11] & UINT12_MAX,
         # The sensor sets ND/EA alike in every word; a burst is new only if all words say so.
@@ -160,7 +167,8 @@ class ImuFrameDecoder(ScannerDecoder[ImuBurst]):
 
 # --- scale conversions -------------------------------------------------------------------------
 
-def _quantise(value, per_lsb: float, lo: int, hi: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+def _quantise(value: npt.ArrayLike, per_lsb: float, lo: int, hi: int,
+              what: str) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
     """counts = round(value / LSB), clipped to [lo, hi]; saturated marks the clipped elements."""
     scaled = np.asarray(value, dtype=float) / per_lsb
     if not np.all(np.isfinite(scaled)):
@@ -170,44 +178,44 @@ def _quantise(value, per_lsb: float, lo: int, hi: int, what: str) -> tuple[np.nd
     return np.clip(raw, lo, hi).astype(np.int64), saturated
 
 
-def accel_counts_from_mps2(accel_mps2) -> tuple[np.ndarray, np.ndarray]:
+def accel_counts_from_mps2(accel_mps2: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
     """(counts, saturated) for (3,) or (N, 3) m/s²; 1 g → round(1 / 3.33e-3) = 300 LSB."""
     return _quantise(accel_mps2, ACCEL_MPS2_PER_LSB, INT14_MIN, INT14_MAX, 'acceleration')
 
 
-def accel_mps2_from_counts(counts) -> np.ndarray:
+def accel_mps2_from_counts(counts: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return np.asarray(counts, dtype=float) * ACCEL_MPS2_PER_LSB
 
 
-def gyro_counts_from_rad_s(omega_rad_s) -> tuple[np.ndarray, np.ndarray]:
+def gyro_counts_from_rad_s(omega_rad_s: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
     return _quantise(omega_rad_s, GYRO_RAD_S_PER_LSB, INT14_MIN, INT14_MAX, 'angular rate')
 
 
-def gyro_rad_s_from_counts(counts) -> np.ndarray:
+def gyro_rad_s_from_counts(counts: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return np.asarray(counts, dtype=float) * GYRO_RAD_S_PER_LSB
 
 
-def temperature_counts_from_c(temperature_c) -> tuple[np.ndarray, np.ndarray]:
+def temperature_counts_from_c(temperature_c: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
     """(counts, saturated); TEMP_OUT = (T − 25 °C) / 0.14 °C, 12-bit two's complement."""
     offset_c = np.asarray(temperature_c, dtype=float) - TEMPERATURE_C_AT_ZERO_COUNTS
     return _quantise(offset_c, TEMPERATURE_C_PER_LSB, INT12_MIN, INT12_MAX, 'temperature')
 
 
-def temperature_c_from_counts(counts) -> np.ndarray:
+def temperature_c_from_counts(counts: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return TEMPERATURE_C_AT_ZERO_COUNTS + np.asarray(counts, dtype=float) * TEMPERATURE_C_PER_LSB
 
 
-def supply_counts_from_v(supply_v) -> tuple[np.ndarray, np.ndarray]:
+def supply_counts_from_v(supply_v: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
     return _quantise(supply_v, SUPPLY_V_PER_LSB, 0, UINT12_MAX, 'supply voltage')
 
 
-def supply_v_from_counts(counts) -> np.ndarray:
+def supply_v_from_counts(counts: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return np.asarray(counts, dtype=float) * SUPPLY_V_PER_LSB
 
 
-def magn_counts_from_gauss(field_gauss) -> tuple[np.ndarray, np.ndarray]:
+def magn_counts_from_gauss(field_gauss: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
     return _quantise(field_gauss, MAGN_GAUSS_PER_LSB, INT14_MIN, INT14_MAX, 'magnetic field')
 
 
-def magn_gauss_from_counts(counts) -> np.ndarray:
+def magn_gauss_from_counts(counts: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return np.asarray(counts, dtype=float) * MAGN_GAUSS_PER_LSB

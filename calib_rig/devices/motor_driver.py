@@ -7,10 +7,22 @@ import time
 from dataclasses import dataclass
 
 from calib_rig.core.errors import SpeedLimitError
-from calib_rig.devices.errors import DeviceProtocolError, DeviceTimeoutError, MotorControllerError, PortDisconnectedError
+from calib_rig.devices.errors import (
+    DeviceProtocolError,
+    DeviceTimeoutError,
+    MotorControllerError,
+    PortDisconnectedError,
+)
 from calib_rig.devices.motor_protocol import (
-    MOTOR_DEFAULT_BAUDRATE, SEQUENCE_MODULUS, MotorCommand, MotorCommandKind, MotorErrorCode, MotorReply,
-    MotorReplyDecoder, MotorReplyKind, encode_command,
+    MOTOR_DEFAULT_BAUDRATE,
+    SEQUENCE_MODULUS,
+    MotorCommand,
+    MotorCommandKind,
+    MotorErrorCode,
+    MotorReply,
+    MotorReplyDecoder,
+    MotorReplyKind,
+    encode_command,
 )
 from calib_rig.devices.serial_port import SerialLink
 
@@ -111,7 +123,7 @@ class MotorDriver:
     def __enter__(self) -> MotorDriver:
         return self
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()
 
     def _transact(self, kind: MotorCommandKind, value: float = 0.0, *,

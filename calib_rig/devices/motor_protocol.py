@@ -19,9 +19,11 @@ from __future__ import annotations
 import enum
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
-from calib_rig.devices.framing import DecoderStats, ScannerDecoder, seal
+from calib_rig.devices.framing import DecoderStats, FrameLength, ScannerDecoder, seal
 
 COMMAND_SYNC = b'MC'
 REPLY_SYNC = b'MR'
@@ -149,7 +151,7 @@ def encode_reply(reply: MotorReply) -> bytes:
     return _frame(REPLY_SYNC, kind, reply.sequence, payload)
 
 
-def _length_rule(table: dict[int, int]):
+def _length_rule(table: dict[int, int]) -> FrameLength:
     def frame_length(buffer: bytearray, start: int) -> int | None:
         if len(buffer) - start < 4:
             return None
@@ -184,26 +186,29 @@ def _parse_reply(frame: bytes) -> MotorReply:
     return MotorReply(kind=kind, sequence=sequence)
 
 
-class _Decoder(ScannerDecoder):
-    def __init__(self, sync: bytes, table: dict[int, int], parse) -> None:
+_FrameT = TypeVar('_FrameT')
+
+
+class _Decoder(ScannerDecoder[_FrameT]):
+    def __init__(self, sync: bytes, table: dict[int, int], parse: Callable[[bytes], _FrameT]) -> None:
         super().__init__(sync=sync, frame_length=_length_rule(table), parse=parse)
 
 
-class MotorCommandDecoder(_Decoder):
+class MotorCommandDecoder(_Decoder[MotorCommand]):
     """Controller side: bytes from the host → commands. Bad frames are counted, never answered."""
 
     def __init__(self) -> None:
         super().__init__(COMMAND_SYNC, COMMAND_PAYLOAD_SIZE, _parse_command)
 
-    def feed(self, data: bytes) -> list[MotorCommand]:
+    def feed(self, data: bytes | bytearray | memoryview) -> list[MotorCommand]:
         return self._scanner.feed(data)
 
 
-class MotorReplyDecoder(_Decoder):
+class MotorReplyDecoder(_Decoder[MotorReply]):
     """Host side: bytes from the controller → replies."""
 
     def __init__(self) -> None:
         super().__init__(REPLY_SYNC, REPLY_PAYLOAD_SIZE, _parse_reply)
 
-    def feed(self, data: bytes) -> list[MotorReply]:
+    def feed(self, data: bytes | bytearray | memoryview) -> list[MotorReply]:
         return self._scanner.feed(data)

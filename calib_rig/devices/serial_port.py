@@ -10,6 +10,7 @@ returns b'' although data was signalled. Baud rate is ignored by ptys and socket
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Protocol
 
 import serial
@@ -19,7 +20,7 @@ from calib_rig.devices.errors import DeviceTimeoutError, PortDisconnectedError, 
 POLL_INTERVAL_S = 0.01  # the longest a read blocks before re-checking its deadline
 
 
-def open_port(url: str, *, baudrate: int, timeout_s: float) -> serial.SerialBase:
+def open_port(url: str, *, baudrate: int, timeout_s: float) -> serial.Serial:
     """Open ``url`` (8N1, no flow control) or raise PortNotFoundError naming it."""
     try:
         return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout_s, write_timeout=max(timeout_s, 1.0))
@@ -43,7 +44,7 @@ class ByteTransport(Protocol):
 class SerialLink:
     """A port that reads whatever is available, waiting at most ``timeout_s`` for the first byte."""
 
-    def __init__(self, url: str, *, baudrate: int, clock=time.monotonic):
+    def __init__(self, url: str, *, baudrate: int, clock: Callable[[], float] = time.monotonic):
         self.name = url
         self._clock = clock
         self._port = open_port(url, baudrate=baudrate, timeout_s=POLL_INTERVAL_S)
@@ -81,7 +82,9 @@ class SerialLink:
         try:
             written = self._port.write(data)
         except serial.SerialTimeoutException:
-            raise DeviceTimeoutError(self.name, 'write drain', self._port.write_timeout) from None
+            write_timeout_s = self._port.write_timeout
+            assert write_timeout_s is not None, 'only a port with a write timeout times out (open_port sets one)'
+            raise DeviceTimeoutError(self.name, 'write drain', write_timeout_s) from None
         except (serial.SerialException, OSError) as exc:
             raise self._fail(str(exc)) from None
         if written is not None and written != len(data):

@@ -3,17 +3,27 @@
 from __future__ import annotations
 
 import time
-from typing import Callable, Generic, Protocol, TypeVar
+from collections.abc import Callable
+from typing import Generic, Protocol, Self, TypeVar
 
 from calib_rig.devices.errors import PortDisconnectedError
-from calib_rig.devices.framing import SampleClock, StreamStats
+from calib_rig.devices.framing import DecoderStats, SampleClock, StreamStats
 from calib_rig.devices.serial_port import SerialLink
 
-FrameT = TypeVar('FrameT')
+
+class CountedFrame(Protocol):
+    """A frame of a streaming device: it carries the device's uint32 sample counter."""
+
+    @property
+    def sample_counter(self) -> int: ...
+
+
+FrameT = TypeVar('FrameT', bound=CountedFrame)
 
 
 class FrameDecoder(Protocol[FrameT]):
-    stats: object
+    @property
+    def stats(self) -> DecoderStats: ...
 
     def feed(self, data: bytes) -> list[FrameT]: ...
 
@@ -65,8 +75,8 @@ class StreamDriver(Generic[FrameT]):
     def close(self) -> None:
         self._link.close()
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.close()

@@ -14,17 +14,19 @@ from __future__ import annotations
 import dataclasses
 import math
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
-
-
-from calib_rig.core.yaml_files import load_yaml_file
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV, rad_s_from_rpm
+from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
 from calib_rig.devices.motor_protocol import WATCHDOG_TIMEOUT_S
 from calib_rig.sim.errors import SimConfigError
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 NEWTON_METRE_PER_INCH_POUND_FORCE = 0.1129848290276167  # 1 in·lbf = 0.0254 m × 4.4482216 N
 IMU_MAX_SAMPLE_RATE_HZ = IMU_INTERNAL_SAMPLE_RATE_HZ  # ADIS16400's internal clock; slower rates decimate it
@@ -206,7 +208,10 @@ class RigConfig:
                 / self.table.inertia_kg_m2)
 
 
-def _build(cls: type, mapping: Any, *, source: str, prefix: str) -> Any:
+_Config = TypeVar('_Config', bound='DataclassInstance')
+
+
+def _build(cls: type[_Config], mapping: object, *, source: str, prefix: str) -> _Config:
     """Instantiate dataclass ``cls`` from a mapping, refusing unknown keys and non-numbers."""
     where = prefix.rstrip('.') or 'top level'
     if mapping is None:
@@ -222,7 +227,7 @@ def _build(cls: type, mapping: Any, *, source: str, prefix: str) -> Any:
     values: dict[str, Any] = {}
     for name, raw in mapping.items():
         kind = hints[name]
-        if dataclasses.is_dataclass(kind):
+        if isinstance(kind, type) and dataclasses.is_dataclass(kind):
             values[name] = _build(kind, raw, source=source, prefix=f'{prefix}{name}.')
             continue
         if isinstance(raw, bool) or not isinstance(raw, (int, float)):

@@ -33,8 +33,9 @@ import termios
 import threading
 import time
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, TypeVar, overload
 
 from calib_rig.devices.encoder_protocol import EncoderStatus, encode_encoder_frame
 from calib_rig.devices.imu_protocol import encode_imu_frame
@@ -42,6 +43,7 @@ from calib_rig.sim.errors import PtyServerError, SimError
 from calib_rig.sim.rig import RigOutput, SimulatedRig
 
 MAX_CONTROL_LINE_BYTES = 256
+_Item = TypeVar('_Item')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -140,7 +142,13 @@ class _Pty:
         self.bytes_read += len(data)
         return data
 
-    def send(self, items: list, encode: Callable[[object], bytes] | None = None) -> None:
+    @overload
+    def send(self, items: list[bytes]) -> None: ...
+
+    @overload
+    def send(self, items: list[_Item], encode: Callable[[_Item], bytes]) -> None: ...
+
+    def send(self, items: list[Any], encode: Callable[[Any], bytes] | None = None) -> None:
         """Queue ``items`` (bytes, or objects ``encode`` turns into bytes, encoded only if someone listens)."""
         if not items:
             return
@@ -245,7 +253,7 @@ class RigPtyServer:
             self.start()
         return self
 
-    def __exit__(self, *exc_info) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         self.stop()
 
     @property

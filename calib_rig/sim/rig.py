@@ -12,18 +12,27 @@ server paces the same object to real time.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
-from typing import Iterable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.kinematics import mounting_transform
 from calib_rig.core.parameters import SensorTruth
 from calib_rig.devices.encoder_protocol import EncoderFrame, encode_encoder_frame
+from calib_rig.devices.framing import DecoderStats
 from calib_rig.devices.imu_protocol import ImuBurst, encode_imu_frame
 from calib_rig.devices.motor_protocol import (
-    CURRENT_LSB_PER_A, SEQUENCE_MODULUS, MotorCommand, MotorCommandDecoder, MotorCommandKind, MotorErrorCode,
-    MotorReply, MotorReplyKind, encode_reply,
+    CURRENT_LSB_PER_A,
+    SEQUENCE_MODULUS,
+    MotorCommand,
+    MotorCommandDecoder,
+    MotorCommandKind,
+    MotorErrorCode,
+    MotorReply,
+    MotorReplyKind,
+    encode_reply,
 )
 from calib_rig.sim.config import RigConfig
 from calib_rig.sim.dynamics import DriveStatus, TableDynamics
@@ -39,10 +48,10 @@ _MAX_REPORTED_CURRENT_A = ((1 << 15) - 1) / CURRENT_LSB_PER_A
 class MotionTruth:
     """True table motion at N sample instants."""
 
-    time_s: np.ndarray
-    angle_rad: np.ndarray  # unwrapped
-    omega_rad_s: np.ndarray
-    alpha_rad_s2: np.ndarray
+    time_s: npt.NDArray[np.float64]
+    angle_rad: npt.NDArray[np.float64]  # unwrapped
+    omega_rad_s: npt.NDArray[np.float64]
+    alpha_rad_s2: npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,9 +64,9 @@ class RigOutput:
     encoder_motion: MotionTruth
     imu_bursts: list[ImuBurst]
     imu_motion: MotionTruth
-    imu_specific_force_sensor_mps2: np.ndarray  # (N, 3) true input a = T f
-    imu_expected_output_mps2: np.ndarray  # (N, 3) z = M a − β, before noise and quantisation
-    imu_accel_saturated: np.ndarray  # (N, 3) bool
+    imu_specific_force_sensor_mps2: npt.NDArray[np.float64]  # (N, 3) true input a = T f
+    imu_expected_output_mps2: npt.NDArray[np.float64]  # (N, 3) z = M a − β, before noise and quantisation
+    imu_accel_saturated: npt.NDArray[np.bool_]  # (N, 3)
 
     def encoder_bytes(self) -> bytes:
         return b''.join(encode_encoder_frame(frame) for frame in self.encoder_frames)
@@ -66,7 +75,7 @@ class RigOutput:
         return b''.join(encode_imu_frame(burst) for burst in self.imu_bursts)
 
     @staticmethod
-    def concatenate(outputs: Sequence['RigOutput']) -> 'RigOutput':
+    def concatenate(outputs: Sequence[RigOutput]) -> RigOutput:
         if not outputs:
             raise ValueError('nothing to concatenate')
 
@@ -125,7 +134,7 @@ class SimulatedRig:
         return self._time_s
 
     @property
-    def transform(self) -> np.ndarray:
+    def transform(self) -> npt.NDArray[np.float64]:
         """The present mounting, T = R3(φ) R1(ψ) R2(θ) (a copy)."""
         return self._transform.copy()
 
@@ -138,7 +147,7 @@ class SimulatedRig:
         return self._imu.accel_sigma_mps2
 
     @property
-    def motor_decoder_stats(self):
+    def motor_decoder_stats(self) -> DecoderStats:
         return self._decoder.stats
 
     def drive_status(self) -> DriveStatus:

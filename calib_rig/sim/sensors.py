@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.error_model import apply_errors
 from calib_rig.core.kinematics import sensor_frame_input_mps2, specific_force_table_frame_mps2
@@ -32,7 +33,11 @@ from calib_rig.core.parameters import SensorTruth
 from calib_rig.devices.encoder_protocol import EncoderFrame, EncoderStatus
 from calib_rig.devices.framing import COUNTER_MODULUS
 from calib_rig.devices.imu_protocol import (
-    DiagStat, ImuBurst, accel_counts_from_mps2, gyro_counts_from_rad_s, supply_counts_from_v,
+    DiagStat,
+    ImuBurst,
+    accel_counts_from_mps2,
+    gyro_counts_from_rad_s,
+    supply_counts_from_v,
     temperature_counts_from_c,
 )
 from calib_rig.sim.config import EncoderConfig, GeometryConfig, ImuConfig
@@ -40,7 +45,7 @@ from calib_rig.sim.config import EncoderConfig, GeometryConfig, ImuConfig
 SUPPLY_V = 5.0  # the ADIS16400's nominal supply
 
 
-def encoder_position_counts(angle_rad, *, counts_per_rev: int):
+def encoder_position_counts(angle_rad: npt.ArrayLike, *, counts_per_rev: int) -> int | npt.NDArray[np.int64]:
     """floor(θ / 2π · P) mod P for scalar or array angles (negative angles wrap too)."""
     counts = np.mod(np.floor(np.asarray(angle_rad, dtype=float) / (2.0 * math.pi) * counts_per_rev),
                     counts_per_rev).astype(np.int64)
@@ -52,6 +57,12 @@ def imu_noise_sigma_mps2(truth: SensorTruth) -> float:
     return truth.noise_density_mps2_per_sqrt_hz * math.sqrt(1.6 * truth.bandwidth_hz)
 
 
+def _axes(counts: npt.NDArray[np.int64]) -> tuple[int, int, int]:
+    """One sample's (3,) counts as the (x, y, z) of an ImuBurst."""
+    x, y, z = (int(v) for v in counts)
+    return x, y, z
+
+
 class EncoderModel:
     """Quantises true angles into encoder frames with a running uint32 sample counter."""
 
@@ -59,7 +70,7 @@ class EncoderModel:
         self.sample_period_s = config.sample_period_s
         self.counts_per_rev = config.counts_per_rev
 
-    def frames(self, sample_indices: np.ndarray, angle_rad: np.ndarray) -> list[EncoderFrame]:
+    def frames(self, sample_indices: npt.NDArray[np.int64], angle_rad: npt.NDArray[np.float64]) -> list[EncoderFrame]:
         if len(sample_indices) == 0:
             return []
         positions = encoder_position_counts(angle_rad, counts_per_rev=self.counts_per_rev)
@@ -73,10 +84,10 @@ class ImuSignals:
     """What the IMU model produced for N samples, with the truth behind it."""
 
     bursts: list[ImuBurst]
-    specific_force_sensor_mps2: np.ndarray  # (N, 3) true input a = T f
-    expected_output_mps2: np.ndarray  # (N, 3) noise-free sensor output z = M a − β
-    accel_saturated: np.ndarray  # (N, 3) bool
-    gyro_saturated: np.ndarray  # (N, 3) bool
+    specific_force_sensor_mps2: npt.NDArray[np.float64]  # (N, 3) true input a = T f
+    expected_output_mps2: npt.NDArray[np.float64]  # (N, 3) noise-free sensor output z = M a − β
+    accel_saturated: npt.NDArray[np.bool_]  # (N, 3)
+    gyro_saturated: npt.NDArray[np.bool_]  # (N, 3)
 
 
 class ImuModel:
@@ -92,7 +103,8 @@ class ImuModel:
         self._accel_rng, self._gyro_rng, self._temp_rng = rng_streams
         self._supply_counts = int(supply_counts_from_v(SUPPLY_V)[0])
 
-    def true_input_mps2(self, *, transform: np.ndarray, angle_rad, omega_rad_s, alpha_rad_s2) -> np.ndarray:
+    def true_input_mps2(self, *, transform: npt.NDArray[np.float64], angle_rad: npt.ArrayLike,
+                        omega_rad_s: npt.ArrayLike, alpha_rad_s2: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """a = T f(ω, α, θ) at the true radius and tilt, shape (N, 3)."""
         geometry = self._geometry
         specific_force = specific_force_table_frame_mps2(
@@ -100,8 +112,9 @@ class ImuModel:
             tilt_rad=geometry.tilt_rad, tilt_azimuth_rad=geometry.tilt_azimuth_rad)
         return np.atleast_2d(sensor_frame_input_mps2(transform, specific_force))
 
-    def sample(self, *, sample_indices: np.ndarray, transform: np.ndarray, angle_rad: np.ndarray,
-               omega_rad_s: np.ndarray, alpha_rad_s2: np.ndarray) -> ImuSignals:
+    def sample(self, *, sample_indices: npt.NDArray[np.int64], transform: npt.NDArray[np.float64],
+               angle_rad: npt.NDArray[np.float64], omega_rad_s: npt.NDArray[np.float64],
+               alpha_rad_s2: npt.NDArray[np.float64]) -> ImuSignals:
         n = len(sample_indices)
         if n == 0:  # cheap when a tick holds no IMU sample
             empty = np.empty((0, 3))
@@ -119,11 +132,10 @@ class ImuModel:
         gyro_counts, gyro_saturated = gyro_counts_from_rad_s(rate)
         temperature = self._config.temperature_c + self._temp_rng.standard_normal(n) * self._config.temperature_noise_c
         temp_counts, _ = temperature_counts_from_c(temperature)
-        overrange = accel_saturated.any(axis=1) | gyro_saturated.any(axis=1)
+        overrange: npt.NDArray[np.bool_] = np.any(accel_saturated, axis=1) | np.any(gyro_saturated, axis=1)
         bursts = [
             ImuBurst(sample_counter=int(k) % COUNTER_MODULUS, supply_counts=self._supply_counts,
-                     gyro_counts=tuple(int(v) for v in gyro_counts[i]),
-                     accel_counts=tuple(int(v) for v in accel_counts[i]),
+                     gyro_counts=_axes(gyro_counts[i]), accel_counts=_axes(accel_counts[i]),
                      magn_counts=(0, 0, 0), temp_counts=int(temp_counts[i]), aux_adc_counts=0,
                      new_data=True, error_alarm=bool(overrange[i]),
                      diag_stat=int(DiagStat.OVERRANGE) if overrange[i] else 0)

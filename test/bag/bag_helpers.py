@@ -17,7 +17,8 @@ from calib_rig.bag.writer import BagWriter
 REPO = Path(__file__).resolve().parents[2]
 SCRIPTS = Path(__file__).resolve().parent / 'scripts'
 MSG_DIR = REPO / 'msg_defs' / 'msg'
-IMU, ERROR_STATE, RESULT = 'sensor_msgs/msg/Imu', 'calib_rig_msgs/msg/ErrorState', 'calib_rig_msgs/msg/CalibrationResult'
+IMU = 'sensor_msgs/msg/Imu'
+ERROR_STATE, RESULT = 'calib_rig_msgs/msg/ErrorState', 'calib_rig_msgs/msg/CalibrationResult'
 NAMES = ['misalign_xy', 'misalign_xz', 'misalign_yx', 'misalign_yz', 'misalign_zx', 'misalign_zy',
          'scale_x', 'scale_y', 'scale_z', 'bias_x', 'bias_y', 'bias_z']
 T0_NS = 1_700_000_000_000_000_000
@@ -51,7 +52,8 @@ def make_result(ts, stamp_ns: int, rng: np.random.Generator):
     return ts.types[RESULT](
         header=header(ts, stamp_ns), run_id='run-42', plan_name='default', sensor_spec='adis16400',
         parameter_names=list(NAMES), value=value, sigma=np.r_[np.full(6, np.nan), np.full(6, 1e-4)],
-        observable=np.r_[np.zeros(6, bool), np.ones(6, bool)], verdict=np.r_[np.full(6, 3), np.zeros(6)].astype(np.uint8),
+        observable=np.r_[np.zeros(6, bool), np.ones(6, bool)],
+        verdict=np.r_[np.full(6, 3), np.zeros(6)].astype(np.uint8),
         overall_verdict=3, information_rank=9, condition_number=1e3, samples_used=4321, samples_rejected=7,
         duration_s=60.0, summary='misalignments need a second mounting')
 

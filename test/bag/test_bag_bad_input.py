@@ -11,8 +11,7 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from bag_helpers import ERROR_STATE, MSG_DIR, T0_NS, copy_prefix, make_imu, tree_hash, write_cell_bag
-from calib_rig.bag.errors import (BagError, MessageDefinitionError, MissingTopicsError, NotABagError,
-                                  TruncatedBagError)
+from calib_rig.bag.errors import BagError, MessageDefinitionError, MissingTopicsError, NotABagError, TruncatedBagError
 from calib_rig.bag.reader import BagReader
 from calib_rig.bag.typestore import cell_message_definitions, cell_typestore
 from calib_rig.bag.writer import BagWriter

@@ -14,7 +14,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from bag_helpers import ERROR_STATE, IMU, MSG_DIR, REPO, RESULT, T0_NS, make_imu, write_cell_bag
 from calib_rig.bag.errors import BagError, BagExistsError, MessageDefinitionError
-from calib_rig.bag.qos import (LATCHED, SENSOR_DATA, Durability, QosProfile, Reliability, adapt_request_to_offers)
+from calib_rig.bag.qos import LATCHED, SENSOR_DATA, Durability, QosProfile, Reliability, adapt_request_to_offers
 from calib_rig.bag.reader import BagReader, read_messages
 from calib_rig.bag.recover import McapScan
 from calib_rig.bag.typestore import cell_typestore
@@ -63,7 +63,8 @@ def test_round_trip_of_imu_error_state_and_result(cell_bag, ts):
             assert [r.data for r in raw] == [d for _, d, _ in written[topic]]
         result = next(bag.messages(['calibration_result'])).msg
         assert all(math.isnan(v) for v in result.value[:6]) and list(result.observable) == [False] * 6 + [True] * 6
-    assert [m.timestamp_ns for m in read_messages(path, 'error_state')] == [t for t, _, _ in written['/cell/error_state']]
+    assert ([m.timestamp_ns for m in read_messages(path, 'error_state')]
+            == [t for t, _, _ in written['/cell/error_state']])
 
 
 def test_messages_come_time_ordered_across_topics_and_chunks(tmp_path, ts):
@@ -136,7 +137,8 @@ def test_the_mcap_package_reads_the_bag_and_its_embedded_definitions(cell_bag):
                 if schema.name not in fresh.fielddefs:
                     fresh.register(get_types_from_msg(schema.data.decode(), schema.name))
             assert 'offered_qos_profiles' in channel.metadata
-            got[channel.topic].append((message.log_time, message.data, fresh.deserialize_cdr(message.data, schema.name)))
+            got[channel.topic].append((message.log_time, message.data,
+                                       fresh.deserialize_cdr(message.data, schema.name)))
         assert reader.get_summary().statistics.message_count == 331
     for topic, items in written.items():
         assert [(t, d) for t, d, _ in got[topic]] == [(t, d) for t, d, _ in items]
@@ -150,7 +152,8 @@ def test_sqlite3_storage_round_trip(tmp_path, ts):
     assert (tmp_path / 'db' / 'db.db3').is_file()
     with BagReader(tmp_path / 'db') as bag:
         assert bag.storage_id == 'sqlite3'
-        assert [r.data for r in bag.raw_messages(['/cell/imu/data_raw'])] == [d for _, d, _ in written['/cell/imu/data_raw']]
+        assert ([r.data for r in bag.raw_messages(['/cell/imu/data_raw'])]
+                == [d for _, d, _ in written['/cell/imu/data_raw']])
 
 
 def test_chunk_size_and_flush_period_bound_what_is_not_yet_on_disk(tmp_path, ts):

@@ -2,9 +2,9 @@
 
 import pytest
 
-from core_synthetic import SENSORS, SyntheticRun, plan_by_name, synthetic_run
 from calib_rig.core.plan import Plan
 from calib_rig.core.spec import load_spec
+from core_synthetic import SENSORS, SyntheticRun, plan_by_name, synthetic_run
 
 
 @pytest.fixture(scope='session')

@@ -60,8 +60,10 @@ def synthetic_run(plan: Plan, *, rate_hz: float = 200.0, seed: int = 7, truth: n
     measured = apply_errors(truth, reference) + rng.normal(0.0, noise_sigma_mps2, reference.shape)
     static = trajectory.static_mask[keep]
     # Static runs of consecutive samples get their own id (each hold has its own gravity mean).
-    segment_id = np.cumsum(np.r_[True, np.diff(static.astype(int)) != 0] | np.r_[True, np.diff(trajectory.leg_index[keep]) != 0])
-    return SyntheticRun(plan=plan, rate_hz=rate_hz, time_s=trajectory.time_s[keep], leg_index=trajectory.leg_index[keep],
+    segment_id = np.cumsum(np.r_[True, np.diff(static.astype(int)) != 0]
+                           | np.r_[True, np.diff(trajectory.leg_index[keep]) != 0])
+    return SyntheticRun(plan=plan, rate_hz=rate_hz, time_s=trajectory.time_s[keep],
+                        leg_index=trajectory.leg_index[keep],
                         static=static, segment_id=segment_id, reference_mps2=reference, measured_mps2=measured,
                         truth=truth, noise_sigma_mps2=noise_sigma_mps2)
 

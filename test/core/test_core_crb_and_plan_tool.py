@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from core_synthetic import NOISE_SIGMA_MPS2, PLANS
 from calib_rig import plan_tool
 from calib_rig.core.crb import predict, scale_speeds, shortest_plan
 from calib_rig.core.plan import load_plan
+from core_synthetic import NOISE_SIGMA_MPS2, PLANS
 
 
 def test_crb_scales_with_rate_and_noise(default_plan):
@@ -44,7 +44,8 @@ def test_unobservable_plan_never_reaches_a_target(thesis_plan):
 
 
 def test_plan_tool_cli(tmp_path, capsys):
-    assert plan_tool.main([str(PLANS / 'default.yaml'), '--shortest', 'speed', '--write', str(tmp_path / 'p.yaml')]) == 0
+    argv = [str(PLANS / 'default.yaml'), '--shortest', 'speed', '--write', str(tmp_path / 'p.yaml')]
+    assert plan_tool.main(argv) == 0
     out = capsys.readouterr().out
     assert 'rank 12/12' in out and 'shortest by speed' in out
     written = load_plan(tmp_path / 'p.yaml', max_safe_omega_rad_s=18.7, max_alpha_rad_s2=1.0)

@@ -1,6 +1,6 @@
 import numpy as np
 
-from calib_rig.core.error_model import apply_errors, measurement_matrix, measurement_matrices
+from calib_rig.core.error_model import apply_errors, measurement_matrices, measurement_matrix
 
 
 def test_h_by_hand():

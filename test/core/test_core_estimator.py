@@ -3,15 +3,18 @@ import time
 import numpy as np
 import pytest
 
-from core_synthetic import NOISE_SIGMA_MPS2, SENSOR_RANGE_MPS2, synthetic_run
 from calib_rig.core.batch_wls import solve_wls
 from calib_rig.core.crb import predict
 from calib_rig.core.error_model import apply_errors, measurement_matrix
 from calib_rig.core.errors import EstimatorError
 from calib_rig.core.estimator import (
-    ErrorStateEstimator, PriorSigma, appendix_c_noise_sigma_mps2, noise_sigma_from_static_mps2,
+    ErrorStateEstimator,
+    PriorSigma,
+    appendix_c_noise_sigma_mps2,
+    noise_sigma_from_static_mps2,
 )
 from calib_rig.core.parameters import nominal_state
+from core_synthetic import NOISE_SIGMA_MPS2, SENSOR_RANGE_MPS2, synthetic_run
 
 
 def assert_same(a, b, *, rtol=1e-6):
@@ -99,7 +102,8 @@ def test_state_carries_across_legs(default_run):
     by_leg = ErrorStateEstimator(noise_sigma_mps2=default_run.noise_sigma_mps2)
     for leg in np.unique(default_run.leg_index):
         mask = default_run.leg_index == leg
-        by_leg.update_batch(measured_mps2=default_run.measured_mps2[mask], reference_mps2=default_run.reference_mps2[mask])
+        by_leg.update_batch(measured_mps2=default_run.measured_mps2[mask],
+                            reference_mps2=default_run.reference_mps2[mask])
     assert_same(by_leg.result(), whole.result(), rtol=1e-8)
     np.testing.assert_allclose(by_leg.information_matrix, whole.information_matrix, rtol=1e-12)
 

@@ -3,13 +3,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from core_synthetic import NOISE_SIGMA_MPS2, plan_by_name, synthetic_run
 from calib_rig.core.crb import information_matrix_for_plan, information_matrix_for_reference, plan_reference_mps2
 from calib_rig.core.error_model import measurement_matrices
 from calib_rig.core.estimator import ErrorStateEstimator, PriorSigma
 from calib_rig.core.observability import analyse, analyse_information
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.plan import Hold, Leg, Mounting, Plan, Ramp, reference_input_mps2, sample_trajectory
+from core_synthetic import NOISE_SIGMA_MPS2, plan_by_name, synthetic_run
 
 P0 = PriorSigma().covariance()
 

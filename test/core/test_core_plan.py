@@ -4,13 +4,25 @@ import numpy as np
 import pytest
 import yaml
 
-from core_synthetic import MAX_ALPHA_RAD_S2, PLANS, SPEED_LIMIT_RAD_S
 from calib_rig.core.errors import PlanError
 from calib_rig.core.kinematics import mounting_transform
 from calib_rig.core.plan import (
-    EQUAL_SHARE_PSI_DEG, Hold, Mounting, Ramp, dump_plan, leg_start_times_s, load_plan, load_plan_for_sensor,
-    mounting_from_transform, plan_duration_s, reference_input_mps2, sample_trajectory, scale_holds, setpoint_at,
+    EQUAL_SHARE_PSI_DEG,
+    Hold,
+    Mounting,
+    Ramp,
+    dump_plan,
+    leg_start_times_s,
+    load_plan,
+    load_plan_for_sensor,
+    mounting_from_transform,
+    plan_duration_s,
+    reference_input_mps2,
+    sample_trajectory,
+    scale_holds,
+    setpoint_at,
 )
+from core_synthetic import MAX_ALPHA_RAD_S2, PLANS, SPEED_LIMIT_RAD_S
 
 GOOD = {
     'name': 'p', 'description': 'd', 'radius_m': 0.45,
@@ -131,7 +143,8 @@ def test_clockwise_over_limit_hold_is_refused_too(tmp_path):
     (lambda d: d['legs'][0]['profile'][2].update(omega_rad_s=3.0), r'profile\[2\]\.omega_rad_s = 3 .*needs a ramp'),
     (lambda d: d['legs'][0].update(profile=d['legs'][0]['profile'][:4]), r'legs\[0\]\.profile ends at -2'),
     (lambda d: d['legs'][1].update(profile=[{'ramp_to_rad_s': 1.0, 'alpha_rad_s2': 1.0},
-                                            {'ramp_to_rad_s': 0.0, 'alpha_rad_s2': 1.0}]), r'legs\[1\]\.profile has no static hold'),
+                                            {'ramp_to_rad_s': 0.0, 'alpha_rad_s2': 1.0}]),
+     r'legs\[1\]\.profile has no static hold'),
     (lambda d: d['legs'][0]['profile'][0].update(hold_s=-1.0), r'profile\[0\]\.hold_s = -1'),
     (lambda d: d.update(legs=[]), r'legs is empty'),
 ])

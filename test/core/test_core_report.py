@@ -1,10 +1,10 @@
 
-from core_synthetic import NOISE_SIGMA_MPS2, synthetic_run
 from calib_rig.core.crb import predict
 from calib_rig.core.estimator import ErrorStateEstimator
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.report import RunSeries, write_report
 from calib_rig.core.results import conclude
+from core_synthetic import NOISE_SIGMA_MPS2, synthetic_run
 
 
 def _report(run, spec, out_dir):

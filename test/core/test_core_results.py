@@ -2,13 +2,14 @@ import numpy as np
 import pytest
 import yaml
 
-from core_synthetic import NOISE_SIGMA_MPS2, synthetic_run
 from calib_rig.core.error_model import apply_errors, correct_reading
+from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import ErrorStateEstimator
 from calib_rig.core.observability import analyse
 from calib_rig.core.parameters import PARAMETER_NAMES, SIGN_CONVENTION, state_from_mapping
 from calib_rig.core.results import build_calibration, read_calibration, state_from_calibration, write_calibration
 from calib_rig.core.spec import judge
+from core_synthetic import NOISE_SIGMA_MPS2, synthetic_run
 
 
 def calibrate(run, spec):
@@ -69,7 +70,7 @@ def test_unobservable_parameters_are_null(tmp_path, thesis_plan, adis_spec):
     again = read_calibration(path)
     assert not again.all_observable and again.correction is None
     assert all(p.value is None and p.sigma is None for p in again.parameters)
-    with pytest.raises(Exception):
+    with pytest.raises(ParameterFileError):
         state_from_calibration(again)
 
 

@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from core_synthetic import NOISE_SIGMA_MPS2, plan_by_name, synthetic_run
 from calib_rig.core.crb import information_matrix_for_plan
 from calib_rig.core.estimator import ErrorStateEstimator, PriorSigma
 from calib_rig.core.observability import analyse_information
 from calib_rig.core.parameters import PARAMETER_INDEX, STANDARD_GRAVITY_MPS2
 from calib_rig.core.plan import Plan, sample_trajectory
 from calib_rig.core.single_axis import fit_single_axis, hold_mask, line_fit
+from core_synthetic import NOISE_SIGMA_MPS2, plan_by_name, synthetic_run
 
 
 def test_line_fit_by_hand():
@@ -58,7 +58,8 @@ def test_single_axis_agrees_with_kalman(axis):
     assert abs(fit.bias_mps2 - expected) < 3 * fit.scale.intercept_sigma
     # ... which the filter also determines, as that combination.
     c = np.zeros(12)
-    c[PARAMETER_INDEX[f'bias_{axis}']], c[PARAMETER_INDEX[f'misalign_{axis}{vertical}']] = 1.0, -sign * STANDARD_GRAVITY_MPS2
+    c[PARAMETER_INDEX[f'bias_{axis}']] = 1.0
+    c[PARAMETER_INDEX[f'misalign_{axis}{vertical}']] = -sign * STANDARD_GRAVITY_MPS2
     assert abs(c @ kf.state - fit.bias_mps2) < 3 * fit.scale.intercept_sigma
     assert np.sqrt(c @ kf.covariance @ c) < 0.1
 

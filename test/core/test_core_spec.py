@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import yaml
 
-from core_synthetic import SENSORS
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.spec import Verdict, judge, judge_parameter, load_spec, overall_verdict
+from core_synthetic import SENSORS
 
 
 def test_adis16400_spec(adis_spec):

@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from calib_rig.core import kinematics as kin
-from calib_rig.core.error_model import (apply_errors, correct_reading, measurement_matrices,
-                                        measurement_matrix, scale_misalignment_matrix)
+from calib_rig.core.error_model import (
+    apply_errors,
+    correct_reading,
+    measurement_matrices,
+    measurement_matrix,
+    scale_misalignment_matrix,
+)
 from calib_rig.core.errors import SpeedLimitError
 from calib_rig.core.parameters import PARAMETER_NAMES, nominal_state
 
@@ -18,8 +23,10 @@ def test_transform_equals_the_matrix_printed_under_eq_2_34():
     phi, psi, theta = math.radians(45), math.radians(30), math.radians(10)
     s, c = math.sin, math.cos
     printed = np.array([
-        [s(psi) * s(phi) * s(theta) + c(theta) * c(phi), c(psi) * s(phi), s(psi) * c(theta) * s(phi) - s(theta) * c(phi)],
-        [s(psi) * s(theta) * c(phi) - c(theta) * s(phi), c(psi) * c(phi), s(psi) * c(theta) * c(phi) + s(theta) * s(phi)],
+        [s(psi) * s(phi) * s(theta) + c(theta) * c(phi), c(psi) * s(phi),
+         s(psi) * c(theta) * s(phi) - s(theta) * c(phi)],
+        [s(psi) * s(theta) * c(phi) - c(theta) * s(phi), c(psi) * c(phi),
+         s(psi) * c(theta) * c(phi) + s(theta) * s(phi)],
         [c(psi) * s(theta), -s(psi), c(psi) * c(theta)],
     ])
     transform = kin.mounting_transform(phi_rad=phi, psi_rad=psi, theta_rad=theta)

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV, mounting_transform
-from calib_rig.core.reference import (EncoderHistory, NoCoverage, NotReady, TableMotion,
-                                      reference_accel_sensor_mps2, unwrap_counts)
+from calib_rig.core.reference import (
+    EncoderHistory,
+    NoCoverage,
+    NotReady,
+    TableMotion,
+    reference_accel_sensor_mps2,
+    unwrap_counts,
+)
 
 COUNT_RAD = 2 * math.pi / ENCODER_COUNTS_PER_REV
 

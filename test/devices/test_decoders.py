@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pytest
 
-from calib_rig.devices import encoder_protocol as enc
-from calib_rig.devices import imu_protocol as imu
-from calib_rig.devices import motor_protocol as mot
+from calib_rig.devices import encoder_protocol as enc, imu_protocol as imu, motor_protocol as mot
 from calib_rig.devices.framing import seal
 
 

@@ -12,14 +12,17 @@ import pytest
 from calib_rig.core.errors import SpeedLimitError
 from calib_rig.devices.encoder_driver import EncoderDriver
 from calib_rig.devices.encoder_protocol import ENCODER_FRAME_SIZE, EncoderFrame, encode_encoder_frame
-from calib_rig.devices.errors import (
-    DeviceTimeoutError, MotorControllerError, PortDisconnectedError, PortNotFoundError,
-)
+from calib_rig.devices.errors import DeviceTimeoutError, MotorControllerError, PortDisconnectedError, PortNotFoundError
 from calib_rig.devices.imu_driver import ImuDriver
 from calib_rig.devices.imu_protocol import ImuBurst, encode_imu_frame
 from calib_rig.devices.motor_driver import MotorDriver
 from calib_rig.devices.motor_protocol import (
-    MotorCommandDecoder, MotorCommandKind, MotorErrorCode, MotorReply, MotorReplyKind, encode_reply,
+    MotorCommandDecoder,
+    MotorCommandKind,
+    MotorErrorCode,
+    MotorReply,
+    MotorReplyKind,
+    encode_reply,
 )
 from calib_rig.devices.serial_port import open_port
 

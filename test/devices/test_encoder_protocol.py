@@ -5,7 +5,11 @@ from __future__ import annotations
 import pytest
 
 from calib_rig.devices.encoder_protocol import (
-    ENCODER_FRAME_SIZE, EncoderFrame, EncoderFrameDecoder, EncoderStatus, encode_encoder_frame,
+    ENCODER_FRAME_SIZE,
+    EncoderFrame,
+    EncoderFrameDecoder,
+    EncoderStatus,
+    encode_encoder_frame,
 )
 
 # counter 0x01020304, position 524 287 (0x07FFFF), SIGNAL_LOSS; CRC over bytes 2…9 = 0xDC78

@@ -36,7 +36,8 @@ def test_socket_url_carries_the_same_driver():
         thread.join(timeout=2.0)
         peer = accepted[0]
         try:
-            peer.sendall(encode_encoder_frame(EncoderFrame(sample_counter=5, position_counts=9, status=0)) + b'\xEB\x90\x00')
+            frame = encode_encoder_frame(EncoderFrame(sample_counter=5, position_counts=9, status=0))
+            peer.sendall(frame + b'\xEB\x90\x00')
             samples = []
             while not samples:
                 samples = driver.read_samples(1.0)

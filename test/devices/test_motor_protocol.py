@@ -5,8 +5,15 @@ from __future__ import annotations
 import pytest
 
 from calib_rig.devices.motor_protocol import (
-    MotorCommand, MotorCommandDecoder, MotorCommandKind, MotorErrorCode, MotorReply, MotorReplyDecoder,
-    MotorReplyKind, encode_command, encode_reply,
+    MotorCommand,
+    MotorCommandDecoder,
+    MotorCommandKind,
+    MotorErrorCode,
+    MotorReply,
+    MotorReplyDecoder,
+    MotorReplyKind,
+    encode_command,
+    encode_reply,
 )
 
 # SET_SPEED, sequence 7, −1.5 rad/s = −1 500 000 µrad/s = 0xFFE91CA0; CRC over 03 04 0007 FFE91CA0 = 0xD9AE

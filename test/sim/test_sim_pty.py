@@ -11,7 +11,10 @@ import serial
 
 from calib_rig.core.error_model import apply_errors
 from calib_rig.core.kinematics import (
-    ENCODER_COUNTS_PER_REV as P, m_method_omega_rad_s, mounting_transform, velocity_resolution_rad_s,
+    ENCODER_COUNTS_PER_REV as P,
+    m_method_omega_rad_s,
+    mounting_transform,
+    velocity_resolution_rad_s,
     wrapped_count_difference,
 )
 from calib_rig.core.parameters import load_truth

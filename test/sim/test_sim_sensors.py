@@ -8,7 +8,10 @@ import pytest
 
 from calib_rig.core.error_model import apply_errors
 from calib_rig.core.kinematics import (
-    ENCODER_COUNTS_PER_REV as P, mounting_transform, sensor_frame_input_mps2, specific_force_table_frame_mps2,
+    ENCODER_COUNTS_PER_REV as P,
+    mounting_transform,
+    sensor_frame_input_mps2,
+    specific_force_table_frame_mps2,
 )
 from calib_rig.core.parameters import SensorTruth, nominal_state
 from calib_rig.devices.imu_protocol import ACCEL_MPS2_PER_LSB, DiagStat, accel_mps2_from_counts

@@ -57,7 +57,9 @@ from calib_rig.core.crb import predict, shortest_plan  # noqa: E402
 from calib_rig.core.parameters import (  # noqa: E402
     N_PARAMETERS, PARAMETER_NAMES, SensorTruth, load_truth, nominal_state,
 )
-from calib_rig.core.plan import Plan, load_plan_for_sensor  # noqa: E402
+from calib_rig.core.cell_config import build_cell_config  # noqa: E402
+from calib_rig.core.node_params import DEFAULT_PARAMS_FILE, load_node_params  # noqa: E402
+from calib_rig.core.plan import Plan  # noqa: E402
 from calib_rig.core.spec import load_spec  # noqa: E402
 from calib_rig.sim.config import load_rig_config  # noqa: E402
 from calib_rig.sim.offline import ReferenceCache, run_offline  # noqa: E402
@@ -69,8 +71,6 @@ TRUTH_DIR = REPO / 'config' / 'truth'
 PLAN_DIR = REPO / 'config' / 'plans'
 RESULTS = REPO / 'bench' / 'RESULTS.md'
 SECTION = '## Estimator accuracy'
-# The motor command node's limit (config/cell.yaml max_alpha_rad_s2), below the table's α_max ≈ 1.43 rad/s².
-MAX_ALPHA_RAD_S2 = 1.2
 TARGET_FRACTION = 0.1            # target 1σ = a tenth of each spec tolerance
 FAST_RATE_HZ = 819.2             # the ADIS16400's full rate
 RANDOM_TRUTH_SEED = 20260508
@@ -103,9 +103,10 @@ class Case:
 
 
 def build_cases(spec, rig_config, *, quick: bool) -> tuple[dict[str, Case], list[dict]]:
-    load = lambda name: load_plan_for_sensor(  # noqa: E731
-        PLAN_DIR / f'{name}.yaml', sensor_range_mps2=spec.range_mps2,
-        table_rating_rad_s=rig_config.motor.table_rating_rad_s, max_alpha_rad_s2=MAX_ALPHA_RAD_S2)
+    # The runner's checks: each plan against this spec's range and config/cell.yaml's table limits.
+    load = lambda name: build_cell_config(  # noqa: E731
+        plan_file=PLAN_DIR / f'{name}.yaml', sensor_spec_file=SPEC_FILE, params_file=DEFAULT_PARAMS_FILE,
+        simulated=False).plan
     base_rate = rig_config.imu.sample_rate_hz
     cases = {name: Case(name, load(name), base_rate, f'config/plans/{name}.yaml')
              for name in ('default', 'short', 'fast')}
@@ -276,10 +277,13 @@ def render(*, args, argv, cases, truths, summaries, shortest, seeds, wall_s, spe
     add(f'- seeds: {len(seeds)} runs per plan and noisy truth, run k of plan i and truth j (both counted from 0 in '
         f'the tables\' order) with seed {seeds[0]} + k + 10000 i + 1000 j, so every run is independent of every other; '
         f'`{NOISELESS}` has no noise to draw, so it runs once')
-    add(f'- pipeline: `calib_rig.sim.offline.run_offline` (SimulatedRig fast mode, the motor command node\'s '
-        f'commands, encoder fit ±{0.02 * 1e3:g} ms as config/cell.yaml, IMU {rig_config.imu.sample_rate_hz:g} Hz '
-        f'unless stated) → `calibrate(noise_model="static")`; ramps limited to {MAX_ALPHA_RAD_S2} rad/s² '
-        f'(the motor command node\'s limit)')
+    nodes = load_node_params()
+    add(f'- pipeline: `calib_rig.sim.offline.run_offline`: SimulatedRig fast mode driven by '
+        f'`core.plan_runner.PlanRunner` (the motor command node\'s plan execution), the reference by '
+        f'`core.reference.ReferenceModel` (the input-acceleration node\'s rules, encoder fit '
+        f'±{nodes["reference_model"]["half_window_s"] * 1e3:g} ms), node settings from config/cell.yaml, IMU '
+        f'{rig_config.imu.sample_rate_hz:g} Hz unless stated → `calibrate(noise_model="static")`; ramps limited to '
+        f'{nodes["motor_command"]["max_alpha_rad_s2"]} rad/s² (the motor command node\'s limit)')
     add(f'- target 1σ: {TARGET_FRACTION:g} × tolerance = misalignment {TARGET_FRACTION * spec.misalign_limit_rad:.2g} rad, '
         f'scale {TARGET_FRACTION * spec.scale_limit:.2g}, bias {TARGET_FRACTION * spec.bias_limit_mps2:.3g} m/s²; '
         f'CRB and shortest plans with the Appendix C σ = {spec.noise_sigma_mps2:.4f} m/s²')

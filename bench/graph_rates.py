@@ -6,7 +6,7 @@
     python bench/graph_rates.py --rates 819.2 --reps 1 --half-window-s 0.02 0.01 0.005
     python bench/graph_rates.py --write-results       # also append the section to bench/RESULTS.md
 
-Each run is the operator's cell runner (``python -m calib_rig.nodes.cell``) on the
+Each run is the operator's cell runner (``python -m calib_rig.cell``) on the
 short plan, under a ROS_DOMAIN_ID of its own (an flock claim in the same folder the
 test suite uses, so a concurrent pytest never shares it) and
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, with a copy of config/cell.yaml in which
@@ -273,7 +273,7 @@ def run_once(*, rate_hz: float, half_window_s: float, rep: int, out_dir: Path, p
             if probe.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f'probe did not start; see {out_dir / (tag + ".probe.log")}')
             time.sleep(0.05)
-        argv = [PYTHON, '-m', 'calib_rig.nodes.cell', '--plan', str(plan), '--out', str(run_dir), '--quiet',
+        argv = [PYTHON, '-m', 'calib_rig.cell', '--plan', str(plan), '--out', str(run_dir), '--quiet',
                 '--imu-rate-hz', f'{rate_hz:g}', '--params', str(params), '--seed', str(seed),
                 '--namespace', NAMESPACE]
         record['command'] = ' '.join(argv)

@@ -18,33 +18,29 @@ from pathlib import Path
 
 import numpy as np
 
+from calib_rig.core.cell_config import build_cell_config
 from calib_rig.core.crb import predict, ramp_time_s, shortest_plan
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.estimator import PriorSigma
-from calib_rig.core.kinematics import max_safe_omega_rad_s
-from calib_rig.core.cell_params import motor_limits
+from calib_rig.core.node_params import DEFAULT_PARAMS_FILE
 from calib_rig.core.observability import analyse
 from calib_rig.core.parameters import PARAMETER_NAMES, PARAMETER_UNITS
-from calib_rig.core.plan import dump_plan, load_plan_for_sensor
-from calib_rig.core.spec import load_spec
+from calib_rig.core.plan import dump_plan
+from calib_rig.sim.config import load_rig_config
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SENSOR = REPO / 'config' / 'sensors' / 'adis16400.yaml'
-# The limits the motor command node enforces (config/cell.yaml), so the tool judges plans as the cell does.
-_CELL_LIMITS = motor_limits()
-DEFAULT_TABLE_RATING_RAD_S = _CELL_LIMITS.table_rating_rad_s
-DEFAULT_MAX_ALPHA_RAD_S2 = _CELL_LIMITS.max_alpha_rad_s2
+DEFAULT_RIG = REPO / 'config' / 'rig' / 'sim_rig.yaml'
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='plan_tool', description=__doc__.split('\n\n')[0])
     p.add_argument('plan', type=Path)
     p.add_argument('--sensor', type=Path, default=DEFAULT_SENSOR, help='sensor spec YAML (default: ADIS16400)')
-    p.add_argument('--rate-hz', type=float, default=200.0, help='IMU sample rate (default 200)')
-    p.add_argument('--table-rating-rad-s', type=float, default=DEFAULT_TABLE_RATING_RAD_S)
-    p.add_argument('--max-alpha-rad-s2', type=float, default=DEFAULT_MAX_ALPHA_RAD_S2)
-    p.add_argument('--range-margin', type=float, default=_CELL_LIMITS.range_margin,
-                   help='fraction of the sensor range to use (default: config/cell.yaml)')
+    p.add_argument('--params', type=Path, default=DEFAULT_PARAMS_FILE,
+                   help='the cell\'s params file: the table\'s limits (default: config/cell.yaml, as the runner)')
+    p.add_argument('--rate-hz', type=float, default=None,
+                   help='IMU sample rate (default: the simulated IMU\'s, config/rig/sim_rig.yaml)')
     p.add_argument('--noise-sigma-mps2', type=float, default=None, help='per-sample σ (default: from the spec)')
     p.add_argument('--target-fraction', type=float, default=0.1, help='target 1σ as a fraction of the tolerance')
     p.add_argument('--shortest', choices=('holds', 'speed'), default=None,
@@ -56,16 +52,16 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        spec = load_spec(args.sensor)
-        plan = load_plan_for_sensor(args.plan, sensor_range_mps2=spec.range_mps2,
-                                    table_rating_rad_s=args.table_rating_rad_s,
-                                    max_alpha_rad_s2=args.max_alpha_rad_s2, range_margin=args.range_margin)
+        # The same checks as the cell runner's: the plan against this spec's range and the table's limits.
+        config = build_cell_config(plan_file=args.plan, sensor_spec_file=args.sensor, params_file=args.params,
+                                   simulated=False)
+        if args.rate_hz is None:
+            args.rate_hz = load_rig_config(DEFAULT_RIG).imu.sample_rate_hz
     except (CalibRigError, ValueError, OSError) as exc:
         print(f'plan_tool: {exc}', file=sys.stderr)
         return 2
-    limit = max_safe_omega_rad_s(radius_m=plan.radius_m, sensor_range_mps2=spec.range_mps2,
-                                 table_rating_rad_s=args.table_rating_rad_s, range_margin=args.range_margin,
-                                 max_alpha_rad_s2=args.max_alpha_rad_s2)
+    plan, spec, limits = config.plan, config.spec, config.limits
+    limit = config.omega_limit_rad_s
     sigma_noise = args.noise_sigma_mps2 if args.noise_sigma_mps2 is not None else spec.noise_sigma_mps2
     target = args.target_fraction * spec.limits()
     prior = PriorSigma()
@@ -74,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'plan {plan.name} ({plan.source}): {len(plan.legs)} leg(s), {plan.duration_s:.1f} s '
           f'including {remounts} remount(s) of {plan.remount_s:g} s; ramps {ramp_time_s(plan):.1f} s')
     print(f'  top speed {plan.max_abs_omega_rad_s:.3g} rad/s of {limit:.4g} rad/s allowed '
-          f'(r = {plan.radius_m} m, range {spec.range_mps2:.4g} m/s^2 x {args.range_margin}, '
-          f'table {args.table_rating_rad_s:g} rad/s); peak centripetal '
+          f'(r = {plan.radius_m} m, range {spec.range_mps2:.4g} m/s^2 x {limits.range_margin}, '
+          f'table {limits.table_rating_rad_s:g} rad/s); peak centripetal '
           f'{plan.max_abs_omega_rad_s ** 2 * plan.radius_m:.4g} m/s^2')
     for leg in plan.legs:
         m = leg.mounting

@@ -1,37 +1,37 @@
-# ROS 2 parameters of the calibration cell's nodes (rclpy params-file format).
-# The operator script passes this file to every node and adds, per run, what only
-# the run knows (ports, plan file, run folder) as -p overrides.
+# ROS 2 parameters of the calibration cell's nodes (rclpy params-file format), each node's own
+# settings only. Every key is checked before anything starts against calib_rig/core/node_params.py,
+# which holds each parameter's type, range and meaning: an unknown key, a wrong type, NaN or a value
+# out of range is refused naming this file and the key.
+# Not here, because they have a source of their own (calib_rig/core/cell_config.py):
+#   the sensor's range and noise: the sensor spec (--sensor-spec);
+#   the IMU rate and the encoder period: the devices (the simulator announces them; on hardware
+#   the ports file states them and the drivers verify them against what arrives);
+#   the plan, the ports and the run folder: the runner.
 # Node names are matched in any namespace (/**/), so one file serves /cell_01, /cell_07, ...
 
 /**/imu_driver:
   ros__parameters:
-    sample_rate_hz: 200.0                 # ADIS16400 burst rate through the bridge (1..819.2)
     frame_id: imu_link
-    accel_noise_density_mps2_per_sqrt_hz: 0.0049033   # 0.5 mg/sqrt(Hz), ADIS16400 datasheet
-    gyro_noise_density_rad_s_per_sqrt_hz: 0.00087266  # 0.05 deg/s/sqrt(Hz)
-    bandwidth_hz: 330.0
 
 /**/encoder:
   ros__parameters:
-    sample_period_s: 0.002                # decoder card sampling period T_s
     frame_id: table
 
 /**/reference_model:
   ros__parameters:
     half_window_s: 0.02                   # encoder fit window: +/-20 ms (also its latency)
-    encoder_sample_period_s: 0.002
+    pending_timeout_s: 1.0
 
 /**/motor_command:
   ros__parameters:
-    sensor_range_g: 18.0                  # ADIS16400 range
-    range_margin: 0.9                     # use at most 90 % of it
+    range_margin: 0.9                     # the plan may use at most 90 % of the sensor's range
     table_rating_rad_s: 36.6              # motor 1750 RPM through the 5:1 belt
     max_alpha_rad_s2: 1.2                 # the table's torque-limited 1.4 rad/s^2 with margin
     stale_timeout_s: 0.5
     overspeed_margin: 0.05
     remount_settle_s: 0.5
     start_delay_s: 2.0
-    startup_timeout_s: 15.0              # then encoder and IMU must both be heard, or the run fails
+    startup_timeout_s: 15.0               # then encoder and IMU must both be heard, or the run fails
 
 /**/estimator:
   ros__parameters:

@@ -8,4 +8,4 @@ repo=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 # shellcheck source=/dev/null
 source "$repo/.install/env.sh"
 export MPLBACKEND=Agg
-exec python -m calib_rig.nodes.cell "$@"
+exec python -m calib_rig.cell "$@"

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Protocol, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
+import yaml
 
 from calib_rig.core.crb import predict
 from calib_rig.core.estimator import (
@@ -44,6 +45,7 @@ from calib_rig.core.estimator import (
 )
 from calib_rig.core.plan import Plan
 from calib_rig.core.results import CalibrationResult, conclude, write_calibration
+from calib_rig.core.single_axis import AXES, SingleAxisFit, fit_single_axis, hold_mask_from_speed, single_axis_document
 from calib_rig.core.spec import SensorSpec
 
 if TYPE_CHECKING:
@@ -161,6 +163,7 @@ class RunOutcome:
     calibration: CalibrationResult
     calibration_path: Path | None
     report_path: Path | None
+    single_axis: SingleAxisFit | None = None    # a single-axis plan's straight lines (core.single_axis)
 
 
 class _Series:
@@ -205,6 +208,19 @@ class _Series:
                          history=history)
 
 
+def _fit_single_axis(chunks: Sequence[PairedSamples], *, axis: str, noise_sigma_mps2: np.ndarray) -> SingleAxisFit:
+    joined = PairedSamples.from_lists(
+        stamp_ns=np.concatenate([c.stamp_ns for c in chunks]),
+        measured_mps2=np.concatenate([c.measured_mps2 for c in chunks]),
+        reference_mps2=np.concatenate([c.reference_mps2 for c in chunks]),
+        table_omega_rad_s=np.concatenate([c.table_omega_rad_s for c in chunks]),
+        leg_index=np.concatenate([c.leg_index for c in chunks]))
+    holds = hold_mask_from_speed(joined.stamp_ns, joined.table_omega_rad_s)
+    return fit_single_axis(axis=axis, reference_mps2=joined.reference_mps2[holds],
+                           measured_mps2=joined.measured_mps2[holds],
+                           noise_sigma_mps2=float(noise_sigma_mps2[AXES.index(axis)]))
+
+
 def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
               imu_rate_hz: float | None = None, truth_state: npt.ArrayLike | None = None,
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
@@ -220,7 +236,11 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
     series = _Series(n=n, history_stride=stride) if out_dir is not None else None
     n_rest, offset = 0, 0
     legs: set[int] = set()
+    # The single-axis plans are short (a few thousand pairs): their lines are fitted from every pair.
+    single_axis_chunks: list[PairedSamples] | None = [] if plan is not None and plan.single_axis else None
     for chunk in samples.chunks(CHUNK_PAIRS):
+        if single_axis_chunks is not None:
+            single_axis_chunks.append(chunk)
         history = estimator.update_batch(measured_mps2=chunk.measured_mps2, reference_mps2=chunk.reference_mps2,
                                          history_stride=stride if series is not None else 0)
         n_rest += int(np.count_nonzero(chunk.at_rest))
@@ -234,11 +254,17 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
     if rejected:
         extra['rejected'] = {k: int(v) for k, v in rejected.items()}
     calibration = replace(calibration, estimator={**calibration.estimator, **extra})
+    single_axis = None
+    if single_axis_chunks:
+        single_axis = _fit_single_axis(single_axis_chunks, axis=str(plan.single_axis), noise_sigma_mps2=sigma)
     calibration_path = report_path = None
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         calibration_path = write_calibration(calibration, out / 'calibration.yaml')
+        if single_axis is not None:
+            document = single_axis_document(single_axis, plan_name=plan.name if plan is not None else '')
+            (out / 'single_axis.yaml').write_text(yaml.safe_dump(document, sort_keys=False))
         crb = None
         if plan is not None and imu_rate_hz:
             crb = predict(plan, rate_hz=imu_rate_hz, noise_sigma_mps2=sigma, prior_sigma=prior_sigma)
@@ -247,4 +273,5 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         report_path = write_report(out_dir=out, calibration=calibration, spec=spec, plan=plan,
                                    series=series.run_series(), crb=crb)
     return RunOutcome(estimate=estimate, calibration=calibration, calibration_path=calibration_path,
-                      report_path=report_path)
+                      report_path=report_path,
+                      single_axis=single_axis)

@@ -17,9 +17,10 @@ from typing import NamedTuple
 from calib_rig.core.calibration import PairedSamples
 from calib_rig.core.pairing import Pair, StampPairer
 
-# MotorState.STATE_RUNNING of calib_rig_msgs (the core does not import messages).
-STATE_RUNNING = 1
-STATE_DONE = 3
+from calib_rig.core.plan_runner import RunState
+
+STATE_RUNNING = int(RunState.RUNNING)
+STATE_DONE = int(RunState.DONE)
 
 
 class ReferenceSample(NamedTuple):  # NamedTuple for speed, as core.pairing.Pair

@@ -15,16 +15,16 @@ Sign convention (eq. 2.57, also written into every calibration.yaml):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from calib_rig.core.errors import ParameterFileError
-from calib_rig.core.yaml_files import load_yaml_file
+from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
 
 PARAMETER_NAMES: tuple[str, ...] = (
     'misalign_xy', 'misalign_xz',
@@ -76,32 +76,48 @@ def state_from_mapping(parameters: Mapping[str, object], *, source: str) -> npt.
                                  f'expected names from {list(PARAMETER_NAMES)}')
     state = nominal_state()
     for name, entry in parameters.items():
-        raw: Any = entry.get('value') if isinstance(entry, Mapping) else entry   # YAML: float() decides
-        try:
-            state[PARAMETER_INDEX[name]] = float(raw)
-        except (TypeError, ValueError):
-            raise ParameterFileError(f'{source}: parameters.{name} is {raw!r}, not a number') from None
-    if not np.all(np.isfinite(state)):
-        raise ParameterFileError(f'{source}: a parameter is not finite')
+        raw = entry.get('value') if isinstance(entry, Mapping) else entry
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not math.isfinite(raw):
+            raise ParameterFileError(f'{source}: parameters.{name} is {raw!r}; expected a finite number')
+        state[PARAMETER_INDEX[name]] = float(raw)
     return state
 
 
 def load_truth(path: str | Path) -> SensorTruth:
-    """Read a truth file: ``parameters:`` by contract name, plus ``noise:``."""
+    """Read a truth file: ``parameters:`` by contract name, plus ``noise:`` (parse_truth)."""
     path = Path(path)
-    document = load_yaml_file(path, what='truth file')
+    return truth_from_mapping(load_yaml_file(path, what='truth file'), source=str(path))
+
+
+def parse_truth(text: str, *, source: str) -> SensorTruth:
+    """A truth from its YAML text (a recorded copy); ParameterFileError naming ``source``."""
+    return truth_from_mapping(parse_yaml_text(text, source=source, what='truth file'), source=source)
+
+
+def truth_from_mapping(document: object, *, source: str) -> SensorTruth:
     if not isinstance(document, Mapping) or 'parameters' not in document:
-        raise ParameterFileError(f'{path}: expected a mapping with a "parameters:" key')
-    unknown = sorted(set(document) - {'parameters', 'noise', 'description'})
+        raise ParameterFileError(f'{source}: expected a mapping with a "parameters:" key')
+    unknown = sorted(set(document) - {'parameters', 'noise', 'description'}, key=str)
     if unknown:
-        raise ParameterFileError(f'{path}: unknown top-level key(s) {unknown}')
-    state = state_from_mapping(document['parameters'] or {}, source=str(path))
+        raise ParameterFileError(f'{source}: unknown key {unknown[0]}; expected parameters, noise, description')
+    parameters = document['parameters'] or {}
+    if not isinstance(parameters, Mapping):
+        raise ParameterFileError(f'{source}: parameters must be a mapping of name: value')
+    state = state_from_mapping(parameters, source=source)
     noise = document.get('noise') or {}
-    unknown = sorted(set(noise) - {'density_mps2_per_sqrt_hz', 'bandwidth_hz'})
+    if not isinstance(noise, Mapping):
+        raise ParameterFileError(f'{source}: noise must be a mapping')
+    unknown = sorted(set(noise) - {'density_mps2_per_sqrt_hz', 'bandwidth_hz'}, key=str)
     if unknown:
-        raise ParameterFileError(f'{path}: unknown key(s) under noise: {unknown}')
-    density = float(noise.get('density_mps2_per_sqrt_hz', 0.5e-3 * STANDARD_GRAVITY_MPS2))
-    bandwidth = float(noise.get('bandwidth_hz', 330.0))
-    if density < 0 or bandwidth <= 0:
-        raise ParameterFileError(f'{path}: noise density must be >= 0 and bandwidth > 0')
-    return SensorTruth(state=state, noise_density_mps2_per_sqrt_hz=density, bandwidth_hz=bandwidth)
+        raise ParameterFileError(f'{source}: unknown key noise.{unknown[0]}; '
+                                 'expected density_mps2_per_sqrt_hz, bandwidth_hz')
+    values = {}
+    for key, default in (('density_mps2_per_sqrt_hz', 0.5e-3 * STANDARD_GRAVITY_MPS2), ('bandwidth_hz', 330.0)):
+        raw = noise.get(key, default)
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not math.isfinite(raw):
+            raise ParameterFileError(f'{source}: noise.{key} is {raw!r}; expected a finite number')
+        values[key] = float(raw)
+    if values['density_mps2_per_sqrt_hz'] < 0 or values['bandwidth_hz'] <= 0:
+        raise ParameterFileError(f'{source}: noise density must be >= 0 and bandwidth > 0')
+    return SensorTruth(state=state, noise_density_mps2_per_sqrt_hz=values['density_mps2_per_sqrt_hz'],
+                       bandwidth_hz=values['bandwidth_hz'])

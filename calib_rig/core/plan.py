@@ -37,11 +37,9 @@ from typing import Any, Mapping, Sequence, Union
 import numpy as np
 import yaml
 
-from calib_rig.core.yaml_files import load_yaml_file
+from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
 from calib_rig.core.errors import PlanError
-from calib_rig.core.kinematics import (
-    max_safe_omega_rad_s, mounting_transform, sensor_frame_input_mps2, specific_force_table_frame_mps2,
-)
+from calib_rig.core.kinematics import mounting_transform, sensor_frame_input_mps2, specific_force_table_frame_mps2
 
 DEFAULT_REMOUNT_S = 5.0
 # Speeds are compared to the limit with this slack, so that a plan written
@@ -137,6 +135,9 @@ class Plan:
     radius_m: float
     remount_s: float
     legs: tuple[Leg, ...]
+    # The thesis's single-axis test (§2.1.1): the axis (x, y or z) the plan points at the spin axis;
+    # the run then also fits core.single_axis's straight lines (single_axis.yaml in the run folder).
+    single_axis: str | None = None
     source: str = '<memory>'
 
     @property
@@ -181,42 +182,30 @@ class Trajectory:
 # --------------------------------------------------------------------------- loading
 
 _TOP_REQUIRED = {'name': str, 'description': str, 'radius_m': float, 'legs': list}
-_TOP_OPTIONAL = {'remount_s': float}
+_TOP_OPTIONAL = {'remount_s': float, 'single_axis': str}
 _LEG_KEYS = {'name': str, 'mounting': dict, 'profile': list}
 _MOUNTING_KEYS = {'phi_deg': float, 'psi_deg': float, 'theta_deg': float}
 _HOLD_KEYS = {'hold_s': float, 'omega_rad_s': float}
 _RAMP_KEYS = {'ramp_to_rad_s': float, 'alpha_rad_s2': float}
 
 
-def load_plan(path: str | Path, *, max_safe_omega_rad_s: float, max_alpha_rad_s2: float) -> Plan:
-    """Read and check a plan file; every problem raises PlanError naming file, key path and value."""
+def load_plan(path: str | Path) -> Plan:
+    """Read and parse a plan file (parse_plan); no limits are applied here (check_plan_limits)."""
     path = Path(path)
-    document = load_yaml_file(path, what='plan file', error=PlanError)
-    return plan_from_mapping(document, source=str(path), max_safe_omega_rad_s=max_safe_omega_rad_s,
-                             max_alpha_rad_s2=max_alpha_rad_s2)
+    return plan_from_mapping(load_yaml_file(path, what='plan file', error=PlanError), source=str(path))
 
 
-def load_plan_for_sensor(path: str | Path, *, sensor_range_mps2: float, table_rating_rad_s: float,
-                         max_alpha_rad_s2: float, range_margin: float = 0.9) -> Plan:
-    """load_plan with the speed limit computed from the plan's own radius (kinematics.max_safe_omega_rad_s)."""
-    path = Path(path)
-    document = load_yaml_file(path, what='plan file', error=PlanError)
-    radius_m = _number(document.get('radius_m') if isinstance(document, Mapping) else None,
-                       source=str(path), key='radius_m')
-    if radius_m <= 0:
-        raise PlanError(f'{path}: radius_m is {radius_m!r}; it must be > 0')
-    limit = max_safe_omega_rad_s(radius_m=radius_m, sensor_range_mps2=sensor_range_mps2,
-                                 table_rating_rad_s=table_rating_rad_s, range_margin=range_margin,
-                                 max_alpha_rad_s2=max_alpha_rad_s2)
-    return plan_from_mapping(document, source=str(path), max_safe_omega_rad_s=limit,
-                             max_alpha_rad_s2=max_alpha_rad_s2)
+def parse_plan(text: str, *, source: str) -> Plan:
+    """A plan from its YAML text (a recorded copy, a file already read); PlanError naming ``source``."""
+    return plan_from_mapping(parse_yaml_text(text, source=source, what='plan', error=PlanError), source=source)
 
 
-def plan_from_mapping(document: Any, *, source: str, max_safe_omega_rad_s: float,
-                      max_alpha_rad_s2: float) -> Plan:
-    """The checks of load_plan on an already parsed document."""
-    if max_safe_omega_rad_s <= 0 or max_alpha_rad_s2 <= 0:
-        raise ValueError('max_safe_omega_rad_s and max_alpha_rad_s2 must be > 0')
+def plan_from_mapping(document: Any, *, source: str) -> Plan:
+    """The plan of a parsed document: keys, types, continuity, rest at each leg's ends, a static hold.
+
+    Whether the table may run it is a separate question, asked with the cell's limits
+    (check_plan_limits): parsing never needs a limit, so nobody has to invent one.
+    """
     top = _mapping(document, _TOP_REQUIRED, _TOP_OPTIONAL, source=source, key='')
     radius_m = top['radius_m']
     if radius_m <= 0:
@@ -226,6 +215,9 @@ def plan_from_mapping(document: Any, *, source: str, max_safe_omega_rad_s: float
         raise PlanError(f'{source}: remount_s is {remount_s!r}; it must be >= 0')
     if not top['legs']:
         raise PlanError(f'{source}: legs is empty; a plan needs at least one leg')
+    single_axis = top.get('single_axis')
+    if single_axis is not None and single_axis not in ('x', 'y', 'z'):
+        raise PlanError(f'{source}: single_axis is {single_axis!r}; expected x, y or z (the radial axis)')
     legs = []
     for i, raw_leg in enumerate(top['legs']):
         key = f'legs[{i}]'
@@ -233,11 +225,28 @@ def plan_from_mapping(document: Any, *, source: str, max_safe_omega_rad_s: float
         mounting = Mounting(**_mapping(leg['mounting'], _MOUNTING_KEYS, {}, source=source, key=f'{key}.mounting'))
         profile = tuple(_segment(raw, source=source, key=f'{key}.profile[{j}]')
                         for j, raw in enumerate(leg['profile']))
-        _check_profile(profile, source=source, key=key, max_safe_omega_rad_s=max_safe_omega_rad_s,
-                       max_alpha_rad_s2=max_alpha_rad_s2)
+        _check_profile(profile, source=source, key=key)
         legs.append(Leg(name=leg['name'], mounting=mounting, profile=profile))
     return Plan(name=top['name'], description=top['description'], radius_m=radius_m, remount_s=remount_s,
-                legs=tuple(legs), source=source)
+                legs=tuple(legs), single_axis=single_axis, source=source)
+
+
+def check_plan_limits(plan: Plan, *, max_safe_omega_rad_s: float, max_alpha_rad_s2: float) -> None:
+    """PlanError naming the plan's file and key of the first segment beyond a limit of the cell."""
+    if not (max_safe_omega_rad_s > 0 and max_alpha_rad_s2 > 0):
+        raise ValueError('max_safe_omega_rad_s and max_alpha_rad_s2 must be > 0')
+    source = plan.source
+    for i, leg in enumerate(plan.legs):
+        for j, segment in enumerate(leg.profile):
+            where = f'legs[{i}].profile[{j}]'
+            speed_key = 'omega_rad_s' if isinstance(segment, Hold) else 'ramp_to_rad_s'
+            speed = _segment_speed(segment)
+            if abs(speed) > max_safe_omega_rad_s + _SPEED_SLACK_RAD_S:
+                raise PlanError(f'{source}: {where}.{speed_key} = {speed:g} rad/s exceeds the safe speed limit '
+                                f'{max_safe_omega_rad_s:.4g} rad/s (|{speed:g}| > {max_safe_omega_rad_s:.4g})')
+            if isinstance(segment, Ramp) and segment.alpha_rad_s2 > max_alpha_rad_s2:
+                raise PlanError(f'{source}: {where}.alpha_rad_s2 = {segment.alpha_rad_s2:g} rad/s² exceeds the '
+                                f'limit {max_alpha_rad_s2:g} rad/s²')
 
 
 def _where(source: str, key: str) -> str:
@@ -293,18 +302,12 @@ def _segment_speed(segment: Segment) -> float:
     return segment.omega_rad_s if isinstance(segment, Hold) else segment.ramp_to_rad_s
 
 
-def _check_profile(profile: Sequence[Segment], *, source: str, key: str, max_safe_omega_rad_s: float,
-                   max_alpha_rad_s2: float) -> None:
+def _check_profile(profile: Sequence[Segment], *, source: str, key: str) -> None:
     if not profile:
         raise PlanError(f'{source}: {key}.profile is empty')
     omega = 0.0   # every leg starts at rest
     for j, segment in enumerate(profile):
         where = f'{key}.profile[{j}]'
-        speed_key = 'omega_rad_s' if isinstance(segment, Hold) else 'ramp_to_rad_s'
-        speed = _segment_speed(segment)
-        if abs(speed) > max_safe_omega_rad_s + _SPEED_SLACK_RAD_S:
-            raise PlanError(f'{source}: {where}.{speed_key} = {speed:g} rad/s exceeds the safe speed limit '
-                            f'{max_safe_omega_rad_s:.4g} rad/s (|{speed:g}| > {max_safe_omega_rad_s:.4g})')
         if isinstance(segment, Hold):
             if segment.hold_s < 0:
                 raise PlanError(f'{source}: {where}.hold_s = {segment.hold_s:g} s; it must be >= 0')
@@ -312,9 +315,8 @@ def _check_profile(profile: Sequence[Segment], *, source: str, key: str, max_saf
                 raise PlanError(f'{source}: {where}.omega_rad_s = {segment.omega_rad_s:g} rad/s but the table '
                                 f'is at {omega:g} rad/s there; a speed change needs a ramp')
         else:
-            if not 0 < segment.alpha_rad_s2 <= max_alpha_rad_s2:
-                raise PlanError(f'{source}: {where}.alpha_rad_s2 = {segment.alpha_rad_s2:g} rad/s²; it must be '
-                                f'> 0 and <= the limit {max_alpha_rad_s2:g} rad/s²')
+            if not segment.alpha_rad_s2 > 0:
+                raise PlanError(f'{source}: {where}.alpha_rad_s2 = {segment.alpha_rad_s2:g} rad/s²; it must be > 0')
             omega = segment.ramp_to_rad_s
     if abs(omega) > _CONTINUITY_TOL_RAD_S:
         raise PlanError(f'{source}: {key}.profile ends at {omega:g} rad/s; a leg must end at rest '
@@ -469,6 +471,7 @@ def plan_to_mapping(plan: Plan) -> dict[str, Any]:
     return {
         'name': plan.name, 'description': plan.description, 'radius_m': plan.radius_m,
         'remount_s': plan.remount_s,
+        **({'single_axis': plan.single_axis} if plan.single_axis else {}),
         'legs': [{'name': leg.name,
                   'mounting': {'phi_deg': leg.mounting.phi_deg, 'psi_deg': leg.mounting.psi_deg,
                                'theta_deg': leg.mounting.theta_deg},

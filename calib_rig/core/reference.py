@@ -17,13 +17,19 @@ the latency floor of the reference stream.
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from calib_rig.core.kinematics import (sensor_frame_input_mps2, specific_force_table_frame_mps2,
-                                      wrapped_count_difference)
+from calib_rig.core.kinematics import (ENCODER_COUNTS_PER_REV, sensor_frame_input_mps2,
+                                      specific_force_table_frame_mps2, wrapped_count_difference)
+from calib_rig.core.plan import Plan
+from calib_rig.core.plan_runner import RunState
+
+STATE_RUNNING = int(RunState.RUNNING)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -120,3 +126,122 @@ def unwrap_counts(previous_unwrapped: int | None, counts: int, *, counts_per_rev
         return counts
     return previous_unwrapped + int(wrapped_count_difference(counts, previous_unwrapped,
                                                              counts_per_rev=counts_per_rev))
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The input the sensor should have felt at one IMU stamp (the reference model's output)."""
+
+    stamp_ns: int
+    token: object                                 # what the caller passed with the IMU sample (its message)
+    accel_mps2: np.ndarray                        # (3,) a = T (α r, ω² r, g), sensor frame
+    rate_rad_s: np.ndarray                        # (3,) the table's spin T (0, 0, ω) in sensor axes
+    leg_index: int
+
+
+class ReferenceModel:
+    """The input-acceleration model's rules, for the node and the offline pipeline alike.
+
+    Inputs in arrival order: motor states (which leg runs since when), encoder samples
+    (stamp, angle) and IMU stamps. An IMU sample gets its reference once
+
+    1. a motor state stamped at or after it has arrived, so a REMOUNT still on its way cannot
+       let it through with the previous leg's mounting; a sample outside RUNNING is skipped;
+    2. the encoder stream covers stamp + w (EncoderHistory: NotReady waits, NoCoverage skips).
+
+    Samples are answered in stamp order; one that waited ``pending_timeout_s`` longer than the
+    newest is dropped and counted. Because the rules depend only on stamps, not on when things
+    arrive (as long as nothing waits that long), any arrival order gives the same references.
+    """
+
+    def __init__(self, plan: Plan, *, half_window_s: float, encoder_sample_period_s: float,
+                 pending_timeout_s: float, counts_per_rev: int = ENCODER_COUNTS_PER_REV):
+        self.plan = plan
+        self.transforms = [leg.transform() for leg in plan.legs]
+        self.history = EncoderHistory(half_window_s=half_window_s, sample_period_s=encoder_sample_period_s)
+        self.pending_timeout_ns = int(round(pending_timeout_s * 1e9))
+        self.counts_per_rev = counts_per_rev
+        self._last_counts: int | None = None
+        self._leg_stamps_ns: list[int] = []        # stamps at which (state, leg) changed, increasing
+        self._leg_states: list[tuple[int, int]] = []
+        self._motor_latest_ns = -1
+        self._pending: deque[tuple[int, object]] = deque()
+        self.published = 0
+        self.skipped = {'not_running': 0, 'encoder_gap': 0, 'waited_too_long': 0}
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def add_motor_state(self, *, stamp_ns: int, state: int, leg_index: int) -> list[Reference]:
+        key = (int(state), int(leg_index))
+        changed = not self._leg_states or self._leg_states[-1] != key
+        if changed and (not self._leg_stamps_ns or stamp_ns >= self._leg_stamps_ns[-1]):
+            self._leg_stamps_ns.append(stamp_ns)
+            self._leg_states.append(key)
+        self._motor_latest_ns = max(self._motor_latest_ns, stamp_ns)
+        return self._drain()
+
+    def add_encoder(self, *, stamp_ns: int, angle_rad: float) -> list[Reference]:
+        """One encoder sample; the angle is re-quantised to counts and unwrapped across revolutions."""
+        counts = int(round(angle_rad * self.counts_per_rev / (2.0 * math.pi))) % self.counts_per_rev
+        return self.add_encoder_counts(stamp_ns=stamp_ns, counts=counts)
+
+    def add_encoder_counts(self, *, stamp_ns: int, counts: int) -> list[Reference]:
+        self._last_counts = unwrap_counts(self._last_counts, counts, counts_per_rev=self.counts_per_rev)
+        self.history.append(stamp_ns * 1e-9, self._last_counts * 2.0 * math.pi / self.counts_per_rev)
+        return self._drain()
+
+    def add_imu(self, *, stamp_ns: int, token: object = None) -> list[Reference]:
+        self._pending.append((stamp_ns, token))
+        return self._drain()
+
+    def expire(self) -> int:
+        """Drop samples that waited longer than the timeout behind the newest; how many were dropped."""
+        dropped = 0
+        if self._pending:
+            newest_ns = self._pending[-1][0]
+            while self._pending and newest_ns - self._pending[0][0] > self.pending_timeout_ns:
+                self._pending.popleft()
+                dropped += 1
+        self.skipped['waited_too_long'] += dropped
+        return dropped
+
+    def _leg_at(self, stamp_ns: int) -> int | None:
+        """The leg mounted and running at this stamp, or None (remount, idle, done, fault, unknown)."""
+        k = bisect.bisect_right(self._leg_stamps_ns, stamp_ns) - 1
+        if k < 0:
+            return None
+        state, leg_index = self._leg_states[k]
+        if state != STATE_RUNNING or not 0 <= leg_index < len(self.transforms):
+            return None
+        return leg_index
+
+    def _drain(self) -> list[Reference]:
+        out: list[Reference] = []
+        pending = self._pending
+        while pending:
+            stamp_ns, token = pending[0]
+            if stamp_ns > self._motor_latest_ns:
+                return out
+            leg_index = self._leg_at(stamp_ns)
+            if leg_index is None:
+                pending.popleft()
+                self.skipped['not_running'] += 1
+                continue
+            try:
+                motion = self.history.motion_at(stamp_ns * 1e-9)
+            except NotReady:
+                return out
+            except NoCoverage:
+                pending.popleft()
+                self.skipped['encoder_gap'] += 1
+                continue
+            pending.popleft()
+            transform = self.transforms[leg_index]
+            accel = reference_accel_sensor_mps2(motion, transform=transform, radius_m=self.plan.radius_m)
+            rate = transform @ np.array([0.0, 0.0, motion.omega_rad_s])
+            out.append(Reference(stamp_ns=stamp_ns, token=token, accel_mps2=accel, rate_rad_s=rate,
+                                 leg_index=leg_index))
+            self.published += 1
+        return out

@@ -18,6 +18,7 @@ anywhere, or recovered after a crash, still says how its run was computed::
       plan: {path: /abs/config/plans/short.yaml, text: "name: short ..."}
       sensor_spec: {path: ..., text: ...}
       truth: {path: ..., text: ...}         # simulation only
+      cell_config: {path: ..., text: ...}   # the run's whole core.cell_config document
 """
 
 from __future__ import annotations
@@ -27,10 +28,11 @@ from pathlib import Path
 
 import yaml
 
+from calib_rig.core.cell_config import CellConfig
 from calib_rig.core.errors import ParameterFileError
 
 FORMAT = 'calib_rig.estimator_config/1'
-FILE_KINDS = ('plan', 'sensor_spec', 'truth')
+FILE_KINDS = ('plan', 'sensor_spec', 'truth', 'cell_config')
 
 
 @dataclass(frozen=True)
@@ -67,21 +69,19 @@ class EstimatorConfig:
         return written
 
 
-def estimator_config(*, noise_model: str, imu_rate_hz: float, pair_timeout_s: float, finish_grace_s: float,
-                     run_id: str = '', plan_file: str | Path | None = None, sensor_spec_file: str | Path | None = None,
-                     truth_file: str | Path | None = None) -> EstimatorConfig:
-    """The document for these settings, with the files' texts read now (the node has just loaded them)."""
-    files = {}
-    for kind, path in (('plan', plan_file), ('sensor_spec', sensor_spec_file), ('truth', truth_file)):
-        if path:
-            path = Path(path).resolve()
-            try:
-                files[kind] = RecordedFile(str(path), path.read_text())
-            except OSError as exc:
-                raise ParameterFileError(f'{path}: cannot read ({exc.strerror})') from None
-    return EstimatorConfig(noise_model=noise_model, imu_rate_hz=float(imu_rate_hz),
+def estimator_config(cell: CellConfig, *, noise_model: str, pair_timeout_s: float,
+                     finish_grace_s: float) -> EstimatorConfig:
+    """The estimator's document for this run, from the texts the runner read (nothing is read again).
+
+    The whole cell configuration goes along as ``cell_config``: the evidence of what the run was.
+    """
+    sampling, _ = cell.require_devices()
+    files = {kind: RecordedFile(cell.files[kind].path, cell.files[kind].text)
+             for kind in ('plan', 'sensor_spec', 'truth') if kind in cell.files}
+    files['cell_config'] = RecordedFile(cell.source, cell.to_yaml())
+    return EstimatorConfig(noise_model=noise_model, imu_rate_hz=float(sampling.imu_rate_hz),
                            pair_timeout_s=float(pair_timeout_s), finish_grace_s=float(finish_grace_s),
-                           run_id=run_id, files=files)
+                           run_id=cell.run_id, files=files)
 
 
 def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:

@@ -94,6 +94,22 @@ def hold_mask(alpha_rad_s2: npt.ArrayLike, *, tolerance_rad_s2: float = 1e-9) ->
     return np.abs(np.asarray(alpha_rad_s2, dtype=np.float64)) <= tolerance_rad_s2
 
 
+def hold_mask_from_speed(stamp_ns: np.ndarray, omega_rad_s: np.ndarray, *, span_s: float = 0.1,
+                         max_alpha_rad_s2: float = 0.05) -> np.ndarray:
+    """Samples at constant speed from the measured table speed: |Δω| over ``span_s`` below α_max · span.
+
+    What a live run has instead of the plan's idealised α: the reference's fitted ω. At
+    0.05 rad/s² the tangential α r left on the tangential axis is 0.02 m/s² at 0.45 m.
+    """
+    t = np.asarray(stamp_ns, dtype=np.int64) * 1e-9
+    w = np.asarray(omega_rad_s, dtype=float)
+    lo = np.searchsorted(t, t - span_s / 2, side='left')
+    hi = np.clip(np.searchsorted(t, t + span_s / 2, side='right') - 1, 0, len(t) - 1)
+    dt = t[hi] - t[lo]
+    alpha = np.divide(np.abs(w[hi] - w[lo]), dt, out=np.full(len(t), np.inf), where=dt > 0.5 * span_s)
+    return alpha <= max_alpha_rad_s2
+
+
 def fit_single_axis(*, axis: str, reference_mps2: npt.ArrayLike, measured_mps2: npt.ArrayLike,
                     noise_sigma_mps2: float | None = None) -> SingleAxisFit:
     """LS lines of all three outputs against the radial axis's input a_i (eq. 2.7, 2.9, 2.10)."""
@@ -106,3 +122,19 @@ def fit_single_axis(*, axis: str, reference_mps2: npt.ArrayLike, measured_mps2: 
     cross = {f'misalign_{AXES[j]}{axis}': line_fit(a[:, i], z[:, j], noise_sigma=noise_sigma_mps2)
              for j in range(3) if j != i}
     return SingleAxisFit(axis=axis, scale=scale, cross=cross)
+
+
+def single_axis_document(fit: SingleAxisFit, *, plan_name: str) -> dict[str, object]:
+    """What ``single_axis.yaml`` in the run folder holds: each line's values with 1σ, and the caveat."""
+    return {
+        'format': 'calib_rig.single_axis/1',
+        'plan': plan_name,
+        'method': 'thesis single-axis mode, eq. 2.6-2.10: least-squares lines against the radial input',
+        'radial_axis': fit.axis,
+        'parameters': {name: {'value': value, 'sigma': sigma} for name, (value, sigma) in fit.values().items()},
+        f'bias_{fit.axis}_thesis': {
+            'value': fit.bias_mps2, 'sigma': fit.scale.intercept_sigma,
+            'note': 'minus the intercept: beta_i - theta_ik a_k, equal to beta_i only for an aligned sensor'},
+        'n_samples': fit.scale.n_samples,
+        'residual_sigma_mps2': fit.scale.residual_sigma,
+    }

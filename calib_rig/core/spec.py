@@ -27,6 +27,7 @@ import math
 from collections.abc import Mapping, Sequence, Set
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -34,7 +35,7 @@ import numpy.typing as npt
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import appendix_c_noise_sigma_mps2
 from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_NAMES, nominal_state
-from calib_rig.core.yaml_files import load_yaml_file
+from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
 
 DEFAULT_CONFIDENCE_SIGMA = 2.0
 
@@ -56,6 +57,8 @@ class SensorSpec:
     misalign_limit_rad: float
     scale_limit: float
     bias_limit_mps2: float
+    # Gyro noise density, only for the covariance the IMU driver publishes (0: not specified).
+    gyro_noise_density_rad_s_per_sqrt_hz: float = 0.0
     resolution_mps2: float = 0.0      # one LSB of the output; its rounding is noise the rest holds may not show
     source: str = '<memory>'
 
@@ -64,6 +67,11 @@ class SensorSpec:
         """Per-sample white-noise σ, Appendix C."""
         return appendix_c_noise_sigma_mps2(noise_density_mps2_per_sqrt_hz=self.noise_density_mps2_per_sqrt_hz,
                                            bandwidth_hz=self.bandwidth_hz)
+
+    @property
+    def gyro_noise_sigma_rad_s(self) -> float:
+        """Per-sample gyro σ by the same Appendix C rule, σ = density · √(1.6 · BW)."""
+        return self.gyro_noise_density_rad_s_per_sqrt_hz * math.sqrt(1.6 * self.bandwidth_hz)
 
     def limits(self) -> npt.NDArray[np.float64]:
         """Allowed |value − nominal| per parameter, eq. 2.55 order."""
@@ -104,12 +112,21 @@ def _keys(mapping: object, *, required: Set[str], optional: Set[str] = frozenset
 
 
 def load_spec(path: str | Path) -> SensorSpec:
+    """Read and parse a sensor spec file (parse_spec)."""
     path = Path(path)
-    source = str(path)
-    document = load_yaml_file(path, what='sensor spec file')
+    return spec_from_mapping(load_yaml_file(path, what='sensor spec file'), source=str(path))
+
+
+def parse_spec(text: str, *, source: str) -> SensorSpec:
+    """A sensor spec from its YAML text (a recorded copy); ParameterFileError naming ``source``."""
+    return spec_from_mapping(parse_yaml_text(text, source=source, what='sensor spec'), source=source)
+
+
+def spec_from_mapping(document: Any, *, source: str) -> SensorSpec:
     top = _keys(document, required={'name', 'range_mps2', 'noise', 'tolerances'},
                 optional={'description', 'resolution_mps2'}, source=source, key='')
-    noise = _keys(top['noise'], required={'density_mps2_per_sqrt_hz', 'bandwidth_hz'}, source=source, key='noise')
+    noise = _keys(top['noise'], required={'density_mps2_per_sqrt_hz', 'bandwidth_hz'},
+                  optional={'gyro_density_rad_s_per_sqrt_hz'}, source=source, key='noise')
     tol = _keys(top['tolerances'], required={'misalign_rad', 'scale', 'bias_mps2'}, source=source, key='tolerances')
     return SensorSpec(
         name=str(top['name']), description=str(top.get('description', '')),
@@ -117,6 +134,9 @@ def load_spec(path: str | Path) -> SensorSpec:
         noise_density_mps2_per_sqrt_hz=_number(noise['density_mps2_per_sqrt_hz'], source=source,
                                                key='noise.density_mps2_per_sqrt_hz'),
         bandwidth_hz=_number(noise['bandwidth_hz'], source=source, key='noise.bandwidth_hz'),
+        gyro_noise_density_rad_s_per_sqrt_hz=(
+            _number(noise['gyro_density_rad_s_per_sqrt_hz'], source=source, key='noise.gyro_density_rad_s_per_sqrt_hz',
+                    positive=False) if 'gyro_density_rad_s_per_sqrt_hz' in noise else 0.0),
         misalign_limit_rad=_number(tol['misalign_rad'], source=source, key='tolerances.misalign_rad'),
         scale_limit=_number(tol['scale'], source=source, key='tolerances.scale'),
         bias_limit_mps2=_number(tol['bias_mps2'], source=source, key='tolerances.bias_mps2'),

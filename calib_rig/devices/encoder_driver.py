@@ -26,10 +26,12 @@ class EncoderSample:
 class EncoderDriver(StreamDriver[EncoderFrame]):
     """Reads the encoder card on ``url``; stamps are offset + k·T_s (see SampleClock)."""
 
+    device = 'the encoder decoder card'
+
     def __init__(self, url: str, *, sample_period_s: float, baudrate: int = ENCODER_DEFAULT_BAUDRATE,
-                 clock: Callable[[], float] = time.time):
+                 clock: Callable[[], float] = time.time, check_rate: bool = True):
         super().__init__(url, sample_period_s=sample_period_s, decoder=EncoderFrameDecoder(), baudrate=baudrate,
-                         clock=clock)
+                         clock=clock, check_rate=check_rate)
 
     @property
     def sample_period_s(self) -> float:

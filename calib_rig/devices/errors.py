@@ -39,6 +39,16 @@ class DeviceTimeoutError(DeviceError):
         self.timeout_s = timeout_s
 
 
+class SampleRateMismatchError(DeviceError):
+    """The device streams at another rate than the host was told: every stamp would be wrong."""
+
+    def __init__(self, port: str, *, device: str, expected_hz: float, measured_hz: float):
+        super().__init__(port, f'{device} delivers {measured_hz:.4g} Hz but {expected_hz:.4g} Hz is expected '
+                               '(configured rate and device rate differ)')
+        self.expected_hz = expected_hz
+        self.measured_hz = measured_hz
+
+
 class DeviceProtocolError(DeviceError):
     """The device answered with something the protocol does not allow here."""
 

@@ -311,3 +311,68 @@ class SampleClock:
     def stats(self, decoder: DecoderStats) -> StreamStats:
         return StreamStats(**vars(decoder), samples=self.samples, lost_frames=self.lost_frames,
                            duplicate_frames=self.duplicate_frames, counter_resets=self.counter_resets)
+
+
+class RateCheck:
+    """Does the device deliver the sample period the host expects? Decided once, early in the stream.
+
+    With the true period T', the receive times are t_k = offset + k·T' + latency_k. The
+    frames with the least serial latency lie on the line's lower envelope, so: a rough T'
+    from the first and last frames, then c = t − k·T' in a window at each end of a
+    ``span_s`` stretch (host clock: the device's is what is in question), and T' corrected
+    by the drift between the two windows' lowest c. That is free of latency jitter to
+    ~0.1 % on a loaded machine; a mismatch beyond ``tolerance`` (1 %: ADIS16400 rates
+    819.2/(n+1) Hz are ≥ 2.4 % apart above 34 Hz; a crystal is off by ppm) is a wrong rate.
+    """
+
+    def __init__(self, *, sample_period_s: float, span_s: float = 3.0, window_s: float = 0.5,
+                 tolerance: float = 0.01):
+        if not (sample_period_s > 0 and span_s > 2 * window_s > 0 and tolerance > 0):
+            raise ValueError('need sample_period_s > 0, span_s > 2 window_s > 0, tolerance > 0')
+        self.sample_period_s = sample_period_s
+        self.span_s = span_s
+        self.window_s = window_s
+        self.tolerance = tolerance
+        self.measured_period_s: float | None = None   # set once decided
+        self._first_receive_s: float | None = None
+        self._early: list[tuple[int, float]] = []     # (counter, receive time) in the first window
+        self._late: list[tuple[int, float]] = []      # ... and in the last
+
+    @property
+    def decided(self) -> bool:
+        return self.measured_period_s is not None
+
+    @property
+    def mismatch(self) -> bool:
+        return (self.measured_period_s is not None
+                and abs(self.measured_period_s / self.sample_period_s - 1.0) > self.tolerance)
+
+    def restart(self) -> None:
+        """A counter restart: a new time base, the check starts again."""
+        self._first_receive_s = None
+        self._early, self._late = [], []
+
+    def observe(self, counter: int, receive_time_s: float) -> bool:
+        """Feed one frame; True once the check has been decided (measured_period_s set)."""
+        if self.measured_period_s is not None:
+            return True
+        if self._first_receive_s is None:
+            self._first_receive_s = receive_time_s
+        elapsed_s = receive_time_s - self._first_receive_s
+        if elapsed_s <= self.window_s:
+            self._early.append((counter, receive_time_s))
+        elif elapsed_s >= self.span_s - self.window_s:
+            self._late.append((counter, receive_time_s))
+        if elapsed_s < self.span_s or not self._early or not self._late:
+            return False
+        (k_first, t_first), (k_last, t_last) = self._early[0], self._late[-1]
+        if k_last <= k_first:
+            self.restart()
+            return False
+        rough_s = (t_last - t_first) / (k_last - k_first)
+        k0, c0 = min(((k, t - k * rough_s) for k, t in self._early), key=lambda kc: kc[1])
+        k1, c1 = min(((k, t - k * rough_s) for k, t in self._late), key=lambda kc: kc[1])
+        # c1 − c0 = (k1 − k0)(T' − rough): what the rough estimate got wrong per sample.
+        self.measured_period_s = rough_s + (c1 - c0) / (k1 - k0) if k1 != k0 else rough_s
+        self._early, self._late = [], []
+        return True

@@ -9,7 +9,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib_rig.devices.imu_protocol import (
-    ACCEL_RANGE_MPS2,
     IMU_DEFAULT_BAUDRATE,
     ImuBurst,
     ImuFrameDecoder,
@@ -28,14 +27,15 @@ class ImuSample:
     accel_mps2: tuple[float, float, float]    # specific force, sensor axes
     gyro_rad_s: tuple[float, float, float]
     temperature_c: float
-    saturated: bool                           # some |accel| axis beyond ACCEL_RANGE_MPS2
+    saturated: bool                           # some |accel| axis beyond the sensor's specified range
     error_alarm: bool                         # EA bit: read diag_stat (DiagStat flags)
     diag_stat: int = 0
     supply_v: float = 0.0
     new_data: bool = True                     # False: the bridge read before the sensor updated
 
 
-def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int) -> ImuSample:
+def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int, range_mps2: float) -> ImuSample:
+    """``range_mps2``: the sensor's specified range (its spec file); the 14 bits reach further."""
     accel = accel_mps2_from_counts(burst.accel_counts)
     ax, ay, az = (float(a) for a in accel)
     wx, wy, wz = (float(w) for w in gyro_rad_s_from_counts(burst.gyro_counts))
@@ -44,7 +44,7 @@ def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int) -
         accel_mps2=(ax, ay, az),
         gyro_rad_s=(wx, wy, wz),
         temperature_c=float(temperature_c_from_counts(burst.temp_counts)),
-        saturated=bool(np.any(np.abs(accel) > ACCEL_RANGE_MPS2)),
+        saturated=bool(np.any(np.abs(accel) > range_mps2)),
         error_alarm=burst.error_alarm, diag_stat=burst.diag_stat,
         supply_v=float(supply_v_from_counts(burst.supply_counts)), new_data=burst.new_data)
 
@@ -52,12 +52,17 @@ def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int) -
 class ImuDriver(StreamDriver[ImuBurst]):
     """Reads the IMU bridge on ``url``; stamps are offset + k / f_s (see SampleClock)."""
 
-    def __init__(self, url: str, *, sample_rate_hz: float, baudrate: int = IMU_DEFAULT_BAUDRATE,
-                 clock: Callable[[], float] = time.time):
+    device = 'the IMU'
+
+    def __init__(self, url: str, *, sample_rate_hz: float, range_mps2: float, baudrate: int = IMU_DEFAULT_BAUDRATE,
+                 clock: Callable[[], float] = time.time, check_rate: bool = True):
         if not sample_rate_hz > 0:
             raise ValueError(f'sample rate must be > 0 Hz, got {sample_rate_hz!r}')
+        if not range_mps2 > 0:
+            raise ValueError(f'range must be > 0 m/s², got {range_mps2!r}')
+        self.range_mps2 = range_mps2
         super().__init__(url, sample_period_s=1.0 / sample_rate_hz, decoder=ImuFrameDecoder(), baudrate=baudrate,
-                         clock=clock)
+                         clock=clock, check_rate=check_rate)
 
     @property
     def sample_rate_hz(self) -> float:
@@ -65,5 +70,5 @@ class ImuDriver(StreamDriver[ImuBurst]):
 
     def read_samples(self, timeout_s: float) -> list[ImuSample]:
         """Every sample that has arrived; waits up to ``timeout_s`` for at least one (see read_stamped)."""
-        return [sample_from_burst(b, stamp_s=stamp, sample_counter=counter)
+        return [sample_from_burst(b, stamp_s=stamp, sample_counter=counter, range_mps2=self.range_mps2)
                 for counter, stamp, b in self.read_stamped(timeout_s)]

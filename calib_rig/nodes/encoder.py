@@ -13,28 +13,27 @@ from rclpy.node import Node
 from calib_rig.core.kinematics import (m_method_omega_rad_s, velocity_resolution_rad_s,
                                        wrapped_count_difference)
 from calib_rig.devices.encoder_driver import EncoderDriver
-from calib_rig.devices.encoder_protocol import ENCODER_DEFAULT_BAUDRATE, ENCODER_DEFAULT_SAMPLE_PERIOD_S
 from calib_rig.devices.errors import DeviceError
 from calib_rig_msgs.msg import TableState
-from calib_rig.nodes.common import (ERROR, OK, SENSOR_QOS, TOPIC_TABLE, WARN, Diagnostics, StartupError,
-                                    StreamReader, declare_float, declare_int, declare_str, key_values,
-                                    run_node, stamp_from_seconds, stats_key_values)
+from calib_rig.nodes.common import (ERROR, OK, SENSOR_QOS, WARN, Diagnostics, StartupError, StreamReader,
+                                    device_configuration, key_values, node_configuration, run_node,
+                                    stamp_from_seconds, stats_key_values)
+from calib_rig.topics import TOPIC_TABLE
 
 
 class EncoderNode(Node):
 
     def __init__(self):
         super().__init__('encoder')
-        port = declare_str(self, 'port', '', description='pyserial URL of the encoder decoder card')
-        self.sample_period_s = declare_float(self, 'sample_period_s', ENCODER_DEFAULT_SAMPLE_PERIOD_S,
-                                             low=1e-4, high=0.1, description='decoder sampling period T_s, s')
-        baudrate = declare_int(self, 'baudrate', ENCODER_DEFAULT_BAUDRATE, low=9600, high=12_000_000,
-                               description='serial baud rate (ignored on a pty)')
-        self.frame_id = declare_str(self, 'frame_id', 'table', description='frame of the table angle')
-        if not port:
-            raise StartupError('encoder: parameter port is empty: name the encoder decoder\'s serial port')
+        config, params = node_configuration(self)
+        sampling, ports = device_configuration(config)
+        # T_s is the device's: announced by the simulator or stated for the hardware; the driver
+        # checks it against the frames' arrival and stops naming both if they differ.
+        self.sample_period_s = sampling.encoder_sample_period_s
+        self.frame_id = params['frame_id']
         try:
-            self.driver = EncoderDriver(port, sample_period_s=self.sample_period_s, baudrate=baudrate)
+            self.driver = EncoderDriver(ports.encoder, sample_period_s=self.sample_period_s,
+                                        baudrate=params['baudrate'])
         except DeviceError as exc:
             raise StartupError(f'encoder: {exc}') from None
         self.resolution_rad_s = velocity_resolution_rad_s(sample_period_s=self.sample_period_s)
@@ -42,10 +41,11 @@ class EncoderNode(Node):
         self._previous = None  # (sample_counter, position_counts, omega_rad_s)
         self.published = 0
         self.last_omega_rad_s = 0.0
-        self.diagnostics = Diagnostics(self, hardware_id=f'encoder decoder on {port}', collect=self._diagnose)
+        self.diagnostics = Diagnostics(self, hardware_id=f'encoder decoder on {ports.encoder}',
+                                       collect=self._diagnose)
         self.reader = StreamReader(read=self.driver.read_samples, on_samples=self._publish, name='encoder-reader')
         self.create_timer(0.1, self.reader.raise_if_failed)
-        self.get_logger().info(f'reading {port}, T_s = {self.sample_period_s * 1e3:g} ms, '
+        self.get_logger().info(f'reading {ports.encoder}, T_s = {self.sample_period_s * 1e3:g} ms, '
                                f'Q_v = {self.resolution_rad_s:.3g} rad/s')
 
     def _publish(self, samples) -> None:
@@ -74,7 +74,8 @@ class EncoderNode(Node):
     def _diagnose(self):
         stats = self.driver.stats
         values = key_values(port=self.driver.port, connected=self.driver.connected,
-                            sample_period_s=self.sample_period_s, published=self.published,
+                            sample_period_s=self.sample_period_s,
+                            measured_period_s=self.driver.measured_period_s or 'not yet', published=self.published,
                             omega_rad_s=self.last_omega_rad_s) + stats_key_values(stats)
         if self.reader.error is not None:
             return ERROR, f'device error: {self.reader.error}', values

@@ -21,20 +21,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
-from calib_rig.core.calibration import NOISE_MODELS, calibrate
+from calib_rig.core.calibration import calibrate
 from calib_rig.core.collector import PairCollector
 from calib_rig.core.errors import CalibRigError, EstimatorError
 from calib_rig.core.estimator import ErrorStateEstimator
 from calib_rig.core.observability import information_rank
-from calib_rig.core.parameters import PARAMETER_NAMES, load_truth
-from calib_rig.core.plan import load_plan
+from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.run_config import estimator_config
-from calib_rig.core.spec import Verdict, load_spec
+from calib_rig.core.spec import Verdict
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
-from calib_rig.nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, SENSOR_QOS, TOPIC_CONFIG, TOPIC_ERROR_STATE,
-                                    TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, WARN, Diagnostics, StartupError,
-                                    declare_float, declare_int, declare_str, key_values, run_node, stamp_ns)
-from calib_rig.nodes.common import create_batched_subscription
+from calib_rig.nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, SENSOR_QOS, WARN, Diagnostics, StartupError,
+                                    create_batched_subscription, declare_str, device_configuration, key_values,
+                                    node_configuration, run_node, stamp_ns)
+from calib_rig.topics import TOPIC_CONFIG, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT
 
 _VERDICT_CODES = {Verdict.PASS.value: CalibrationResult.VERDICT_PASS, Verdict.FAIL.value: CalibrationResult.VERDICT_FAIL,
                   Verdict.INCONCLUSIVE.value: CalibrationResult.VERDICT_INCONCLUSIVE,
@@ -45,37 +44,27 @@ class EstimatorNode(Node):
 
     def __init__(self):
         super().__init__('estimator')
-        plan_file = declare_str(self, 'plan_file', '', description='the test plan (for its legs and the CRB)')
-        spec_file = declare_str(self, 'sensor_spec_file', '', description='sensor specification (config/sensors)')
-        truth_file = declare_str(self, 'truth_file', '', description='simulation only: the injected truth')
-        self.output_dir = declare_str(self, 'output_dir', '', description='run folder for calibration.yaml and the report')
-        self.run_id = declare_str(self, 'run_id', '', description='identity of the run, into CalibrationResult')
-        self.noise_model = declare_str(self, 'noise_model', 'static', choices=NOISE_MODELS,
-                                       description='R from the rest holds (static) or from the spec (appendix_c)')
-        self.imu_rate_hz = declare_float(self, 'imu_rate_hz', 200.0, low=1.0, high=819.2,
-                                         description='IMU rate, for the CRB prediction in the report')
-        self.every_n = declare_int(self, 'error_state_every_n', 10, low=1, high=100_000,
-                                   description='publish ErrorState after every n-th update')
-        pair_timeout_s = declare_float(self, 'pair_timeout_s', 1.0, low=0.01, high=60.0,
-                                       description='a sample whose partner has not come this long after is dropped')
-        self.finish_grace_s = declare_float(self, 'finish_grace_s', 1.0, low=0.0, high=60.0,
-                                            description='wait for the last pairs after the plan completes, s')
-        for name, value in (('plan_file', plan_file), ('sensor_spec_file', spec_file)):
-            if not value:
-                raise StartupError(f'estimator: parameter {name} is empty')
+        config, params = node_configuration(self)
+        sampling, _ = device_configuration(config)
+        self.output_dir = declare_str(self, 'output_dir', '', read_only=True,
+                                      description='run folder for calibration.yaml and the report')
+        self.run_id = config.run_id
+        self.noise_model = params['noise_model']
+        self.imu_rate_hz = sampling.imu_rate_hz      # the device's, for the CRB prediction in the report
+        self.every_n = params['error_state_every_n']
+        pair_timeout_s = params['pair_timeout_s']
+        self.finish_grace_s = params['finish_grace_s']
+        self.spec = config.spec
+        self.plan = config.plan
+        self.truth_state = config.truth.state if config.truth is not None else None
         try:
-            self.spec = load_spec(spec_file)
-            self.plan = load_plan(plan_file, max_safe_omega_rad_s=1e9, max_alpha_rad_s2=1e9)
-            self.truth_state = load_truth(truth_file).state if truth_file else None
             self.filter = ErrorStateEstimator(noise_sigma_mps2=self.spec.noise_sigma_mps2,
                                               sensor_range_mps2=self.spec.range_mps2)
-            # What the result depends on besides the pairs, into the bag: the replay re-estimates from it.
-            config = estimator_config(noise_model=self.noise_model, imu_rate_hz=self.imu_rate_hz,
-                                      pair_timeout_s=pair_timeout_s, finish_grace_s=self.finish_grace_s,
-                                      run_id=self.run_id, plan_file=plan_file, sensor_spec_file=spec_file,
-                                      truth_file=truth_file or None)
         except (CalibRigError, ValueError) as exc:
             raise StartupError(f'estimator: {exc}') from None
+        # What the result depends on besides the pairs, into the bag: the replay re-estimates from it.
+        recorded = estimator_config(config, noise_model=self.noise_model, pair_timeout_s=pair_timeout_s,
+                                    finish_grace_s=self.finish_grace_s)
         # Every pair, for the final result (≈ 100 B a pair: 819.2 Hz for 10 min is 50 MB).
         self.collector = PairCollector(pair_timeout_s=pair_timeout_s)
         self.pairer = self.collector.pairer
@@ -88,7 +77,7 @@ class EstimatorNode(Node):
         self.error_pub = self.create_publisher(ErrorState, TOPIC_ERROR_STATE, RELIABLE_QOS)
         self.result_pub = self.create_publisher(CalibrationResult, TOPIC_RESULT, LATCHED_QOS)
         self.config_pub = self.create_publisher(String, TOPIC_CONFIG, LATCHED_QOS)
-        self.config_pub.publish(String(data=config.to_yaml()))
+        self.config_pub.publish(String(data=recorded.to_yaml()))
         create_batched_subscription(self, Imu, TOPIC_IMU, self._on_measured, SENSOR_QOS)
         create_batched_subscription(self, Imu, TOPIC_REFERENCE, self._on_reference, SENSOR_QOS)
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)

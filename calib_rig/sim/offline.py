@@ -1,26 +1,25 @@
 """A whole calibration run offline: the simulated rig in fast mode, then the cell's own data path.
 
-No processes, ports or rclpy; the same steps the nodes take, in one call:
+No processes, ports or rclpy; the same code the nodes run, in one call:
 
-1. motor commands from the plan, as the motor command node sends them: ENABLE
-   once; per leg the block is mounted (``SimulatedRig.mount``), and at each
-   segment's start SET_SPEED (a hold) or SET_RAMP then SET_SPEED (a ramp);
-   at the profile's end STOP, and the leg ends when the table is at rest
-   (|ω| < ``AT_REST_RAD_S``, the node's test); the next leg starts
-   ``plan.remount_s`` later (the operator's remount), the first ``settle_s``
-   after the start;
+1. the plan's execution is core.plan_runner.PlanRunner, the motor command node's
+   state machine: ticked every 20 ms (or straight to its next event, which is
+   the same) on the rig's clock with the controller's reported speed; its
+   commands go to the simulated controller (ENABLE once; SET_SPEED, SET_RAMP,
+   STOP) and its Mount to ``SimulatedRig.mount``, as the simulator's control
+   port does live; its state changes are the run's motor states;
 2. ``SimulatedRig.run`` (fast mode, keep-alive QUERYs included) produces the
    encoder frames and IMU bursts with the truth behind each;
-3. the encoder frames are stamped k·T_s and unwrapped (core.reference.unwrap_counts),
-   the IMU bursts k / f_s (the drivers' clocks, here without an offset);
-4. for every IMU sample inside a leg, the input-acceleration model's step:
-   the windowed quadratic fit of the encoder angle (core.reference.EncoderHistory,
-   fed in time order with a bounded history, as the node does) gives ω, α, and
-   the leg's mounting gives a = T (α r, ω² r, g) (reference_accel_sensor_mps2);
-   samples the fit cannot cover are counted and skipped;
+3. the encoder frames are stamped k·T_s, the IMU bursts k / f_s (the drivers'
+   clocks, here without an offset);
+4. core.reference.ReferenceModel, the input-acceleration model node's rules
+   (leg by motor-state stamp, the windowed quadratic fit of the encoder angle,
+   a = T (α r, ω² r, g)), gives the reference at each IMU stamp;
 5. the measured side is the burst's counts in m/s² (devices.imu_protocol.accel_mps2_from_counts);
 6. the pairs (same stamp by construction) go to core.calibration.calibrate.
 
+The node settings (settle time, start delay, fit window) are the cell's
+(core.node_params.load_node_params: config/cell.yaml unless told otherwise).
 So the estimate sees the table's real response (the speed loop's lag, the
 torque limit, friction), the encoder's 19-bit quantisation through the real
 fit, and the IMU's 14-bit quantisation and noise: not the plan's idealised
@@ -38,17 +37,20 @@ the encoder stream differs (see ReferenceCache).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from calib_rig.core.calibration import PairedSamples, RunOutcome, calibrate
 from calib_rig.core.estimator import PriorSigma
+from calib_rig.core.node_params import load_node_params
 from calib_rig.core.parameters import SensorTruth
-from calib_rig.core.plan import Hold, Leg, Plan, segment_timing
-from calib_rig.core.reference import (EncoderHistory, NoCoverage, NotReady, reference_accel_sensor_mps2,
-                                      unwrap_counts)
+from calib_rig.core.plan import Plan
+from calib_rig.core.plan_runner import TICK_S, Mount, PlanRunner, RampTo, RunState, SetSpeed, Stop
+from calib_rig.core.reference import ReferenceModel
 from calib_rig.core.spec import SensorSpec
 from calib_rig.devices.framing import COUNTER_MODULUS
 from calib_rig.devices.imu_protocol import accel_mps2_from_counts
@@ -57,13 +59,10 @@ from calib_rig.sim.config import RigConfig
 from calib_rig.sim.errors import SimError
 from calib_rig.sim.rig import RigOutput, SimulatedRig
 
-# The motor command node's test for "the table is at rest" before it remounts (rad/s).
-AT_REST_RAD_S = 0.02
-# The cell's defaults (config/cell.yaml): reference fit half window, remount settle time.
-DEFAULT_HALF_WINDOW_S = 0.02
-DEFAULT_SETTLE_S = 0.5
-_REST_POLL_S = 0.02          # the node's tick
-_MAX_REST_WAIT_S = 30.0
+_MAX_PLAN_OVERRUN_S = 120.0   # a plan that has not finished this long after its nominal duration is stuck
+
+# (stamp_s, state, leg_index): a motor state as the node publishes it, at each change.
+MotorStateEvent = tuple[float, int, int]
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -77,6 +76,7 @@ class OfflineRun:
     skipped: dict[str, int]            # IMU samples inside a leg that got no reference, by reason
     imu_rate_hz: float
     truth: SensorTruth
+    motor_states: tuple[MotorStateEvent, ...] = ()
     output: RigOutput | None = None    # everything the rig produced (only with keep_output=True)
 
     @property
@@ -113,26 +113,7 @@ class _Sequencer:
         return command
 
 
-def leg_schedule(leg: Leg, *, start_s: float, command=None) -> list[tuple[float, MotorCommand]]:
-    """(time, command) for one leg's profile, as the motor command node sends them; ends with STOP.
-
-    A segment of zero duration is never current in the node's loop, so it sends nothing.
-    """
-    command = command or _Sequencer()
-    schedule, t = [], start_s
-    for segment, duration in zip(leg.profile, segment_timing(leg.profile)[0]):
-        if duration > 0:
-            if isinstance(segment, Hold):
-                schedule.append((t, command(MotorCommandKind.SET_SPEED, segment.omega_rad_s)))
-            else:
-                schedule.append((t, command(MotorCommandKind.SET_RAMP, segment.alpha_rad_s2)))
-                schedule.append((t, command(MotorCommandKind.SET_SPEED, segment.ramp_to_rad_s)))
-        t += duration
-    schedule.append((t, command(MotorCommandKind.STOP)))
-    return schedule
-
-
-def _run_checked(rig: SimulatedRig, schedule, *, until_time_s: float) -> RigOutput:
+def _run_checked(rig: SimulatedRig, schedule: list[tuple[float, MotorCommand]], *, until_time_s: float) -> RigOutput:
     output, replies = rig.run(schedule, until_time_s=until_time_s)
     for (time_s, command), reply in zip(schedule, replies):
         if reply.kind not in (MotorReplyKind.ACK, MotorReplyKind.STATUS):
@@ -144,47 +125,80 @@ def _run_checked(rig: SimulatedRig, schedule, *, until_time_s: float) -> RigOutp
     return output
 
 
-def simulate_plan(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
-                  settle_s: float = DEFAULT_SETTLE_S, tail_s: float = 0.1) -> tuple[RigOutput, tuple]:
-    """Steps 1–2 of the module doc: the rig's whole output and each leg's [start, end) on its clock.
+def plan_runner(plan: Plan, *, motor_params: Mapping[str, Any]) -> PlanRunner:
+    """The PlanRunner the motor command node builds, from its parameters."""
+    return PlanRunner(plan, remount_settle_s=motor_params['remount_settle_s'],
+                      start_delay_s=motor_params['start_delay_s'], startup_timeout_s=motor_params['startup_timeout_s'])
 
-    Between the node's commands the rig's keep-alive QUERYs (every 0.25 s) stand in for its 20 ms
-    polling (a 1 s watchdog sees no difference); ``tail_s`` of rest after the last leg lets the
-    last samples' fit windows fill.
+
+def _next_tick_s(time_s: float) -> float:
+    """The first tick of the node's 20 ms grid at or after ``time_s``."""
+    return math.ceil(time_s / TICK_S - 1e-9) * TICK_S
+
+
+def simulate_plan(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
+                  motor_params: Mapping[str, Any], tail_s: float = 0.1) -> tuple[RigOutput, tuple[MotorStateEvent, ...]]:
+    """Steps 1–2 of the module doc: the rig's whole output and the motor states (one per change).
+
+    Between the runner's commands the rig's keep-alive QUERYs (every 0.25 s) stand in for the
+    node's 20 ms polling (a 1 s watchdog sees no difference); ``tail_s`` of rest after the plan
+    lets the last samples' fit windows fill.
     """
     rig = SimulatedRig(config=config, truth=truth, seed=seed)
+    runner = plan_runner(plan, motor_params=motor_params)
     command = _Sequencer()
-    outputs, windows = [], []
     rig.handle_motor_command(command(MotorCommandKind.ENABLE))
-    start_s = settle_s
-    for index, leg in enumerate(plan.legs):
-        m = leg.mounting
-        rig.mount(phi_rad=math.radians(m.phi_deg), psi_rad=math.radians(m.psi_deg), theta_rad=math.radians(m.theta_deg))
-        if index > 0:
-            # The remount: the table at rest, the sensor being turned; nothing is paired.
-            outputs.append(_run_checked(rig, [], until_time_s=start_s))
-        schedule = leg_schedule(leg, start_s=start_s, command=command)
-        profile_end_s = schedule[-1][0]
-        outputs.append(_run_checked(rig, schedule, until_time_s=profile_end_s))
-        waited = 0.0
-        while abs(rig.drive_status().omega_rad_s) >= AT_REST_RAD_S:   # the node waits for rest, then remounts
-            if waited > _MAX_REST_WAIT_S:
-                raise SimError(f'leg {leg.name}: the table did not come to rest within {_MAX_REST_WAIT_S:g} s')
-            poll_s = rig.time_s + _REST_POLL_S    # the node queries every tick, which feeds the watchdog
-            outputs.append(_run_checked(rig, [(poll_s, command(MotorCommandKind.QUERY))], until_time_s=poll_s))
-            waited += _REST_POLL_S
-        windows.append((start_s, rig.time_s))
-        start_s = rig.time_s + plan.remount_s
-    # The rig runs on after the plan (the node is done, the table at rest), so the last samples' fit windows fill.
-    outputs.append(_run_checked(rig, [], until_time_s=rig.time_s + tail_s))
-    return RigOutput.concatenate(outputs), tuple(windows)
+    outputs: list[RigOutput] = []
+    states: list[MotorStateEvent] = [(0.0, int(runner.state), runner.leg_index)]
+    deadline_s = plan.duration_s + _MAX_PLAN_OVERRUN_S
+    time_s = 0.0
+    while not runner.finished:
+        if time_s > deadline_s:
+            raise SimError(f'plan {plan.name}: not finished {_MAX_PLAN_OVERRUN_S:g} s after its '
+                           f'{plan.duration_s:.1f} s (state {runner.state.name}, leg {runner.leg_index})')
+        omega_rad_s = rig.drive_status().omega_rad_s    # the encoder and the controller see the same table
+        schedule: list[tuple[float, MotorCommand]] = []
+        for action in runner.tick(time_s, controller_omega_rad_s=omega_rad_s, encoder_omega_rad_s=omega_rad_s,
+                                  stale_stream=''):
+            if isinstance(action, Mount):
+                m = plan.legs[action.leg_index].mounting
+                rig.mount(phi_rad=math.radians(m.phi_deg), psi_rad=math.radians(m.psi_deg),
+                          theta_rad=math.radians(m.theta_deg))
+                runner.mounted()
+            elif isinstance(action, SetSpeed):
+                schedule.append((time_s, command(MotorCommandKind.SET_SPEED, action.omega_rad_s)))
+            elif isinstance(action, RampTo):
+                schedule.append((time_s, command(MotorCommandKind.SET_RAMP, action.alpha_rad_s2)))
+                schedule.append((time_s, command(MotorCommandKind.SET_SPEED, action.omega_rad_s)))
+            elif isinstance(action, Stop):
+                kind = MotorCommandKind.ESTOP if action.emergency else MotorCommandKind.STOP
+                schedule.append((time_s, command(kind)))
+        if runner.state == RunState.FAULT:
+            raise SimError(f'plan {plan.name}: the plan runner faulted at {time_s:.3f} s: {runner.fault_reason}')
+        if (int(runner.state), runner.leg_index) != states[-1][1:]:
+            states.append((time_s, int(runner.state), runner.leg_index))
+        next_s = time_s + tail_s if runner.finished else _next_tick_s(runner.next_event_s(time_s))
+        outputs.append(_run_checked(rig, schedule, until_time_s=next_s))
+        time_s = next_s
+    # The node keeps publishing its final state: the latest stamp covers every sample until the end.
+    states.append((time_s, int(runner.state), runner.leg_index))
+    return RigOutput.concatenate(outputs), tuple(states)
+
+
+def leg_windows(states: tuple[MotorStateEvent, ...]) -> tuple[tuple[float, float], ...]:
+    """[start, end) of each RUNNING stretch of the motor states."""
+    windows = []
+    for (t0, state, _), (t1, _, _) in zip(states, states[1:]):
+        if state == RunState.RUNNING:
+            windows.append((t0, t1))
+    return tuple(windows)
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
 class _ReferenceStream:
     """What the input-acceleration model makes of one encoder stream, for given IMU stamps and legs."""
 
-    key: tuple
+    key: tuple[Any, ...]
     encoder_counts: np.ndarray
     imu_counter: np.ndarray
     keep: np.ndarray              # indices of the IMU samples that got a reference
@@ -197,8 +211,8 @@ class _ReferenceStream:
 class ReferenceCache:
     """Reuses the reference of a previous run when its inputs are identical, compared in full, not assumed.
 
-    The reference depends only on the encoder frames, the IMU stamps, the legs'
-    windows and mountings and the fit window. The simulated table and encoder
+    The reference depends only on the encoder frames, the IMU stamps, the motor
+    states, the mountings and the fit window. The simulated table and encoder
     are deterministic (the seed drives only the IMU's noise), so runs of one plan
     on one rig config give the same encoder stream whatever the seed or truth;
     a benchmark over many seeds then fits the stream once. Any difference
@@ -206,11 +220,12 @@ class ReferenceCache:
     """
 
     def __init__(self) -> None:
-        self._streams: dict[tuple, _ReferenceStream] = {}
+        self._streams: dict[tuple[Any, ...], _ReferenceStream] = {}
         self.hits = 0
         self.misses = 0
 
-    def lookup(self, key: tuple, encoder_counts: np.ndarray, imu_counter: np.ndarray) -> _ReferenceStream | None:
+    def lookup(self, key: tuple[Any, ...], encoder_counts: np.ndarray,
+               imu_counter: np.ndarray) -> _ReferenceStream | None:
         stream = self._streams.get(key)
         if (stream is not None and np.array_equal(stream.encoder_counts, encoder_counts)
                 and np.array_equal(stream.imu_counter, imu_counter)):
@@ -223,50 +238,48 @@ class ReferenceCache:
         self._streams[stream.key] = stream
 
 
-def _reference_stream(*, key: tuple, encoder_counts: np.ndarray, encoder_counter: np.ndarray,
-                      imu_counter: np.ndarray, plan: Plan, leg_windows_s, config: RigConfig,
-                      half_window_s: float) -> _ReferenceStream:
-    """Step 4 of the module doc, sample by sample in time order as the node does it."""
+def _reference_stream(*, key: tuple[Any, ...], encoder_counts: np.ndarray, encoder_counter: np.ndarray,
+                      imu_counter: np.ndarray, plan: Plan, motor_states: tuple[MotorStateEvent, ...],
+                      config: RigConfig, reference_params: Mapping[str, Any]) -> _ReferenceStream:
+    """Step 4 of the module doc: core.reference.ReferenceModel fed in time order."""
     period_s = config.encoder.sample_period_s
-    counts_per_rev = config.encoder.counts_per_rev
-    enc_stamp_s = encoder_counter * period_s
-    enc_angle_rad = np.empty(len(encoder_counts))
-    unwrapped = None
-    for i, counts in enumerate(encoder_counts.tolist()):
-        unwrapped = unwrap_counts(unwrapped, counts, counts_per_rev=counts_per_rev)
-        enc_angle_rad[i] = unwrapped * 2.0 * math.pi / counts_per_rev
-    imu_stamp_s = imu_counter / config.imu.sample_rate_hz
-    starts = np.array([w[0] for w in leg_windows_s])
-    ends = np.array([w[1] for w in leg_windows_s])
-    leg_of = np.searchsorted(starts, imu_stamp_s, side='right') - 1
-    in_leg = (leg_of >= 0) & (imu_stamp_s < ends[np.clip(leg_of, 0, None)])
-    transforms = [leg.transform() for leg in plan.legs]
-
-    history = EncoderHistory(half_window_s=half_window_s, sample_period_s=period_s)
-    skipped = {'encoder_gap': 0, 'not_ready': 0}
-    keep, reference, omega = [], [], []
-    e, n_enc = 0, len(enc_stamp_s)
-    for i in np.flatnonzero(in_leg):
-        stamp = imu_stamp_s[i]
-        # The node answers a sample once encoder data reach stamp + w (one period of slack for rounding).
-        while e < n_enc and enc_stamp_s[e] <= stamp + half_window_s + period_s:
-            history.append(enc_stamp_s[e], enc_angle_rad[e])
+    half_window_s = reference_params['half_window_s']
+    model = ReferenceModel(plan, half_window_s=half_window_s, encoder_sample_period_s=period_s,
+                           pending_timeout_s=reference_params['pending_timeout_s'],
+                           counts_per_rev=config.encoder.counts_per_rev)
+    for stamp_s, state, leg_index in motor_states:
+        model.add_motor_state(stamp_ns=int(round(stamp_s * 1e9)), state=state, leg_index=leg_index)
+    enc_stamp_ns = np.rint(encoder_counter * (period_s * 1e9)).astype(np.int64).tolist()
+    imu_stamp_ns = np.rint(imu_counter * (1e9 / config.imu.sample_rate_hz)).astype(np.int64).tolist()
+    counts = encoder_counts.tolist()
+    # Encoder data reach stamp + w (and a period of slack) before each IMU sample is offered: the
+    # live order, without the model's pending queue growing (its answers do not depend on it).
+    lead_ns = int(round((half_window_s + period_s) * 1e9))
+    keep, reference, omega, legs = [], [], [], []
+    e, n_enc = 0, len(enc_stamp_ns)
+    for i, stamp_ns in enumerate(imu_stamp_ns):
+        out = []
+        while e < n_enc and enc_stamp_ns[e] <= stamp_ns + lead_ns:
+            out += model.add_encoder_counts(stamp_ns=enc_stamp_ns[e], counts=counts[e])
             e += 1
-        try:
-            motion = history.motion_at(stamp)
-        except NotReady:
-            skipped['not_ready'] += 1
-            continue
-        except NoCoverage:
-            skipped['encoder_gap'] += 1
-            continue
-        keep.append(i)
-        reference.append(reference_accel_sensor_mps2(motion, transform=transforms[leg_of[i]], radius_m=plan.radius_m))
-        omega.append(abs(motion.omega_rad_s))      # |T (0, 0, ω)| = |ω|: the reference's spin magnitude
-    keep = np.asarray(keep, dtype=int)
-    return _ReferenceStream(key=key, encoder_counts=encoder_counts, imu_counter=imu_counter, keep=keep,
-                            reference_mps2=np.asarray(reference, dtype=float).reshape(-1, 3),
-                            omega_rad_s=np.asarray(omega, dtype=float), leg_index=leg_of[keep], skipped=skipped)
+        out += model.add_imu(stamp_ns=stamp_ns, token=i)
+        for ref in out:
+            keep.append(ref.token)
+            reference.append(ref.accel_mps2)
+            omega.append(float(np.linalg.norm(ref.rate_rad_s)))   # |T (0, 0, ω)| = |ω|, as the estimator takes it
+            legs.append(ref.leg_index)
+    while e < n_enc:   # the rest of the stream answers the last samples
+        for ref in model.add_encoder_counts(stamp_ns=enc_stamp_ns[e], counts=counts[e]):
+            keep.append(ref.token)
+            reference.append(ref.accel_mps2)
+            omega.append(float(np.linalg.norm(ref.rate_rad_s)))
+            legs.append(ref.leg_index)
+        e += 1
+    skipped = {'encoder_gap': model.skipped['encoder_gap'], 'not_ready': model.pending}
+    return _ReferenceStream(key=key, encoder_counts=encoder_counts, imu_counter=imu_counter,
+                            keep=np.asarray(keep, dtype=int), reference_mps2=np.asarray(reference, dtype=float).reshape(-1, 3),
+                            omega_rad_s=np.asarray(omega, dtype=float), leg_index=np.asarray(legs, dtype=int),
+                            skipped=skipped)
 
 
 def _unwrapped_counter(counters: list[int]) -> np.ndarray:
@@ -276,20 +289,20 @@ def _unwrapped_counter(counters: list[int]) -> np.ndarray:
     return np.unwrap(np.asarray(counters, dtype=float), period=COUNTER_MODULUS).astype(np.int64)
 
 
-def pair_output(output: RigOutput, *, plan: Plan, leg_windows_s, config: RigConfig,
-                half_window_s: float = DEFAULT_HALF_WINDOW_S,
+def pair_output(output: RigOutput, *, plan: Plan, motor_states: tuple[MotorStateEvent, ...], config: RigConfig,
+                reference_params: Mapping[str, Any],
                 cache: ReferenceCache | None = None) -> tuple[PairedSamples, np.ndarray, dict[str, int]]:
     """Steps 3–5 of the module doc: the pairs, the true input at each, and the skip counts."""
     encoder_counts = np.array([f.position_counts for f in output.encoder_frames], dtype=np.int64)
     encoder_counter = _unwrapped_counter([f.sample_counter for f in output.encoder_frames])
     imu_counter = _unwrapped_counter([b.sample_counter for b in output.imu_bursts])
-    key = (plan.radius_m, tuple(leg.mounting for leg in plan.legs), tuple(leg_windows_s),
-           half_window_s, config.encoder, config.imu.sample_rate_hz)
+    key = (plan.radius_m, tuple(leg.mounting for leg in plan.legs), motor_states,
+           tuple(sorted(reference_params.items())), config.encoder, config.imu.sample_rate_hz)
     stream = cache.lookup(key, encoder_counts, imu_counter) if cache is not None else None
     if stream is None:
         stream = _reference_stream(key=key, encoder_counts=encoder_counts, encoder_counter=encoder_counter,
-                                   imu_counter=imu_counter, plan=plan, leg_windows_s=leg_windows_s, config=config,
-                                   half_window_s=half_window_s)
+                                   imu_counter=imu_counter, plan=plan, motor_states=motor_states, config=config,
+                                   reference_params=reference_params)
         if cache is not None:
             cache.store(stream)
     keep = stream.keep
@@ -302,14 +315,19 @@ def pair_output(output: RigOutput, *, plan: Plan, leg_windows_s, config: RigConf
 
 
 def run_offline(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
-                half_window_s: float = DEFAULT_HALF_WINDOW_S, settle_s: float = DEFAULT_SETTLE_S,
+                node_params: Mapping[str, Mapping[str, Any]] | None = None,
                 keep_output: bool = False, cache: ReferenceCache | None = None) -> OfflineRun:
-    """Steps 1–5 of the module doc; ``OfflineRun.calibrate`` is step 6. ``cache``: see ReferenceCache."""
-    output, windows = simulate_plan(plan, config=config, truth=truth, seed=seed, settle_s=settle_s)
-    samples, true_input, skipped = pair_output(output, plan=plan, leg_windows_s=windows, config=config,
-                                               half_window_s=half_window_s, cache=cache)
+    """Steps 1–5 of the module doc; ``OfflineRun.calibrate`` is step 6. ``cache``: see ReferenceCache.
+
+    ``node_params``: the nodes' settings (core.node_params), by default the cell's config/cell.yaml.
+    """
+    nodes = node_params if node_params is not None else load_node_params()
+    output, states = simulate_plan(plan, config=config, truth=truth, seed=seed, motor_params=nodes['motor_command'])
+    samples, true_input, skipped = pair_output(output, plan=plan, motor_states=states, config=config,
+                                               reference_params=nodes['reference_model'], cache=cache)
     if len(samples) == 0:
         raise SimError(f'plan {plan.name}: no IMU sample could be paired with a reference')
+    windows = leg_windows(states)
     return OfflineRun(samples=samples, true_input_mps2=true_input, leg_windows_s=windows, end_time_s=windows[-1][1],
-                      skipped=skipped, imu_rate_hz=config.imu.sample_rate_hz, truth=truth,
+                      skipped=skipped, imu_rate_hz=config.imu.sample_rate_hz, truth=truth, motor_states=states,
                       output=output if keep_output else None)

@@ -12,6 +12,7 @@ description: >-
   words, three here). Holds at five speed levels in both directions.
 radius_m: 0.45
 remount_s: 5.0
+single_axis: y                  # the radial axis: calib_rig.core.single_axis fits the lines too
 legs:
   - name: y_radial
     mounting: {phi_deg: 0.0, psi_deg: 0.0, theta_deg: 0.0}

@@ -12,6 +12,7 @@ resolution_mps2: 0.032656       # 3.33 mg/LSB (14-bit output)
 noise:
   density_mps2_per_sqrt_hz: 0.004903325   # 0.5 mg/sqrt(Hz)
   bandwidth_hz: 330.0
+  gyro_density_rad_s_per_sqrt_hz: 0.00087266   # 0.05 deg/s/sqrt(Hz), for the published gyro covariance
 tolerances:                     # allowed |value - nominal|
   misalign_rad: 0.0034
   scale: 0.01

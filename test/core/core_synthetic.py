@@ -34,7 +34,7 @@ TRUTH = np.array([0.00243, -0.0012, -0.00170, 0.0021, -0.000262, -0.0028,
 
 
 def plan_by_name(name: str) -> Plan:
-    return load_plan(PLANS / f'{name}.yaml', max_safe_omega_rad_s=SPEED_LIMIT_RAD_S, max_alpha_rad_s2=MAX_ALPHA_RAD_S2)
+    return load_plan(PLANS / f'{name}.yaml')
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

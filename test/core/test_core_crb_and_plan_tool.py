@@ -48,7 +48,7 @@ def test_plan_tool_cli(tmp_path, capsys):
     assert plan_tool.main(argv) == 0
     out = capsys.readouterr().out
     assert 'rank 12/12' in out and 'shortest by speed' in out
-    written = load_plan(tmp_path / 'p.yaml', max_safe_omega_rad_s=18.7, max_alpha_rad_s2=1.0)
+    written = load_plan(tmp_path / 'p.yaml')
     assert written.duration_s < 137.0
     assert plan_tool.main([str(PLANS / 'thesis_single_mounting.yaml')]) == 1
     out = capsys.readouterr().out

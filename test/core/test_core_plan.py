@@ -13,8 +13,9 @@ from calib_rig.core.plan import (
     Ramp,
     dump_plan,
     leg_start_times_s,
+    check_plan_limits,
     load_plan,
-    load_plan_for_sensor,
+    parse_plan,
     mounting_from_transform,
     plan_duration_s,
     reference_input_mps2,
@@ -44,7 +45,20 @@ def write(tmp_path, document, name='plan.yaml'):
 
 
 def load(path):
-    return load_plan(path, max_safe_omega_rad_s=SPEED_LIMIT_RAD_S, max_alpha_rad_s2=MAX_ALPHA_RAD_S2)
+    """Parse, then check against the limits: what the cell runner does (core.cell_config)."""
+    plan = load_plan(path)
+    check_plan_limits(plan, max_safe_omega_rad_s=SPEED_LIMIT_RAD_S, max_alpha_rad_s2=MAX_ALPHA_RAD_S2)
+    return plan
+
+
+def test_parsing_needs_no_limit_and_reads_text_as_the_file(tmp_path):
+    path = write(tmp_path, GOOD)
+    from_text = parse_plan(path.read_text(), source='recorded copy')
+    assert from_text.legs == load_plan(path).legs and from_text.source == 'recorded copy'
+    fast = parse_plan(yaml.safe_dump(mutated(lambda d: d['legs'][0]['profile'][1].update(ramp_to_rad_s=4.0))),
+                      source='x')   # parsing alone never judges a speed
+    with pytest.raises(PlanError, match='exceeds the safe speed limit 3'):
+        check_plan_limits(fast, max_safe_omega_rad_s=3.0, max_alpha_rad_s2=1.0)
 
 
 def mutated(change):
@@ -173,10 +187,7 @@ def test_dump_and_reload_and_scale(tmp_path):
 
 
 def test_repository_plans():
-    kwargs = dict(sensor_range_mps2=18 * 9.80665, table_rating_rad_s=36.65, max_alpha_rad_s2=1.0)
-    default = load_plan_for_sensor(PLANS / 'default.yaml', **kwargs)
-    short = load_plan_for_sensor(PLANS / 'short.yaml', **kwargs)
-    thesis = load_plan_for_sensor(PLANS / 'thesis_single_mounting.yaml', **kwargs)
+    default, short, thesis = (load(PLANS / f'{name}.yaml') for name in ('default', 'short', 'thesis_single_mounting'))
     assert len(default.legs) >= 2 and default.duration_s < 150.0 and default.remount_s == pytest.approx(5.0)
     assert len(short.legs) == 2 and 30.0 <= short.duration_s <= 40.0
     assert len(thesis.legs) == 1 and thesis.max_abs_omega_rad_s <= SPEED_LIMIT_RAD_S

@@ -9,7 +9,8 @@ import pytest
 from calib_rig.core.calibration import PairedSamples, noise_sigma_mps2
 from calib_rig.core.spec import load_spec
 
-SPEC = Path(__file__).resolve().parents[2] / 'config' / 'sensors' / 'adis16400.yaml'
+REPO = Path(__file__).resolve().parents[2]
+SPEC = REPO / 'config' / 'sensors' / 'adis16400.yaml'
 
 
 def _rest_samples(measured):
@@ -30,9 +31,10 @@ def test_a_quiet_axis_gets_the_quantisation_floor_and_a_noisy_one_its_own_sigma(
     assert sigma[:2] == pytest.approx([0.113, 0.113], rel=0.1)
 
 
-def test_motor_limits_come_from_the_cell_parameter_file(tmp_path):
-    from calib_rig.core.cell_params import motor_limits
-    limits = motor_limits()
-    assert (limits.sensor_range_g, limits.max_alpha_rad_s2, limits.range_margin) == (18.0, 1.2, 0.9)
-    (tmp_path / 'cell.yaml').write_text('/**/motor_command:\n  ros__parameters:\n    max_alpha_rad_s2: 0.5\n')
-    assert motor_limits(tmp_path / 'cell.yaml').max_alpha_rad_s2 == 0.5
+def test_table_limits_come_from_the_cell_parameter_file(tmp_path):
+    from calib_rig.core.cell_config import build_cell_config
+    kwargs = dict(plan_file=REPO / 'config' / 'plans' / 'short.yaml', sensor_spec_file=SPEC, simulated=False)
+    limits = build_cell_config(params_file=REPO / 'config' / 'cell.yaml', **kwargs).limits
+    assert (limits.max_alpha_rad_s2, limits.range_margin) == (1.2, 0.9)
+    (tmp_path / 'cell.yaml').write_text('/**/motor_command:\n  ros__parameters:\n    max_alpha_rad_s2: 1.5\n')
+    assert build_cell_config(params_file=tmp_path / 'cell.yaml', **kwargs).limits.max_alpha_rad_s2 == 1.5

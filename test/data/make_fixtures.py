@@ -5,7 +5,7 @@
 For each fixture below it runs the whole cell (the operator's runner, every
 node a process, the simulator on its ptys) exactly as
 
-    python -m calib_rig.nodes.cell --plan test/data/plans/<plan> --truth config/truth/<truth> --seed <seed>
+    python -m calib_rig.cell --plan test/data/plans/<plan> --truth config/truth/<truth> --seed <seed>
         --imu-rate-hz 50 --params <fixture params> --namespace cell --out <run folder> --quiet
 
 with ROS_DOMAIN_ID=77 (or $ROS_DOMAIN_ID) and localhost discovery, where the
@@ -82,7 +82,7 @@ def fixture_params(path: Path) -> Path:
 
 def cell_command(name: str, params: Path, run_dir: Path) -> list[str]:
     plan, truth, seed, _ = FIXTURES[name]
-    return [sys.executable, '-m', 'calib_rig.nodes.cell', '--plan', str(HERE / 'plans' / plan),
+    return [sys.executable, '-m', 'calib_rig.cell', '--plan', str(HERE / 'plans' / plan),
             '--truth', str(REPO / 'config' / 'truth' / truth), '--seed', str(seed),
             '--imu-rate-hz', f'{IMU_RATE_HZ:g}', '--params', str(params), '--namespace', 'cell',
             '--out', str(run_dir), '--quiet']

@@ -82,7 +82,7 @@ def collect(driver, n: int, timeout_s: float = 2.0) -> list:
 @pytest.mark.parametrize('make', [
     lambda url: open_port(url, baudrate=115200, timeout_s=0.1),
     lambda url: EncoderDriver(url, sample_period_s=0.002),
-    lambda url: ImuDriver(url, sample_rate_hz=819.2),
+    lambda url: ImuDriver(url, sample_rate_hz=819.2, range_mps2=18.0 * 9.80665),
     lambda url: MotorDriver(url, max_speed_rad_s=10.0, max_ramp_rad_s2=5.0),
 ], ids=['open_port', 'encoder', 'imu', 'motor'])
 def test_nonexistent_port_raises_port_not_found_naming_it(make):
@@ -171,7 +171,7 @@ def test_imu_samples_in_si_units_with_stamps_and_saturation(pty):
     bursts = [ImuBurst(sample_counter=k, supply_counts=2068, gyro_counts=(20, 0, -20),
                        accel_counts=(300, -300, 6006 if k == 3 else 0), magn_counts=(0, 0, 0), temp_counts=10,
                        aux_adc_counts=0, error_alarm=(k == 4)) for k in (0, 1, 2, 3, 4, 6)]
-    with ImuDriver(pty.path, sample_rate_hz=rate_hz, clock=clock) as driver:
+    with ImuDriver(pty.path, sample_rate_hz=rate_hz, range_mps2=18.0 * 9.80665, clock=clock) as driver:
         pty.write(b'garbage' + b''.join(encode_imu_frame(b) for b in bursts))
         samples = collect(driver, 6)
         assert [s.sample_counter for s in samples] == [0, 1, 2, 3, 4, 6]

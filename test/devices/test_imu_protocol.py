@@ -77,17 +77,20 @@ def test_non_finite_input_is_refused():
         imu.accel_counts_from_mps2([np.nan, 0.0, 0.0])
 
 
+RANGE_MPS2 = 18.0 * G   # the ADIS16400 spec's range (config/sensors/adis16400.yaml)
+
+
 def test_driver_flags_saturation_beyond_18_g_although_14_bits_reach_27_g():
     counts, clipped = imu.accel_counts_from_mps2([20 * G, 0.0, G])
     assert not clipped.any()
     burst = imu.ImuBurst(sample_counter=0, supply_counts=2068, gyro_counts=(0, 0, 0),
                          accel_counts=tuple(int(c) for c in counts), magn_counts=(0, 0, 0), temp_counts=0,
                          aux_adc_counts=0)
-    sample = sample_from_burst(burst, stamp_s=1.0, sample_counter=0)
+    sample = sample_from_burst(burst, stamp_s=1.0, sample_counter=0, range_mps2=RANGE_MPS2)
     assert sample.saturated and sample.accel_mps2[0] == pytest.approx(20 * G, abs=imu.ACCEL_MPS2_PER_LSB)
     inside = sample_from_burst(replace(burst, accel_counts=(5404, 0, 300)),
-                               stamp_s=1.0, sample_counter=0)
-    assert 5404 * imu.ACCEL_MPS2_PER_LSB < imu.ACCEL_RANGE_MPS2 and not inside.saturated
+                               stamp_s=1.0, sample_counter=0, range_mps2=RANGE_MPS2)
+    assert 5404 * imu.ACCEL_MPS2_PER_LSB < RANGE_MPS2 and not inside.saturated
 
 
 @pytest.mark.parametrize('field, value', [('accel_counts', (8192, 0, 0)), ('gyro_counts', (0, -8193, 0)),

@@ -19,11 +19,13 @@ import pytest
 import yaml
 
 from calib_rig.bag.reader import BagReader
+from calib_rig.core.cell_config import load_cell_config
+from calib_rig.core.reference import ReferenceModel
 from calib_rig.core.results import read_calibration
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'
-CELL = [sys.executable, '-m', 'calib_rig.nodes.cell']
+CELL = [sys.executable, '-m', 'calib_rig.cell']
 CELL_TOPICS = ('imu/data_raw', 'imu/reference', 'table/state', 'motor/state',
                'calibration/error_state', 'calibration/result')
 
@@ -98,6 +100,35 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
     assert counts['calibration/error_state'] == used // 10
     # The estimator used the samples taken while a leg ran: the plan's 34 s of legs at 200 Hz.
     assert 34 * 200 * 0.9 < used < counts["imu/data_raw"]
+    _offline_reference_equals_live(bag, run_dir)
+
+
+def _offline_reference_equals_live(bag: BagReader, run_dir: Path) -> None:
+    """The recorded streams through core.reference.ReferenceModel, the offline pipeline's step: what the node sent.
+
+    The node and the offline pipeline run the same class; fed the encoder, IMU and motor streams the
+    node heard, in the recorder's order, it gives the very references the node published, to the bit.
+    """
+    config = load_cell_config(run_dir / 'cell_config.yaml')
+    model = ReferenceModel(config.plan, half_window_s=config.nodes['reference_model']['half_window_s'],
+                           encoder_sample_period_s=config.sampling.encoder_sample_period_s,
+                           pending_timeout_s=config.nodes['reference_model']['pending_timeout_s'])
+    offline = []
+    topics = {bag.resolve(t): t for t in ('imu/data_raw', 'table/state', 'motor/state')}
+    for message in bag.messages(list(topics)):
+        kind, msg = topics[message.topic], message.msg
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if kind == 'imu/data_raw':
+            offline += model.add_imu(stamp_ns=stamp)
+        elif kind == 'table/state':
+            offline += model.add_encoder(stamp_ns=stamp, angle_rad=msg.angle_rad)
+        else:
+            offline += model.add_motor_state(stamp_ns=stamp, state=msg.state, leg_index=msg.leg_index)
+    live = {m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec:
+            (m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z)
+            for m in _messages(bag, 'imu/reference')}
+    assert [r.stamp_ns for r in offline] == sorted(live)
+    assert all(tuple(float(v) for v in r.accel_mps2) == live[r.stamp_ns] for r in offline)
 
 
 def _messages(bag: BagReader, topic: str):
@@ -150,9 +181,14 @@ def test_ctrl_c_stops_the_table_first_then_everything(tmp_path, ros_env, ros_dom
     assert (run_dir / 'bag' / 'metadata.yaml').is_file()
 
 
-@pytest.mark.parametrize('case', ['speed_above_limit', 'unknown_plan_key', 'missing_port', 'parameter_out_of_range'])
+BAD_INPUT = ['speed_above_limit', 'unknown_plan_key', 'missing_port', 'parameter_out_of_range', 'misspelled_key',
+             'spec_for_8_g', 'rate_given_as_parameter']
+
+
+@pytest.mark.parametrize('case', BAD_INPUT)
 def test_bad_input_fails_at_start_with_one_line(case, tmp_path, ros_env, processes):
     args = ['--out', str(tmp_path / 'run'), '--quiet']
+    params = yaml.safe_load((REPO / 'config' / 'cell.yaml').read_text())
     if case == 'speed_above_limit':
         plan = yaml.safe_load(SHORT_PLAN.read_text())
         plan['legs'][0]['profile'][1]['ramp_to_rad_s'] = 31.8  # 304 RPM, the thesis's speed: 46 g at 0.45 m
@@ -166,24 +202,34 @@ def test_bad_input_fails_at_start_with_one_line(case, tmp_path, ros_env, process
         args += ['--plan', str(tmp_path / 'plan.yaml')]
         expected = ['plan.yaml', 'chi_deg']
     elif case == 'missing_port':
-        (tmp_path / 'ports.yaml').write_text('motor: /dev/ttyUSB_motor\nencoder: /dev/ttyUSB_enc\nimu: /dev/ttyUSB_imu\n')
+        (tmp_path / 'ports.yaml').write_text('motor: /dev/ttyUSB_motor\nencoder: /dev/ttyUSB_enc\nimu: /dev/ttyUSB_imu\n'
+                                             'imu_sample_rate_hz: 819.2\nencoder_sample_period_s: 0.002\n')
         args += ['--ports', str(tmp_path / 'ports.yaml'), '--plan', str(SHORT_PLAN)]
         expected = ['ports.yaml', '/dev/ttyUSB_motor', 'does not exist']
+    elif case == 'spec_for_8_g':
+        spec = yaml.safe_load((REPO / 'config' / 'sensors' / 'adis16400.yaml').read_text())
+        spec['range_mps2'] = 8 * 9.80665
+        (tmp_path / 'spec_8g.yaml').write_text(yaml.safe_dump(spec))
+        args += ['--sensor-spec', str(tmp_path / 'spec_8g.yaml')]      # the default plan: 18 rad/s
+        expected = ['default.yaml', 'spec_8g.yaml', 'exceeds the safe speed limit 12.47 rad/s']
     else:
-        params = yaml.safe_load((REPO / 'config' / 'cell.yaml').read_text())
-        params['/**/imu_driver']['ros__parameters']['sample_rate_hz'] = 5000.0
+        section = params['/**/motor_command']['ros__parameters']
+        if case == 'parameter_out_of_range':
+            section['stale_timeout_s'] = 100.0
+            expected = ['cell.yaml', 'motor_command.ros__parameters.stale_timeout_s', 'outside']
+        elif case == 'misspelled_key':
+            section['stale_timout_s'] = section.pop('stale_timeout_s')
+            expected = ['cell.yaml', 'unknown parameter', 'stale_timout_s']
+        else:   # the IMU rate is the device's, not a parameter
+            params['/**/imu_driver']['ros__parameters']['sample_rate_hz'] = 200.0
+            expected = ['cell.yaml', 'imu_driver.ros__parameters.sample_rate_hz']
         (tmp_path / 'cell.yaml').write_text(yaml.safe_dump(params))
         args += ['--params', str(tmp_path / 'cell.yaml'), '--plan', str(SHORT_PLAN)]
-        expected = ['imu_driver', 'sample_rate_hz', 'out of range']
     cell = processes.start('cell', CELL + args, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = cell.popen.communicate(timeout=90)
-    assert cell.popen.returncode != 0
     text = err.decode()
-    failure = [line for line in text.splitlines() if line.startswith('run_cell:')][0]
+    failure = [line for line in text.splitlines() if line.startswith('run_cell:')]
+    assert len(failure) == 1, text
     for fragment in expected:
-        assert fragment in failure, text
-    if case != 'parameter_out_of_range':
-        assert cell.popen.returncode == 2 and not (tmp_path / 'run').exists()  # refused before anything started
-    else:
-        # Started, and the node refused its parameter before the table moved.
-        assert not _log_says(tmp_path / 'run' / 'logs' / 'motor_command.log', 'running')
+        assert fragment in failure[0], text
+    assert cell.popen.returncode == 2 and not (tmp_path / 'run').exists()  # refused before anything started

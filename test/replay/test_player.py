@@ -22,10 +22,12 @@ from pathlib import Path
 from conftest import fixture_bag
 from calib_rig.bag.qos import Durability, Reliability
 from calib_rig.bag.reader import BagReader
+from calib_rig.core.cell_config import Ports, Sampling, build_cell_config
 from calib_rig.core.results import read_calibration
 from calib_rig.process import stop_process
 from calib_rig.replay import recorded_config, replay
 
+REPO = Path(__file__).resolve().parents[2]
 NS = '/replay_test'
 FIXTURE = 'out_of_spec_fail'
 RATE = 2.0
@@ -36,11 +38,18 @@ RTOL = 1e-9
 
 
 def _estimator(processes, env, tmp: Path, name: str, namespace: str, config: dict, *extra: str):
+    """A live estimator with the run's recorded plan, spec and truth, as the runner starts it (cell_config)."""
+    cell = build_cell_config(plan_file=config['plan'], sensor_spec_file=config['sensor_spec'],
+                             params_file=REPO / 'config' / 'cell.yaml', truth_file=config['truth'], simulated=True,
+                             run_id=f'player-test-{name}')
+    # The fixture's IMU ran at 50 Hz; the ports are not the estimator's business, only named.
+    cell = cell.with_devices(sampling=Sampling(imu_rate_hz=50.0, encoder_sample_period_s=0.002),
+                             ports=Ports(motor='none:motor', encoder='none:encoder', imu='none:imu'))
+    config_file = tmp / f'{name}_cell_config.yaml'
+    config_file.write_text(cell.to_yaml())
     argv = [sys.executable, '-m', 'calib_rig.nodes.estimator', '--ros-args', '-r', f'__ns:={namespace}',
-            '-p', 'use_sim_time:=true', '-p', f'plan_file:={config["plan"]}',
-            '-p', f'sensor_spec_file:={config["sensor_spec"]}', '-p', f'truth_file:={config["truth"]}',
-            '-p', 'imu_rate_hz:=50.0', '-p', f'output_dir:={tmp / name}', '-p', f'run_id:=player-test-{name}',
-            *extra]
+            '-p', 'use_sim_time:=true', '-p', f'cell_config_file:={config_file}',
+            '-p', f'output_dir:={tmp / name}', *extra]
     return processes.start(name, argv, env=env, log_path=str(tmp / f'{name}.log'))
 
 

@@ -166,9 +166,10 @@ def test_the_replay_and_the_run_config_never_import_rclpy():
 
 
 def test_the_cell_runner_passes_bag_version_to_the_recorder(tmp_path):
-    from calib_rig.nodes.cell import _node_args, parse_args
-    args = parse_args(['--bag-version', '8', '--out', str(tmp_path / 'run')])
-    per_node = _node_args(args, tmp_path / 'run', {'imu': 'i', 'encoder': 'e', 'motor': 'm'}, True)
-    assert 'bag_version:=8' in per_node['recorder']
-    assert not any('bag_version' in o for o in _node_args(parse_args([]), tmp_path, {'imu': 'i', 'encoder': 'e',
-                                                                                     'motor': 'm'}, True)['recorder'])
+    """--bag-version overrides the params file's recorder setting, recorded as an override in cell_config."""
+    from calib_rig.cell.runner import parse_args, prepare
+    config, run_dir, *_ = prepare(parse_args(['--bag-version', '8', '--out', str(tmp_path / 'run')]))
+    assert config.nodes['recorder']['bag_version'] == 8 and config.overrides == {'recorder': {'bag_version': 8}}
+    assert not run_dir.exists()   # preparing writes nothing
+    default, *_ = prepare(parse_args(['--out', str(tmp_path / 'other')]))
+    assert default.nodes['recorder']['bag_version'] == 9 and not default.overrides

@@ -48,7 +48,7 @@ def test_cli_writes_its_ports_file_serves_and_exits_0_on_sigterm(tmp_path):
         assert {'motor', 'encoder', 'imu', 'control'} <= ports.keys()
         assert ports['imu_sample_rate_hz'] == 100.0 and ports['pid'] == proc.pid
         assert all(os.path.exists(ports[name]) for name in ('motor', 'encoder', 'imu', 'control'))
-        with ImuDriver(ports['imu'], sample_rate_hz=100.0) as imu:
+        with ImuDriver(ports["imu"], sample_rate_hz=100.0, range_mps2=18.0 * 9.80665) as imu:
             samples = imu.read_samples(2.0)
         assert samples and abs(sum(a * a for a in samples[0].accel_mps2) ** 0.5 - 9.8) < 1.0  # at rest: |g|
     finally:

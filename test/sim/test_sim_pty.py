@@ -61,7 +61,7 @@ def test_round_trip_through_ptys_and_drivers_returns_the_physics(server):
     ports = server.ports
     with MotorDriver(ports.motor, max_speed_rad_s=18.0, max_ramp_rad_s2=1.43) as motor, \
             EncoderDriver(ports.encoder, sample_period_s=T_S) as encoder, \
-            ImuDriver(ports.imu, sample_rate_hz=200.0) as imu:
+            ImuDriver(ports.imu, sample_rate_hz=200.0, range_mps2=18.0 * 9.80665) as imu:
         motor.enable()
         motor.set_ramp(1.4)
         motor.set_speed(4.0)
@@ -101,7 +101,7 @@ def test_round_trip_through_ptys_and_drivers_returns_the_physics(server):
 def test_mount_via_the_control_pty(server):
     ports = server.ports
     g = np.array([0.0, 0.0, 9.80665])
-    with serial.Serial(ports.control, timeout=2.0) as control, ImuDriver(ports.imu, sample_rate_hz=200.0) as imu:
+    with serial.Serial(ports.control, timeout=2.0) as control, ImuDriver(ports.imu, sample_rate_hz=200.0, range_mps2=18.0 * 9.80665) as imu:
         control.write(b'TIME?\n')
         word, value = control.readline().decode().split()
         assert word == 'TIME' and 0.0 <= float(value) <= server.sim_time_s + 0.1

@@ -1,9 +1,18 @@
 """The operator's cell runner: what ros2 launch would have done, plus the progress line.
 
-Starts the simulated rig (or uses the real ports of the configuration), the
-recorder first so the bag holds everything, then every node of the cell with
-the cell's parameter file, all under one namespace; shows one updating
-progress line; and ends the run:
+1. Everything the run depends on is read and checked once, before anything
+   starts (core.cell_config.build_cell_config): the plan against the speed
+   limit of this sensor spec and table, the node parameters against their
+   table (core.node_params), the truth and rig files in simulation, the ports
+   file on hardware. A refusal is one line naming file and key; no process
+   is started and no run folder is left behind.
+2. The simulated rig starts (or the hardware ports are used); the devices'
+   sample rates come from the simulator's announcement or the ports file.
+3. The run's ``cell_config.yaml`` goes into the run folder, and every node is
+   started with it (``-p cell_config_file:=...``): the recorder first so the
+   bag holds everything, the motor node last once the estimator and the
+   recorder listen.
+4. One updating progress line; then:
 
 - plan complete and the calibration result latched → stop everything, exit 0;
 - a node dies, the interlock faults, or Ctrl-C → command the table to stop
@@ -24,17 +33,15 @@ from pathlib import Path
 import rclpy
 import yaml
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
-from std_srvs.srv import Trigger
 
-from calib_rig.core.cell_params import motor_limits
+from calib_rig.cell.monitor import CellMonitor
+from calib_rig.core.cell_config import CellConfig, Ports, Sampling, build_cell_config, parse_devices
 from calib_rig.core.errors import CalibRigError
-from calib_rig.core.parameters import load_truth
-from calib_rig.core.plan import load_plan_for_sensor
+from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.process import ProcessGroup, stop_process
-from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
-from calib_rig.nodes.common import (LATCHED_QOS, RELIABLE_QOS, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR,
-                                    TOPIC_REFERENCE, TOPIC_RESULT)
+from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
+from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE
+from calib_rig_msgs.msg import MotorState
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config'
@@ -54,9 +61,7 @@ NODE_MODULES = (
     ('encoder', 'calib_rig.nodes.encoder'),
     ('motor_command', 'calib_rig.nodes.motor_command'),
 )
-STATE_NAMES = {MotorState.STATE_IDLE: 'idle', MotorState.STATE_RUNNING: 'running',
-               MotorState.STATE_REMOUNT: 'remount', MotorState.STATE_DONE: 'done',
-               MotorState.STATE_FAULT: 'FAULT'}
+CELL_CONFIG_NAME = 'cell_config.yaml'
 
 
 class RunFailed(Exception):
@@ -76,157 +81,94 @@ def parse_args(argv):
     parser.add_argument('--params', type=Path, default=DEFAULTS['params'], help='ROS parameter file of the nodes')
     parser.add_argument('--rig-config', type=Path, default=DEFAULTS['rig'], help='simulation only: rig parameters')
     parser.add_argument('--sensor-spec', type=Path, default=DEFAULTS['sensor'], help='sensor specification')
-    parser.add_argument('--imu-rate-hz', type=float, default=None, help='IMU rate, Hz (default: the parameter file)')
+    parser.add_argument('--imu-rate-hz', type=float, default=None,
+                        help='simulation only: the simulated IMU\'s rate, Hz (default: the rig file\'s); on '
+                             'hardware the ports file states the rate the IMU is configured to')
     parser.add_argument('--ports', type=Path, default=None,
-                        help='hardware: YAML naming the real ports (motor, encoder, imu); no simulator then')
+                        help='hardware: YAML naming the real ports (motor, encoder, imu) and the rates the devices '
+                             'are configured to (imu_sample_rate_hz, encoder_sample_period_s); no simulator then')
     parser.add_argument('--timeout-s', type=float, default=None,
                         help='give up after this long (default: plan duration + 120 s)')
     parser.add_argument('--bag-version', type=int, choices=(8, 9), default=None,
-                        help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the parameter file) '
+                        help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the params file\'s) '
                              'or 8 (for consumers on older ROS 2)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     return parser.parse_args(argv)
 
 
-class CellMonitor(Node):
-    """Listens to the cell for the progress line and for the end of the run."""
-
-    def __init__(self, namespace: str, *, progress: bool = True):
-        super().__init__('cell_monitor', namespace=namespace)
-        self.motor: MotorState | None = None
-        self.error_state: ErrorState | None = None
-        self.result: CalibrationResult | None = None
-        self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
-        # Only the progress line reads ErrorState, a few times a second, while it comes with every
-        # n-th update (819 Hz with n = 1): bytes only, deserialised when shown, and none with --quiet.
-        self._error_state_cdr: bytes | None = None
-        if progress:
-            self.create_subscription(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, RELIABLE_QOS, raw=True)
-        self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
-        self.stop_client = self.create_client(Trigger, 'motor/stop')
-
-    def _on_motor(self, msg):
-        self.motor = msg
-
-    def _on_error_state(self, data: bytes):
-        self._error_state_cdr = data
-
-    def _on_result(self, msg):
-        self.result = msg
-
-    def request_stop(self, timeout_s: float = 2.0) -> bool:
-        """Ask the motor node to stop the table; True when it answered."""
-        if not self.stop_client.wait_for_service(timeout_sec=min(timeout_s, 0.5)):
-            return False
-        future = self.stop_client.call_async(Trigger.Request())
-        rclpy.spin_until_future_complete(self, future, timeout_sec=timeout_s)
-        return future.done() and future.result() is not None
-
-    def progress_line(self, n_legs: int) -> str:
-        motor = self.motor
-        if motor is None:
-            return 'waiting for the motor command node...'
-        text = (f'leg {motor.leg_index + 1}/{n_legs} {motor.leg_name:<12.12} {STATE_NAMES.get(motor.state, "?"):<7} '
-                f't={motor.plan_time_s:6.1f} s  ω={motor.omega_reported_rad_s:+7.3f} rad/s')
-        if self._error_state_cdr is not None:
-            self.error_state = deserialize_message(self._error_state_cdr, ErrorState)
-            self._error_state_cdr = None
-        est = self.error_state
-        if est is not None:
-            worst = max(range(12), key=lambda i: est.sigma[i] / _SIGMA_SCALE[i])
-            undetermined = '' if est.information_rank == 12 else f' ({12 - est.information_rank} not observable)'
-            text += (f'  n={est.samples_used:<7d} rank {est.information_rank:2d}{undetermined}  '
-                     f'largest σ {est.sigma[worst] / _SIGMA_SCALE[worst]:.2g}×tol ({_NAMES[worst]})')
-        return text
-
-
-# Tolerances of the ADIS16400 spec (Table 4.2) to put σ of different units on one scale.
-_NAMES = ('misalign_xy', 'misalign_xz', 'misalign_yx', 'misalign_yz', 'misalign_zx', 'misalign_zy',
-          'scale_x', 'scale_y', 'scale_z', 'bias_x', 'bias_y', 'bias_z')
-_SIGMA_SCALE = (0.0034,) * 6 + (0.01,) * 3 + (0.05 * 9.80665,) * 3
-
-
-def _check_file(path: Path, what: str) -> Path:
-    if not path.is_file():
-        raise RunFailed(f'{what} not found: {path}')
-    return path.resolve()
-
-
-def _check_plan(plan_file: Path, params_file: Path):
-    """The motor node refuses an unsafe plan too; refusing it here means nothing is even started."""
-    limits = motor_limits(params_file)
-    return load_plan_for_sensor(plan_file, sensor_range_mps2=limits.sensor_range_mps2,
-                                table_rating_rad_s=limits.table_rating_rad_s,
-                                max_alpha_rad_s2=limits.max_alpha_rad_s2, range_margin=limits.range_margin)
-
-
-def _check_ports(ports: dict, source: Path) -> None:
-    missing = [k for k in ('motor', 'encoder', 'imu') if not ports.get(k)]
-    if missing:
-        raise RunFailed(f'{source}: no port named for {", ".join(missing)}')
-    for device, url in ports.items():
+def _check_ports_exist(ports: Ports, source: Path) -> None:
+    for device, url in (('motor', ports.motor), ('encoder', ports.encoder), ('imu', ports.imu)):
         # A device path must exist; a pyserial URL (socket://, rfc2217://...) is the driver's to open.
-        if device in ('motor', 'encoder', 'imu') and '://' not in str(url) and not os.path.exists(str(url)):
+        if '://' not in url and not os.path.exists(url):
             raise RunFailed(f'{source}: {device} port {url} does not exist')
 
 
-def _make_run_folder(out: Path | None) -> Path:
+def _run_dir(out: Path | None) -> Path:
+    """The run folder's path, checked but not created (nothing is left behind by a refused start)."""
     run_dir = out if out is not None else REPO / 'runs' / datetime.now().strftime('%Y%m%d-%H%M%S')
-    if run_dir.exists() and any(run_dir.iterdir()):
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
         raise RunFailed(f'run folder {run_dir} exists and is not empty: choose another --out')
-    (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     return run_dir.resolve()
 
 
-def _wait_for_ports(ports_file: Path, sim, timeout_s: float = 20.0) -> dict:
+def prepare(args) -> tuple[CellConfig, Path, RigConfig | None, tuple[Sampling, Ports] | None]:
+    """Step 1 of the module doc: the whole configuration checked, nothing started, nothing written."""
+    simulated = args.ports is None
+    run_dir = _run_dir(args.out)
+    if not simulated and args.imu_rate_hz is not None:
+        raise RunFailed('--imu-rate-hz sets the simulated IMU; on hardware the ports file states the rate the '
+                        'IMU is configured to (imu_sample_rate_hz), and the driver verifies it')
+    config = build_cell_config(plan_file=args.plan, sensor_spec_file=args.sensor_spec, params_file=args.params,
+                               truth_file=args.truth if simulated else None, simulated=simulated,
+                               run_id=run_dir.name)
+    if args.bag_version is not None:
+        config = config.with_override('recorder', 'bag_version', args.bag_version)
+    rig = devices = None
+    if simulated:
+        rig = load_rig_config(args.rig_config)
+        if abs(rig.geometry.radius_m - config.plan.radius_m) > 1e-12:
+            raise RunFailed(f'{args.rig_config}: geometry.radius_m = {rig.geometry.radius_m:g} m but the plan '
+                            f'{config.plan.source} has radius_m = {config.plan.radius_m:g} m: the simulated sensor '
+                            'sits where the plan says (a radius error is geometry.radius_error_m)')
+        if args.imu_rate_hz is not None and not IMU_MIN_SAMPLE_RATE_HZ <= args.imu_rate_hz <= IMU_MAX_SAMPLE_RATE_HZ:
+            raise RunFailed(f'--imu-rate-hz {args.imu_rate_hz:g} is outside '
+                            f'{IMU_MIN_SAMPLE_RATE_HZ:g}..{IMU_MAX_SAMPLE_RATE_HZ:g} Hz')
+    else:
+        ports_file = Path(args.ports)
+        devices = parse_devices(load_yaml_file(ports_file, what='ports file'), source=str(ports_file),
+                                simulated=False)
+        _check_ports_exist(devices[1], ports_file)
+    return config, run_dir, rig, devices
+
+
+def _wait_for_ports(ports_file: Path, sim, timeout_s: float = 20.0) -> tuple[Sampling, Ports]:
+    """The simulator's announcement: its ports and the rates it really runs at."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if not sim.alive():
             raise RunFailed(f'the simulator exited with status {sim.popen.returncode} before serving its ports; '
-                            f'see {sim.log_path}')
+                            f'see {sim.log_path}: {_last_line(sim.log_path)}')
         if ports_file.is_file():
-            return yaml.safe_load(ports_file.read_text())
+            return parse_devices(yaml.safe_load(ports_file.read_text()), source=str(ports_file), simulated=True)
         time.sleep(0.05)
     raise RunFailed(f'the simulator did not write {ports_file} within {timeout_s} s')
 
 
-def _node_args(args, run_dir: Path, ports: dict, simulated: bool) -> dict[str, list[str]]:
-    """Per node: the -p overrides that only this run knows (ports, files, run folder)."""
-    common = [f'plan_file:={args.plan}']
-    per_node = {
-        'recorder': [f'output_dir:={run_dir / "bag"}'],
-        'estimator': common + [f'output_dir:={run_dir}', f'sensor_spec_file:={args.sensor_spec}',
-                               f'run_id:={run_dir.name}']
-                     + ([f'truth_file:={args.truth}'] if simulated else []),
-        'reference_model': common,
-        'imu_driver': [f'port:={ports["imu"]}'],
-        'encoder': [f'port:={ports["encoder"]}'],
-        'motor_command': common + [f'port:={ports["motor"]}',
-                                   f'sim_control_port:={ports.get("control", "") if simulated else ""}'],
-    }
-    if getattr(args, 'bag_version', None) is not None:
-        per_node['recorder'].append(f'bag_version:={args.bag_version}')
-    if args.imu_rate_hz is not None:
-        per_node['imu_driver'].append(f'sample_rate_hz:={args.imu_rate_hz}')
-        per_node['estimator'].append(f'imu_rate_hz:={args.imu_rate_hz}')
-    return per_node
+def _node_argv(name: str, module: str, *, namespace: str, config_file: Path, run_dir: Path) -> list[str]:
+    argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
+            '-p', f'cell_config_file:={config_file}']
+    # Where to write: the only per-node fact that is not in the cell configuration.
+    if name == 'recorder':
+        argv += ['-p', f'output_dir:={run_dir / "bag"}']
+    elif name == 'estimator':
+        argv += ['-p', f'output_dir:={run_dir}']
+    return argv
 
 
 def run(args) -> int:
-    simulated = args.ports is None
-    plan_file = _check_file(args.plan, 'plan file')
-    args.plan = plan_file
-    args.params = _check_file(args.params, 'parameter file')
-    args.sensor_spec = _check_file(args.sensor_spec, 'sensor spec file')
-    if simulated:
-        args.truth = _check_file(args.truth, 'truth file')
-        load_truth(args.truth)
-        args.rig_config = _check_file(args.rig_config, 'rig config')
-    else:
-        args.ports = _check_file(args.ports, 'ports file')
-        _check_ports(yaml.safe_load(args.ports.read_text()) or {}, args.ports)
-    plan = _check_plan(plan_file, args.params)
-    run_dir = _make_run_folder(args.out)
+    config, run_dir, _, hardware = prepare(args)   # refusals here: exit 2, nothing started
+    simulated = hardware is None
+    (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     logs = run_dir / 'logs'
     namespace = '/' + args.namespace.strip('/')
     group = ProcessGroup()
@@ -242,29 +184,30 @@ def run(args) -> int:
     try:
         if simulated:
             ports_file = run_dir / 'sim_ports.yaml'
-            sim_argv = [sys.executable, '-m', 'calib_rig.sim', '--truth', str(args.truth), '--seed', str(args.seed),
-                        '--config', str(args.rig_config), '--ports-file', str(ports_file)]
+            sim_argv = [sys.executable, '-m', 'calib_rig.sim', '--truth', str(Path(args.truth).resolve()),
+                        '--seed', str(args.seed), '--config', str(Path(args.rig_config).resolve()),
+                        '--ports-file', str(ports_file)]
             if args.imu_rate_hz is not None:
                 sim_argv += ['--imu-rate-hz', str(args.imu_rate_hz)]
             sim = group.start('simulator', sim_argv, env=env, log_path=str(logs / 'simulator.log'))
-            ports = _wait_for_ports(ports_file, sim)
+            sampling, ports = _wait_for_ports(ports_file, sim)
         else:
-            ports = yaml.safe_load(args.ports.read_text()) or {}
-        overrides = _node_args(args, run_dir, ports, simulated)
+            sampling, ports = hardware
+        config = config.with_devices(sampling=sampling, ports=ports)
+        config_file = run_dir / CELL_CONFIG_NAME
+        config_file.write_text(config.to_yaml())
         rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        monitor = CellMonitor(namespace, progress=not args.quiet)
+        monitor = CellMonitor(namespace, spec=config.spec, progress=not args.quiet)
         for name, module in NODE_MODULES:
             if name == 'motor_command':
                 # The table moves only once the estimator and the recorder listen to the streams:
                 # an estimator still starting when the plan starts would miss its first pairs.
                 _wait_for_listeners(monitor, group, namespace, interrupted)
-            argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
-                    '--params-file', str(args.params)]
-            for override in overrides[name]:
-                argv += ['-p', override]
+            argv = _node_argv(name, module, namespace=namespace, config_file=config_file, run_dir=run_dir)
             group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'))
         # Who is who, for an operator (or a test) who must reach one process by its pid.
         (run_dir / 'pids.yaml').write_text(yaml.safe_dump({p.name: p.pid for p in group.processes}))
+        plan = config.plan
         timeout_s = args.timeout_s if args.timeout_s is not None else plan.duration_s + 120.0
         deadline = time.monotonic() + timeout_s
         last_print = 0.0

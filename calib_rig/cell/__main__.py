@@ -1,0 +1,3 @@
+from calib_rig.cell.runner import main
+
+raise SystemExit(main())

@@ -1,0 +1,307 @@
+"""The cell's configuration, read and validated once, then handed to every node as one document.
+
+What one run depends on, each fact from one source:
+
+- the test plan (``--plan``): legs, mountings, radius, speed profile;
+- the sensor spec (``--sensor-spec``): range, noise, resolution, tolerances,
+  so a ±8 g spec lowers the speed limit of the same run;
+- the node parameters (``--params``, ROS params-file format): each node's own
+  settings and the table's limits, checked against core.node_params;
+- in simulation the truth file; on hardware nothing else;
+- the devices: their ports and their sample rates, announced by the simulator
+  or stated in the hardware ports file, and verified by each driver against
+  what the device really delivers (devices.framing.RateCheck).
+
+``build_cell_config`` reads the files once and refuses, before anything starts,
+anything wrong with one line naming file and key; an unsafe plan included
+(check_plan_limits with the limit from plan radius, spec range and the table).
+The runner adds the devices (``with_devices``) and writes the result as
+``cell_config.yaml`` in the run folder, with the *texts* of the files, so each
+node parses the very same document (``load_cell_config``) and nobody re-reads
+a file another process has read, or restates a limit another process holds::
+
+    format: calib_rig.cell_config/1
+    run_id: 20261213-173012
+    simulated: true
+    sampling: {imu_rate_hz: 200.0, encoder_sample_period_s: 0.002}
+    ports: {motor: /dev/pts/3, encoder: /dev/pts/4, imu: /dev/pts/5, control: /dev/pts/6}
+    files:
+      plan: {path: /abs/config/plans/default.yaml, text: "name: default ..."}
+      sensor_spec: {path: ..., text: ...}
+      params: {path: ..., text: ...}
+      truth: {path: ..., text: ...}        # simulation only
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from calib_rig.core.errors import ParameterFileError, PlanError
+from calib_rig.core.kinematics import max_safe_omega_rad_s
+from calib_rig.core.node_params import NODE_PARAMETERS, parse_params_document
+from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, SensorTruth, parse_truth
+from calib_rig.core.plan import Plan, check_plan_limits, parse_plan
+from calib_rig.core.spec import SensorSpec, parse_spec
+from calib_rig.core.yaml_files import parse_yaml_text, read_text_file
+from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
+
+FORMAT = 'calib_rig.cell_config/1'
+REQUIRED_FILES = ('plan', 'sensor_spec', 'params')
+FILE_WHAT = {'plan': 'plan file', 'sensor_spec': 'sensor spec file', 'params': 'cell parameter file',
+             'truth': 'truth file'}
+DEVICE_PORTS = ('motor', 'encoder', 'imu')
+
+
+@dataclass(frozen=True)
+class RecordedFile:
+    """A configuration file as the run read it: where from, and its whole text."""
+
+    path: str
+    text: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableLimits:
+    """What the table may do, whatever the plan asks (the motor_command section of the params file)."""
+
+    range_margin: float
+    table_rating_rad_s: float
+    max_alpha_rad_s2: float
+    overspeed_margin: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sampling:
+    """The devices' sample rates: announced by the simulator, or stated for the hardware and verified."""
+
+    imu_rate_hz: float
+    encoder_sample_period_s: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ports:
+    """pyserial URLs of the three devices; ``control`` is the simulator's remount port (empty on hardware)."""
+
+    motor: str
+    encoder: str
+    imu: str
+    control: str = ''
+
+
+@dataclass(frozen=True, kw_only=True)
+class CellConfig:
+    run_id: str
+    simulated: bool
+    plan: Plan
+    spec: SensorSpec
+    truth: SensorTruth | None
+    nodes: Mapping[str, Mapping[str, Any]]       # node → validated parameters (core.node_params)
+    files: Mapping[str, RecordedFile]            # kind (FILE_WHAT) → the file as read
+    sampling: Sampling | None = None
+    ports: Ports | None = None
+    # Node parameters the runner's command line set over the params file (--bag-version): recorded
+    # as such, so the document says where each value came from.
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    source: str = '<memory>'
+
+    @property
+    def limits(self) -> TableLimits:
+        motor = self.nodes['motor_command']
+        return TableLimits(range_margin=motor['range_margin'], table_rating_rad_s=motor['table_rating_rad_s'],
+                           max_alpha_rad_s2=motor['max_alpha_rad_s2'], overspeed_margin=motor['overspeed_margin'])
+
+    @property
+    def omega_limit_rad_s(self) -> float:
+        """The largest safe table speed of this plan and sensor (kinematics.max_safe_omega_rad_s)."""
+        return safe_omega_limit_rad_s(self.plan, self.spec, self.limits)
+
+    def node(self, name: str) -> Mapping[str, Any]:
+        return self.nodes[name]
+
+    def require_devices(self) -> tuple[Sampling, Ports]:
+        """Sampling and ports, or ParameterFileError: a node cannot start without them."""
+        if self.sampling is None or self.ports is None:
+            raise ParameterFileError(f'{self.source}: no sampling/ports: the runner adds them once the devices '
+                                     'are known (CellConfig.with_devices)')
+        return self.sampling, self.ports
+
+    def with_devices(self, *, sampling: Sampling, ports: Ports) -> CellConfig:
+        return replace(self, sampling=sampling, ports=ports)
+
+    def with_override(self, node: str, name: str, value: Any) -> CellConfig:
+        """This configuration with one node parameter set from the command line (checked like the file)."""
+        overrides = {n: dict(v) for n, v in self.overrides.items()}
+        overrides.setdefault(node, {})[name] = value
+        nodes = _apply_overrides(self.nodes, overrides, source='the command line')
+        return replace(self, nodes=nodes, overrides=overrides)
+
+    def to_yaml(self) -> str:
+        document: dict[str, Any] = {'format': FORMAT, 'run_id': self.run_id, 'simulated': self.simulated}
+        if self.sampling is not None:
+            document['sampling'] = {'imu_rate_hz': float(self.sampling.imu_rate_hz),
+                                    'encoder_sample_period_s': float(self.sampling.encoder_sample_period_s)}
+        if self.ports is not None:
+            document['ports'] = {'motor': self.ports.motor, 'encoder': self.ports.encoder, 'imu': self.ports.imu,
+                                 'control': self.ports.control}
+        if self.overrides:
+            document['overrides'] = {node: dict(values) for node, values in self.overrides.items()}
+        document['files'] = {kind: {'path': f.path, 'text': f.text} for kind, f in self.files.items()}
+        return yaml.safe_dump(document, sort_keys=False, width=100, allow_unicode=True)
+
+
+def safe_omega_limit_rad_s(plan: Plan, spec: SensorSpec, limits: TableLimits) -> float:
+    return max_safe_omega_rad_s(radius_m=plan.radius_m, sensor_range_mps2=spec.range_mps2,
+                                table_rating_rad_s=limits.table_rating_rad_s, range_margin=limits.range_margin,
+                                max_alpha_rad_s2=limits.max_alpha_rad_s2)
+
+
+def _apply_overrides(nodes: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Mapping[str, Any]], *,
+                     source: str) -> dict[str, dict[str, Any]]:
+    out = {node: dict(values) for node, values in nodes.items()}
+    for node, values in overrides.items():
+        if node not in NODE_PARAMETERS:
+            raise ParameterFileError(f'{source}: override for unknown node {node!r}')
+        table = {p.name: p for p in NODE_PARAMETERS[node]}
+        for name, value in values.items():
+            if name not in table:
+                raise ParameterFileError(f'{source}: override of unknown parameter {node}.{name}')
+            out[node][name] = table[name].check(value, where=f'{source}: {node}.{name}')
+    return out
+
+
+def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simulated: bool,
+                       sampling: Sampling | None, ports: Ports | None, source: str,
+                       overrides: Mapping[str, Mapping[str, Any]] | None = None) -> CellConfig:
+    for kind in REQUIRED_FILES:
+        if kind not in files:
+            raise ParameterFileError(f'{source}: no {FILE_WHAT[kind]} recorded (files.{kind})')
+    plan = parse_plan(files['plan'].text, source=files['plan'].path)
+    spec = parse_spec(files['sensor_spec'].text, source=files['sensor_spec'].path)
+    params = files['params']
+    nodes = parse_params_document(parse_yaml_text(params.text, source=params.path, what='cell parameter file'),
+                                  source=params.path)
+    truth = parse_truth(files['truth'].text, source=files['truth'].path) if 'truth' in files else None
+    if overrides:
+        nodes = _apply_overrides(nodes, overrides, source=f'{source} (overrides)')
+    config = CellConfig(run_id=run_id, simulated=simulated, plan=plan, spec=spec, truth=truth, nodes=nodes,
+                        files=dict(files), sampling=sampling, ports=ports, overrides=dict(overrides or {}),
+                        source=source)
+    limit = config.omega_limit_rad_s
+    try:
+        check_plan_limits(plan, max_safe_omega_rad_s=limit, max_alpha_rad_s2=config.limits.max_alpha_rad_s2)
+    except PlanError as exc:
+        # Say where the limit comes from: a spec for a smaller range lowers it.
+        raise PlanError(f'{exc}; the limit follows from the sensor range {spec.range_mps2:g} m/s² '
+                        f'({spec.range_mps2 / STANDARD_GRAVITY_MPS2:.3g} g, {files["sensor_spec"].path}), range_margin '
+                        f'{config.limits.range_margin:g}, radius {plan.radius_m:g} m and the table rating '
+                        f'{config.limits.table_rating_rad_s:g} rad/s ({params.path})') from None
+    return config
+
+
+def build_cell_config(*, plan_file: str | Path, sensor_spec_file: str | Path, params_file: str | Path,
+                      simulated: bool, truth_file: str | Path | None = None, run_id: str = '') -> CellConfig:
+    """Read each file once, validate everything, check the plan against the limits; no devices yet."""
+    if simulated != (truth_file is not None):
+        raise ValueError('a simulated cell needs a truth file, and only a simulated one has one')
+    files = {}
+    for kind, path in (('plan', plan_file), ('sensor_spec', sensor_spec_file), ('params', params_file),
+                       ('truth', truth_file)):
+        if path is None:
+            continue
+        resolved = Path(path).resolve()
+        files[kind] = RecordedFile(str(resolved), read_text_file(resolved, what=FILE_WHAT[kind],
+                                                                 error=PlanError if kind == 'plan'
+                                                                 else ParameterFileError))
+    return _config_from_files(files, run_id=run_id, simulated=simulated, sampling=None, ports=None,
+                              source='<command line>')
+
+
+def _positive(value: Any, *, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ParameterFileError(f'{where} is {value!r}; expected a finite number > 0')
+    return float(value)
+
+
+def parse_devices(document: Any, *, source: str, simulated: bool) -> tuple[Sampling, Ports]:
+    """Ports and sample rates from the simulator's announcement or a hardware ports file.
+
+    A hardware ports file::
+
+        motor: /dev/ttyUSB0           # device paths or pyserial URLs
+        encoder: /dev/ttyUSB1
+        imu: /dev/ttyUSB2
+        imu_sample_rate_hz: 819.2     # what the IMU is configured to (819.2 / (SMPL_PRD + 1))
+        encoder_sample_period_s: 0.002
+    """
+    if not isinstance(document, Mapping):
+        raise ParameterFileError(f'{source}: expected a mapping of ports and rates, found {type(document).__name__}')
+    known = set(DEVICE_PORTS) | {'imu_sample_rate_hz', 'encoder_sample_period_s'}
+    if simulated:
+        known |= {'control', 'time_scale', 'pid'}   # the simulator's announcement
+    unknown = sorted(set(document) - known, key=str)
+    if unknown:
+        raise ParameterFileError(f'{source}: unknown key {unknown[0]}; expected {sorted(known)}')
+    missing = [k for k in (*DEVICE_PORTS, 'imu_sample_rate_hz', 'encoder_sample_period_s') if k not in document]
+    if missing:
+        raise ParameterFileError(f'{source}: missing key {missing[0]}'
+                                 + (' (the rate the device is configured to; the driver verifies it)'
+                                    if 'rate' in missing[0] or 'period' in missing[0] else ''))
+    for key in DEVICE_PORTS + (('control',) if simulated and 'control' in document else ()):
+        if not isinstance(document[key], str) or not document[key]:
+            raise ParameterFileError(f'{source}: {key} is {document[key]!r}; expected a port (path or URL)')
+    urls = [document[k] for k in DEVICE_PORTS]
+    if len(set(urls)) != len(urls):
+        raise ParameterFileError(f'{source}: two devices on one port ({", ".join(urls)})')
+    sampling = Sampling(imu_rate_hz=_positive(document['imu_sample_rate_hz'], where=f'{source}: imu_sample_rate_hz'),
+                        encoder_sample_period_s=_positive(document['encoder_sample_period_s'],
+                                                          where=f'{source}: encoder_sample_period_s'))
+    if sampling.imu_rate_hz > IMU_INTERNAL_SAMPLE_RATE_HZ + 1e-9:
+        raise ParameterFileError(f'{source}: imu_sample_rate_hz = {sampling.imu_rate_hz:g} Hz is above the '
+                                 f'IMU\'s internal rate {IMU_INTERNAL_SAMPLE_RATE_HZ:g} Hz')
+    ports = Ports(motor=document['motor'], encoder=document['encoder'], imu=document['imu'],
+                  control=str(document.get('control', '') or '') if simulated else '')
+    return sampling, ports
+
+
+def parse_cell_config(text: str, *, source: str) -> CellConfig:
+    """The document of CellConfig.to_yaml back, validated again from the recorded texts."""
+    document = parse_yaml_text(text, source=source, what='cell configuration')
+    if not isinstance(document, Mapping) or document.get('format') != FORMAT:
+        found = document.get('format') if isinstance(document, Mapping) else type(document).__name__
+        raise ParameterFileError(f'{source}: not a cell configuration of format {FORMAT} (found {found!r})')
+    raw_files = document.get('files')
+    if not isinstance(raw_files, Mapping):
+        raise ParameterFileError(f'{source}: files must be a mapping of kind: {{path, text}}')
+    files = {}
+    for kind, item in raw_files.items():
+        if kind not in FILE_WHAT or not isinstance(item, Mapping) or not isinstance(item.get('text'), str):
+            raise ParameterFileError(f'{source}: files.{kind} is not a recorded file of a known kind')
+        files[str(kind)] = RecordedFile(str(item.get('path', kind)), item['text'])
+    simulated = bool(document.get('simulated'))
+    sampling = ports = None
+    if document.get('sampling') is not None or document.get('ports') is not None:
+        raw_sampling, raw_ports = document.get('sampling') or {}, dict(document.get('ports') or {})
+        if not isinstance(raw_sampling, Mapping):
+            raise ParameterFileError(f'{source}: sampling must be a mapping')
+        if not raw_ports.get('control'):
+            raw_ports.pop('control', None)
+        sampling, ports = parse_devices(
+            {**raw_ports, 'imu_sample_rate_hz': raw_sampling.get('imu_rate_hz'),
+             'encoder_sample_period_s': raw_sampling.get('encoder_sample_period_s')},
+            source=source, simulated=simulated)
+    overrides = document.get('overrides') or {}
+    if not isinstance(overrides, Mapping) or not all(isinstance(v, Mapping) for v in overrides.values()):
+        raise ParameterFileError(f'{source}: overrides must map node: {{parameter: value}}')
+    return _config_from_files(files, run_id=str(document.get('run_id') or ''), simulated=simulated,
+                              sampling=sampling, ports=ports, source=source, overrides=overrides)
+
+
+def load_cell_config(path: str | Path) -> CellConfig:
+    path = Path(path)
+    return parse_cell_config(read_text_file(path, what='cell configuration'), source=str(path))
+

@@ -1,0 +1,112 @@
+"""core.cell_config and core.node_params: the cell's configuration read once, every file refused cleanly."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from calib_rig.core.cell_config import (Ports, Sampling, build_cell_config, load_cell_config, parse_cell_config,
+                                        parse_devices)
+from calib_rig.core.errors import CalibRigError, ParameterFileError, PlanError
+from calib_rig.core.node_params import NODE_PARAMETERS, load_node_params
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / 'config'
+PLAN = CONFIG / 'plans' / 'default.yaml'
+SPEC = CONFIG / 'sensors' / 'adis16400.yaml'
+PARAMS = CONFIG / 'cell.yaml'
+TRUTH = CONFIG / 'truth' / 'default.yaml'
+
+
+def _build(**changes):
+    kwargs = dict(plan_file=PLAN, sensor_spec_file=SPEC, params_file=PARAMS, truth_file=TRUTH, simulated=True)
+    kwargs.update(changes)
+    return build_cell_config(**kwargs)
+
+
+def test_the_shipped_configuration_loads_and_round_trips_through_its_document():
+    config = _build(run_id='r1').with_override('recorder', 'bag_version', 8)
+    config = config.with_devices(sampling=Sampling(imu_rate_hz=819.2, encoder_sample_period_s=0.002),
+                                 ports=Ports(motor='/dev/a', encoder='/dev/b', imu='/dev/c', control='/dev/d'))
+    again = parse_cell_config(config.to_yaml(), source='cell_config.yaml')
+    assert again.plan == config.plan and again.spec == config.spec and again.nodes == config.nodes
+    assert again.sampling == config.sampling and again.ports == config.ports and again.run_id == 'r1'
+    assert again.nodes['recorder']['bag_version'] == 8 and again.overrides == {'recorder': {'bag_version': 8}}
+    assert again.omega_limit_rad_s == pytest.approx(18.77, abs=0.01)   # 0.9 · 18 g at 0.45 m
+    # Every section of the shipped cell.yaml is a node the table knows, and every node has one.
+    assert set(load_node_params(PARAMS)) == set(NODE_PARAMETERS)
+
+
+def test_a_spec_for_a_smaller_range_lowers_the_speed_limit_and_refuses_the_plan(tmp_path):
+    spec = yaml.safe_load(SPEC.read_text())
+    spec['range_mps2'] = 8 * 9.80665
+    small = tmp_path / 'adxl_8g.yaml'
+    small.write_text(yaml.safe_dump(spec))
+    with pytest.raises(PlanError) as info:
+        _build(sensor_spec_file=small)
+    message = str(info.value)
+    assert str(small) in message and 'exceeds the safe speed limit 12.47 rad/s' in message and '8 g' in message
+    slow = _build(sensor_spec_file=small, plan_file=CONFIG / 'plans' / 'short.yaml')   # 7 rad/s at most
+    assert slow.omega_limit_rad_s == pytest.approx(12.47, abs=0.01)
+
+
+@pytest.mark.parametrize('text, words', [
+    ('/**/motor_command:\n  ros__parameters:\n    stale_timout_s: 0.5\n',
+     ['unknown parameter /**/motor_command.ros__parameters.stale_timout_s']),
+    ('/**/motor_command:\n  ros__parameters:\n    stale_timeout_s: .nan\n', ['stale_timeout_s is nan', 'finite']),
+    ('/**/motor_command:\n  ros__parameters:\n    stale_timeout_s: .inf\n', ['stale_timeout_s is inf']),
+    ('/**/motor_command:\n  ros__parameters:\n    stale_timeout_s: "0.5"\n', ["'0.5' (str)", 'expected a number']),
+    ('/**/motor_command:\n  ros__parameters:\n    stale_timeout_s: true\n', ['expected a number']),
+    ('/**/motor_command:\n  ros__parameters:\n    stale_timeout_s: 100.0\n', ['outside [0.05, 10]']),
+    ('/**/estimator:\n  ros__parameters:\n    noise_model: magic\n', ["'magic'", 'static']),
+    ('/**/estimator:\n  ros__parameters:\n    error_state_every_n: 2.5\n', ['expected an integer']),
+    ('/**/motor_comand:\n  ros__parameters: {}\n', ["unknown node section '/**/motor_comand'"]),
+    ('/**/motor_command:\n  parameters: {}\n', ['unknown key /**/motor_command.parameters']),
+    ('/**/motor_command: 3\n', ['/**/motor_command is int']),
+    ('- a\n- b\n', ['the document is list']),
+    ('/**/imu_driver:\n  ros__parameters:\n    sample_rate_hz: 200.0\n',
+     ['unknown parameter /**/imu_driver.ros__parameters.sample_rate_hz']),   # the rate is the device's
+])
+def test_a_bad_params_file_is_one_line_naming_file_and_key(tmp_path, text, words):
+    path = tmp_path / 'cell.yaml'
+    path.write_text(text)
+    with pytest.raises(ParameterFileError) as info:
+        _build(params_file=path)
+    message = str(info.value)
+    assert str(path) in message and '\n' not in message
+    for word in words:
+        assert word in message
+
+
+@pytest.mark.parametrize('document, words', [
+    ({'motor': '/dev/a', 'encoder': '/dev/b', 'imu': '/dev/c', 'encoder_sample_period_s': 0.002},
+     ['missing key imu_sample_rate_hz', 'verifies']),
+    ({'motor': '/dev/a', 'encoder': '/dev/a', 'imu': '/dev/c', 'imu_sample_rate_hz': 200.0,
+      'encoder_sample_period_s': 0.002}, ['two devices on one port']),
+    ({'motor': '/dev/a', 'encoder': '/dev/b', 'imu': '/dev/c', 'imu_sample_rate_hz': 900.0,
+      'encoder_sample_period_s': 0.002}, ['above the IMU']),
+    ({'motor': '/dev/a', 'encoder': '/dev/b', 'imu': '/dev/c', 'imu_sample_rate_hz': float('nan'),
+      'encoder_sample_period_s': 0.002}, ['imu_sample_rate_hz is nan']),
+    ({'motor': '/dev/a', 'encoder': '/dev/b', 'imu': '/dev/c', 'imu_sample_rate_hz': 200.0,
+      'encoder_sample_period_s': 0.002, 'control': '/dev/d'}, ['unknown key control']),   # hardware has none
+    (['/dev/a'], ['expected a mapping']),
+])
+def test_a_bad_hardware_ports_file_is_refused(document, words):
+    with pytest.raises(ParameterFileError) as info:
+        parse_devices(document, source='ports.yaml', simulated=False)
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_bad_documents_and_files(tmp_path):
+    with pytest.raises(ParameterFileError, match='not found'):
+        load_cell_config(tmp_path / 'none.yaml')
+    for text in ('format: other/1\n', '[1, 2]\n', 'format: calib_rig.cell_config/1\nfiles: 3\n'):
+        with pytest.raises(ParameterFileError):
+            parse_cell_config(text, source='x')
+    with pytest.raises(CalibRigError, match='truth'):
+        bad = tmp_path / 'truth.yaml'
+        bad.write_text('parameters: {scale_x: .nan}\n')
+        _build(truth_file=bad)

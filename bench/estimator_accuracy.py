@@ -53,12 +53,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from calib_rig.core.calibration import calibrate  # noqa: E402
-from calib_rig.core.crb import predict, shortest_plan  # noqa: E402
-from calib_rig.core.parameters import (  # noqa: E402
-    N_PARAMETERS, PARAMETER_NAMES, SensorTruth, load_truth, nominal_state,
-)
 from calib_rig.core.cell_config import build_cell_config  # noqa: E402
+from calib_rig.core.crb import predict, shortest_plan  # noqa: E402
 from calib_rig.core.node_params import DEFAULT_PARAMS_FILE, load_node_params  # noqa: E402
+from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_NAMES, SensorTruth, load_truth, nominal_state  # noqa: E402
 from calib_rig.core.plan import Plan  # noqa: E402
 from calib_rig.core.spec import load_spec  # noqa: E402
 from calib_rig.sim.config import load_rig_config  # noqa: E402
@@ -264,7 +262,7 @@ def render(*, args, argv, cases, truths, summaries, shortest, seeds, wall_s, spe
     noisy = [t for t in truths if truths[t].noise_density_mps2_per_sqrt_hz > 0]
     add(SECTION)
     add('')
-    now = dt.datetime.now(dt.timezone.utc).isoformat(timespec='seconds')
+    now = dt.datetime.now(dt.UTC).isoformat(timespec='seconds')
     add(f'Written by `bench/estimator_accuracy.py` on {now}; '
         f'wall time {wall_s / 60:.1f} min with {args.jobs} worker process(es).')
     add('')
@@ -284,12 +282,14 @@ def render(*, args, argv, cases, truths, summaries, shortest, seeds, wall_s, spe
         f'±{nodes["reference_model"]["half_window_s"] * 1e3:g} ms), node settings from config/cell.yaml, IMU '
         f'{rig_config.imu.sample_rate_hz:g} Hz unless stated → `calibrate(noise_model="static")`; ramps limited to '
         f'{nodes["motor_command"]["max_alpha_rad_s2"]} rad/s² (the motor command node\'s limit)')
-    add(f'- target 1σ: {TARGET_FRACTION:g} × tolerance = misalignment {TARGET_FRACTION * spec.misalign_limit_rad:.2g} rad, '
+    add(f'- target 1σ: {TARGET_FRACTION:g} × tolerance = misalignment '
+        f'{TARGET_FRACTION * spec.misalign_limit_rad:.2g} rad, '
         f'scale {TARGET_FRACTION * spec.scale_limit:.2g}, bias {TARGET_FRACTION * spec.bias_limit_mps2:.3g} m/s²; '
         f'CRB and shortest plans with the Appendix C σ = {spec.noise_sigma_mps2:.4f} m/s²')
     add('')
     add('Truth files: ' + ', '.join(f'`config/truth/{k}.yaml`' for k in truths if not k.startswith('random_'))
-        + f'; and {sum(k.startswith("random_") for k in truths)} random ones from `numpy.random.default_rng({RANDOM_TRUTH_SEED})` '
+        + f'; and {sum(k.startswith("random_") for k in truths)} random ones from '
+        f'`numpy.random.default_rng({RANDOM_TRUTH_SEED})` '
         '(errors uniform within ±2× the spec limits, noise density log-uniform in ½…2× the datasheet\'s):')
     add('')
     add('| truth | ' + ' | '.join(PARAMETER_NAMES) + ' | noise σ m/s² |')
@@ -321,7 +321,8 @@ def render(*, args, argv, cases, truths, summaries, shortest, seeds, wall_s, spe
         'SE ~0.06 for 600). σ/CRB: reported 1σ over crb.predict on the plan\'s idealised trajectory, '
         'min / median / max over runs × parameters, with the noise σ the run measured (σ̂) and with the truth\'s σ. '
         'σ̂/σ: the static-hold noise estimate over the truth\'s σ (mean ± sd over runs × axes). EIV: max over runs and '
-        'parameters of |estimate(encoder-fit reference) − estimate(true input)| / σ. Target: fraction of runs whose every '
+        'parameters of |estimate(encoder-fit reference) − estimate(true input)| / σ. '
+        'Target: fraction of runs whose every '
         '1σ ≤ the target.')
     add('')
     add('| plan | truth | runs | rank 12 | 1σ cover | 2σ cover | (e/σ)² | σ/CRB(σ̂) | σ/CRB(σ_true) | σ̂/σ | EIV max '
@@ -338,7 +339,8 @@ def render(*, args, argv, cases, truths, summaries, shortest, seeds, wall_s, spe
             fail = f' ({s["failed"]} failed)' if s['failed'] else ''
             nr = s['noise_ratio']
             noise = f'{nr.mean():.3f} ± {nr.std():.3f}' if nr is not None else f'σ̂ = {s["noise_sigma"].mean():.4f}'
-            add(f'| {key} | {tk} | {s["runs"]}{fail} | {_pct(s["rank12"])} | {_pct(s["cover1"])} | {_pct(s["cover2"])} | '
+            add(f'| {key} | {tk} | {s["runs"]}{fail} | {_pct(s["rank12"])} | {_pct(s["cover1"])} | '
+                f'{_pct(s["cover2"])} | '
                 f'{s["chi2"]:.3g} | {_mmm(s["ratio_hat"])} | '
                 f'{_mmm(s["ratio_true"]) if s["ratio_true"] is not None else "–"} | {noise} | '
                 f'{np.abs(s["eiv"]).max():.3g} | {_pct(s["meets_target"])} |')
@@ -370,7 +372,8 @@ def render(*, args, argv, cases, truths, summaries, shortest, seeds, wall_s, spe
         add(f'| {key} mean e/σ | {len(z)} | ' + ' | '.join(f'{v:+.2f}' for v in np.mean(z, axis=0)) + ' |')
     add('')
     if any((k, NOISELESS) in summaries for k in cases):
-        add(f'`{NOISELESS}` (no noise: every reading is the 14-bit quantised M a − β). The static holds then measure only '
+        add(f'`{NOISELESS}` (no noise: every reading is the 14-bit quantised M a − β). '
+            'The static holds then measure only '
             'the quantisation that happens to flicker at rest, so σ̂ is far below the quantisation error the moving '
             'samples carry (LSB 0.0327 m/s², ±LSB/2 systematic while the input is constant): e/σ is meaningless. '
             'The absolute errors stay far inside the tolerances:')
@@ -414,7 +417,8 @@ def render(*, args, argv, cases, truths, summaries, shortest, seeds, wall_s, spe
         ratio = (sp.prediction.sigma / (TARGET_FRACTION * spec.limits())).max()
         data = sp.plan.duration_s - sp.plan.remount_s * (len(sp.plan.legs) - 1)
         add(f'| {entry["plan"]} | {entry["knob"]} | {entry["rate_hz"]:g} | {sp.factor:.3f} | '
-            f'{sp.plan.max_abs_omega_rad_s:.2f} | {data:.1f} | {sp.plan.duration_s:.1f} | {"yes" if sp.reached else "no"} | '
+            f'{sp.plan.max_abs_omega_rad_s:.2f} | {data:.1f} | '
+            f'{sp.plan.duration_s:.1f} | {"yes" if sp.reached else "no"} | '
             f'{ratio:.3f} | {entry.get("verified_as", "")} |')
     add('')
     add('Realised 1σ of the sim runs against the target (worst parameter per run, truths with the datasheet noise):')
@@ -444,12 +448,14 @@ def findings(*, pooled, summaries, cases, truths, noisy, shortest, realised, rat
     parts = [s for (k, t), s in summaries.items() if t in noisy and 'ratio_hat' in s]
     hat = np.concatenate([s['ratio_hat'].ravel() for s in parts])
     true = np.concatenate([s['ratio_true'].ravel() for s in parts])
-    L.append(f'- Efficiency (aim σ/CRB within 5 %): with the run\'s own σ̂, σ/CRB spans {hat.min():.3f} … {hat.max():.3f} '
+    L.append(f'- Efficiency (aim σ/CRB within 5 %): with the run\'s own σ̂, σ/CRB spans '
+             f'{hat.min():.3f} … {hat.max():.3f} '
              f'over every run and parameter; the excess over 1 is the real table against the idealised one (the speed '
              f'loop lags a ramp by α·τ = 0.24 rad/s, so a short ramp peaks below its planned top speed — see the plans '
              f'table). Against the truth\'s σ the ratio spans {true.min():.3f} … {true.max():.3f}, '
              f'{_pct(np.mean(np.abs(true - 1) <= 0.05))} of values within 5 %: the rest is the static-hold noise '
-             f'estimate\'s own scatter (sd ≈ 1/√(2 N_rest) per axis), largest for the plans with the least time at rest.')
+             f'estimate\'s own scatter (sd ≈ 1/√(2 N_rest) per axis), largest for the plans with the least '
+             f'time at rest.')
     eiv = max(np.abs(s['eiv']).max() for s in parts)
     eiv_mean = max(np.abs(s['eiv'].mean(axis=0)).max() for s in parts)
     noise = np.concatenate([s['noise_ratio'].ravel() for s in parts])

@@ -410,8 +410,8 @@ def analyse(run_dir: Path, probe_out: Path, *, rate_hz: float, half_window_s: fl
     not_running_in_legs = max(0, min(out['reference_model']['skipped_not_running'] - outside_legs,
                                      legs - refs - out['reference_model']['skipped_encoder_gap']
                                      - out['reference_model']['skipped_waited_too_long']))
-    ref_model_got = (refs + out['reference_model']['skipped_encoder_gap'] + out['reference_model']['skipped_waited_too_long']
-                     + not_running_in_legs)
+    ref_model_got = (refs + out['reference_model']['skipped_encoder_gap']
+                     + out['reference_model']['skipped_waited_too_long'] + not_running_in_legs)
     out['loss'] = {
         'legs_produced': legs,
         'driver_lost_frames': out['driver']['lost_frames'],     # sim -> driver (pty overrun), whole run
@@ -474,7 +474,13 @@ def reference_noise(half_windows_s: list[float], *, rate_hz: float = 819.2, seed
 
     from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV
     from calib_rig.core.parameters import load_truth
-    from calib_rig.core.reference import EncoderHistory, NoCoverage, NotReady, reference_accel_sensor_mps2, unwrap_counts
+    from calib_rig.core.reference import (
+        EncoderHistory,
+        NoCoverage,
+        NotReady,
+        reference_accel_sensor_mps2,
+        unwrap_counts,
+    )
     from calib_rig.sim.config import load_rig_config
     from calib_rig.sim.rig import SimulatedRig
 
@@ -499,7 +505,8 @@ def reference_noise(half_windows_s: list[float], *, rate_hz: float = 819.2, seed
         for t, a in zip(enc_t, unwrapped):
             hist.append(float(t), a)
         err, err_alpha, err_omega = [], [], []
-        for t, a_true, alpha, omega in zip(imu_t, true_a, output.imu_motion.alpha_rad_s2, output.imu_motion.omega_rad_s):
+        for t, a_true, alpha, omega in zip(imu_t, true_a, output.imu_motion.alpha_rad_s2,
+                                           output.imu_motion.omega_rad_s):
             if not 1.0 < t < 16.0:
                 continue
             try:
@@ -629,7 +636,8 @@ def markdown(rows: list[dict], *, facts: dict, command: str, noise: dict | None,
               '*recorder imu / ref*: where the delay builds up, from the bag (recorder receive time minus '
               'stamp) for imu/data_raw and imu/reference.', '',
               '| rate Hz | hw ms (floor) | receive p50 | p99 | max | minus floor p50 | p99 | max '
-              '| published p50 | p99 | recorder imu p50 | p99 | recorder ref p50 | p99 | ErrorStates the probe missed |',
+              '| published p50 | p99 | recorder imu p50 | p99 | recorder ref p50 | p99 '
+              '| ErrorStates the probe missed |',
               '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for r in rows:
         lines.append(f'| {r["rate_hz"]:g} | {r["half_window_ms"]:g} | {r["receive_p50_ms"]:.1f} | '

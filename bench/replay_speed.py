@@ -16,7 +16,8 @@ fresh processes, three ways:
 
 Real-time factor = the bag's span / the time taken (wall clock; CPU time of
 the process alongside, since other work on the machine stretches the wall
-clock; for the CLI the child's user + system time from os.wait4). Peak memory = ru_maxrss of the child (os.wait4), and for the in-process
+clock; for the CLI the child's user + system time from os.wait4).
+Peak memory = ru_maxrss of the child (os.wait4), and for the in-process
 runs also its RSS before the replay (interpreter and imports). Medians of the
 runs are printed as a Markdown table; --write appends it to bench/RESULTS.md.
 """
@@ -49,7 +50,7 @@ def _rss_mb() -> float:
 def child(bag: str, out: str, report: bool) -> None:
     """One replay in this process; prints what it measured as JSON."""
     before = _rss_mb()
-    from calib_rig.replay import replay   # the imports count as 'before', not as the replay
+    from calib_rig.replay import replay  # the imports count as 'before', not as the replay
     imported = _rss_mb()
     wall, cpu = time.perf_counter(), time.process_time()
     result = replay(bag, out_dir=out, report=report)
@@ -162,7 +163,8 @@ def main() -> int:
                    f'Command: `source .install/env.sh && {command}`\n\n{text}\n')
         results_md = HERE / 'RESULTS.md'
         if not results_md.exists():
-            results_md.write_text('# Benchmark results\n\nEach section: what was measured, the exact command, the numbers.\n')
+            results_md.write_text('# Benchmark results\n\n'
+                                  'Each section: what was measured, the exact command, the numbers.\n')
         with results_md.open('a') as stream:
             stream.write(section)
     return 0

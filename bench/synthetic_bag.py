@@ -154,7 +154,8 @@ def write_synthetic_bag(path: Path | str, *, duration_s: float, rate_hz: float =
     spec_file = REPO / 'config' / 'sensors' / 'adis16400.yaml'
     config = EstimatorConfig(noise_model='static', imu_rate_hz=rate_hz, pair_timeout_s=1.0, finish_grace_s=1.0,
                              run_id=f'synthetic-{duration_s:g}s', files={
-                                 'plan': RecordedFile('synthetic', yaml.safe_dump(plan_to_mapping(plan), sort_keys=False)),
+                                 'plan': RecordedFile('synthetic',
+                                                      yaml.safe_dump(plan_to_mapping(plan), sort_keys=False)),
                                  'sensor_spec': RecordedFile(str(spec_file), spec_file.read_text()),
                                  'truth': RecordedFile(str(truth_file), Path(truth_file).read_text())})
     string = ts.types['std_msgs/msg/String']

@@ -96,8 +96,7 @@ def test_msg_definitions_installed_match_the_source():
 
 def _pure_modules():
     for package in PURE_PACKAGES:
-        for path in sorted((REPO / 'calib_rig' / package).rglob('*.py')):
-            yield path
+        yield from sorted((REPO / 'calib_rig' / package).rglob('*.py'))
 
 
 def test_pure_core_has_no_rclpy_import_statement():

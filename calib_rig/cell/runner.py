@@ -229,7 +229,8 @@ def run(args) -> int:
             now = time.monotonic()
             if not args.quiet and now - last_print > 0.25:
                 last_print = now
-                print('\r' + monitor.progress_line(len(plan.legs))[:160].ljust(160), end='', file=sys.stderr, flush=True)
+                print('\r' + monitor.progress_line(len(plan.legs))[:160].ljust(160), end='', file=sys.stderr,
+                      flush=True)
         if not args.quiet:
             print(file=sys.stderr)
         result = monitor.result

@@ -255,7 +255,7 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         extra['rejected'] = {k: int(v) for k, v in rejected.items()}
     calibration = replace(calibration, estimator={**calibration.estimator, **extra})
     single_axis = None
-    if single_axis_chunks:
+    if single_axis_chunks and plan is not None:
         single_axis = _fit_single_axis(single_axis_chunks, axis=str(plan.single_axis), noise_sigma_mps2=sigma)
     calibration_path = report_path = None
     if out_dir is not None:

@@ -16,7 +16,6 @@ from typing import NamedTuple
 
 from calib_rig.core.calibration import PairedSamples
 from calib_rig.core.pairing import Pair, StampPairer
-
 from calib_rig.core.plan_runner import RunState
 
 STATE_RUNNING = int(RunState.RUNNING)
@@ -28,11 +27,16 @@ class ReferenceSample(NamedTuple):  # NamedTuple for speed, as core.pairing.Pair
     table_omega_rad_s: float
 
 
+# A pair as the pairer below makes them: the measured acceleration and its ReferenceSample.
+CollectedPair = Pair[tuple[float, float, float], ReferenceSample]
+
+
 class PairCollector:
     """Pairs by stamp (core.pairing), tags each pair with its leg, keeps what was used."""
 
     def __init__(self, *, pair_timeout_s: float):
-        self.pairer: StampPairer = StampPairer(timeout_ns=int(pair_timeout_s * 1e9))
+        self.pairer: StampPairer[tuple[float, float, float], ReferenceSample] = StampPairer(
+            timeout_ns=int(pair_timeout_s * 1e9))
         self._leg_start_ns: list[int] = []
         self._leg_index: list[int] = []
         self.done_stamp_ns: int | None = None
@@ -49,11 +53,11 @@ class PairCollector:
         if state == STATE_DONE and self.done_stamp_ns is None:
             self.done_stamp_ns = stamp_ns
 
-    def add_measured(self, stamp_ns: int, accel_mps2: tuple[float, float, float]) -> Pair | None:
+    def add_measured(self, stamp_ns: int, accel_mps2: tuple[float, float, float]) -> CollectedPair | None:
         return self.pairer.add_measured(stamp_ns, accel_mps2)
 
     def add_reference(self, stamp_ns: int, accel_mps2: tuple[float, float, float],
-                      angular_velocity_rad_s: tuple[float, float, float]) -> Pair | None:
+                      angular_velocity_rad_s: tuple[float, float, float]) -> CollectedPair | None:
         wx, wy, wz = angular_velocity_rad_s
         return self.pairer.add_reference(stamp_ns, ReferenceSample(accel_mps2, math.sqrt(wx * wx + wy * wy + wz * wz)))
 
@@ -61,7 +65,7 @@ class PairCollector:
         k = bisect.bisect_right(self._leg_start_ns, stamp_ns) - 1
         return self._leg_index[k] if k >= 0 else 0
 
-    def keep(self, pair: Pair) -> None:
+    def keep(self, pair: CollectedPair) -> None:
         """Record a pair for the final result (saturated ones too: the batch filter skips and counts them)."""
         self.stamps_ns.append(pair.stamp_ns)
         self.measured_mps2.append(pair.measured)

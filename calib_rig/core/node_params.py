@@ -16,12 +16,18 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
-from calib_rig.bag.writer import (DEFAULT_CHUNK_SIZE_BYTES, DEFAULT_FLUSH_PERIOD_S, MAX_CHUNK_SIZE_BYTES,
-                                  MIN_CHUNK_SIZE_BYTES, STORAGES)
+from calib_rig.bag.writer import (
+    DEFAULT_CHUNK_SIZE_BYTES,
+    DEFAULT_FLUSH_PERIOD_S,
+    MAX_CHUNK_SIZE_BYTES,
+    MIN_CHUNK_SIZE_BYTES,
+    STORAGES,
+)
 from calib_rig.core.calibration import NOISE_MODELS
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.yaml_files import load_yaml_file
@@ -120,7 +126,8 @@ NODE_PARAMETERS: dict[str, tuple[NodeParameter, ...]] = {
         _p('chunk_size_bytes', int, DEFAULT_CHUNK_SIZE_BYTES,
            'MCAP chunk size: a crash loses at most one open chunk, bytes',
            low=MIN_CHUNK_SIZE_BYTES, high=MAX_CHUNK_SIZE_BYTES),
-        _p('flush_period_s', float, DEFAULT_FLUSH_PERIOD_S, 'the open chunk goes to disk when its first message is this old, s',
+        _p('flush_period_s', float, DEFAULT_FLUSH_PERIOD_S,
+           'the open chunk goes to disk when its first message is this old, s',
            low=0.05, high=60.0),
     ),
 }

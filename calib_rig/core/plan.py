@@ -30,16 +30,18 @@ generate synthetic data from; the real run uses the encoder instead.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence, Union
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 
-from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
 from calib_rig.core.errors import PlanError
 from calib_rig.core.kinematics import mounting_transform, sensor_frame_input_mps2, specific_force_table_frame_mps2
+from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
 
 DEFAULT_REMOUNT_S = 5.0
 # Speeds are compared to the limit with this slack, so that a plan written
@@ -104,7 +106,7 @@ class Ramp:
     alpha_rad_s2: float
 
 
-Segment = Union[Hold, Ramp]
+Segment = Hold | Ramp
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -176,7 +178,8 @@ class Trajectory:
     @property
     def static_mask(self) -> np.ndarray:
         """Samples inside a leg with the table at rest: where the noise σ is measured."""
-        return (self.leg_index >= 0) & (self.omega_rad_s == 0.0) & (self.alpha_rad_s2 == 0.0)
+        mask: npt.NDArray[np.bool_] = (self.leg_index >= 0) & (self.omega_rad_s == 0.0) & (self.alpha_rad_s2 == 0.0)
+        return mask
 
 
 # --------------------------------------------------------------------------- loading

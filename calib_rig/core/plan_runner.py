@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Union
 
 from calib_rig.core.plan import Hold, Plan, segment_timing
 
@@ -65,7 +64,7 @@ class Mount:
     leg_index: int
 
 
-Command = Union[SetSpeed, RampTo, Stop, Mount]
+Command = SetSpeed | RampTo | Stop | Mount
 
 
 class PlanRunner:

@@ -89,7 +89,8 @@ def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ParameterFileError(f'{source}: estimator config is not valid YAML ({" ".join(str(exc).split())})') from None
+        raise ParameterFileError(f'{source}: estimator config is not valid YAML '
+                                 f'({" ".join(str(exc).split())})') from None
     if not isinstance(document, dict) or document.get('format') != FORMAT:
         found = document.get('format') if isinstance(document, dict) else type(document).__name__
         raise ParameterFileError(f'{source}: not an estimator config of format {FORMAT} (found {found!r})')

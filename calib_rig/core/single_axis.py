@@ -106,7 +106,8 @@ def hold_mask_from_speed(stamp_ns: np.ndarray, omega_rad_s: np.ndarray, *, span_
     lo = np.searchsorted(t, t - span_s / 2, side='left')
     hi = np.clip(np.searchsorted(t, t + span_s / 2, side='right') - 1, 0, len(t) - 1)
     dt = t[hi] - t[lo]
-    alpha = np.divide(np.abs(w[hi] - w[lo]), dt, out=np.full(len(t), np.inf), where=dt > 0.5 * span_s)
+    alpha: npt.NDArray[np.float64] = np.divide(np.abs(w[hi] - w[lo]), dt, out=np.full(len(t), np.inf),
+                                               where=dt > 0.5 * span_s)
     return alpha <= max_alpha_rad_s2
 
 

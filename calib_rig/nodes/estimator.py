@@ -29,13 +29,28 @@ from calib_rig.core.observability import information_rank
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.run_config import estimator_config
 from calib_rig.core.spec import Verdict
-from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
-from calib_rig.nodes.common import (ERROR, LATCHED_QOS, OK, RELIABLE_QOS, SENSOR_QOS, WARN, Diagnostics, StartupError,
-                                    create_batched_subscription, declare_str, device_configuration, key_values,
-                                    node_configuration, run_node, stamp_ns)
+from calib_rig.nodes.common import (
+    ERROR,
+    LATCHED_QOS,
+    OK,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    WARN,
+    Diagnostics,
+    StartupError,
+    create_batched_subscription,
+    declare_str,
+    device_configuration,
+    key_values,
+    node_configuration,
+    run_node,
+    stamp_ns,
+)
 from calib_rig.topics import TOPIC_CONFIG, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT
+from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
 
-_VERDICT_CODES = {Verdict.PASS.value: CalibrationResult.VERDICT_PASS, Verdict.FAIL.value: CalibrationResult.VERDICT_FAIL,
+_VERDICT_CODES = {Verdict.PASS.value: CalibrationResult.VERDICT_PASS,
+                  Verdict.FAIL.value: CalibrationResult.VERDICT_FAIL,
                   Verdict.INCONCLUSIVE.value: CalibrationResult.VERDICT_INCONCLUSIVE,
                   Verdict.NOT_OBSERVABLE.value: CalibrationResult.VERDICT_NOT_OBSERVABLE}
 
@@ -206,7 +221,8 @@ class EstimatorNode(Node):
         if self.failure:
             return ERROR, self.failure, values
         if self.saturated or stats.out_of_order or stats.duplicate:
-            return WARN, f'{self.saturated} saturated, {stats.out_of_order} out of order, {stats.duplicate} duplicate', values
+            return WARN, (f'{self.saturated} saturated, {stats.out_of_order} out of order, '
+                          f'{stats.duplicate} duplicate'), values
         return OK, 'result published' if self.finished else 'estimating', values
 
 

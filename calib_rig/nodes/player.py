@@ -44,8 +44,16 @@ from calib_rig.bag.errors import BagError
 from calib_rig.bag.qos import INFINITE_NS, QosProfile
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.node_params import NodeParameter
-from calib_rig.nodes.common import (StartupError, declare_bool, declare_float, declare_int, declare_node_parameters,
-                                    declare_str, message_class, run_node)
+from calib_rig.nodes.common import (
+    StartupError,
+    declare_bool,
+    declare_float,
+    declare_int,
+    declare_node_parameters,
+    declare_str,
+    message_class,
+    run_node,
+)
 
 # Topics that belong to the whole graph, never to one cell's namespace.
 GLOBAL_TOPICS = ('/diagnostics', '/rosout', '/parameter_events', '/clock', '/tf', '/tf_static')
@@ -159,7 +167,8 @@ class PlayerNode(Node):
         self.counts = dict.fromkeys(self.topics, 0)
         self.exit_status = 0
         self.get_logger().info(
-            f'playing {self.reader.path}: {len(self.topics)} topics, {sum(self.reader.topics[t].count for t in self.topics)}'
+            f'playing {self.reader.path}: {len(self.topics)} topics, '
+            f'{sum(self.reader.topics[t].count for t in self.topics)}'
             f' messages, {self.reader.duration_ns / 1e9:.1f} s, '
             + ('as fast as possible' if self.fast else f'at rate {self.rate:g}')
             + (f' from +{self.start_offset_s:g} s' if self.start_offset_s else '')
@@ -209,7 +218,8 @@ class PlayerNode(Node):
     def _wait_for_subscribers(self, timeout_s: float = 60.0) -> None:
         deadline = time.monotonic() + timeout_s
         while True:
-            short = [t for t, p in self.publishers_by_topic.items() if p.get_subscription_count() < self.wait_for_subscribers]
+            short = [t for t, p in self.publishers_by_topic.items()
+                     if p.get_subscription_count() < self.wait_for_subscribers]
             if not short:
                 return
             if time.monotonic() > deadline:
@@ -229,7 +239,7 @@ class PlayerNode(Node):
             rounds += 1
             if not self.loop or not played:
                 break
-        for topic, publisher in self.publishers_by_topic.items():
+        for _topic, publisher in self.publishers_by_topic.items():
             if publisher.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
                 publisher.wait_for_all_acked(Duration(seconds=2.0))
         elapsed = time.monotonic() - started
@@ -259,7 +269,8 @@ def parse_args(argv: list[str]) -> dict:
     args = parser.parse_args(argv)
     bag = str(Path(args.bag).resolve()) if args.bag else ''
     return {'bag': bag, 'rate': args.rate, 'fast': args.fast, 'topics': args.topics,
-            'start_offset_s': args.start_offset, 'duration_s': args.duration, 'loop': args.loop, 'clock': not args.no_clock,
+            'start_offset_s': args.start_offset, 'duration_s': args.duration,
+            'loop': args.loop, 'clock': not args.no_clock,
             'delay_s': args.delay, 'linger_s': args.linger, 'wait_for_subscribers': args.wait_for_subscribers}
 
 

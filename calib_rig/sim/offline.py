@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.calibration import PairedSamples, RunOutcome, calibrate
 from calib_rig.core.estimator import PriorSigma
@@ -92,7 +93,8 @@ class OfflineRun:
     @property
     def reference_error_mps2(self) -> np.ndarray:
         """Reference minus true input, per pair: what the encoder fit gets wrong (errors in variables)."""
-        return self.samples.reference_mps2 - self.true_input_mps2
+        error: npt.NDArray[np.float64] = self.samples.reference_mps2 - self.true_input_mps2
+        return error
 
     def calibrate(self, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
                   prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
@@ -137,7 +139,8 @@ def _next_tick_s(time_s: float) -> float:
 
 
 def simulate_plan(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
-                  motor_params: Mapping[str, Any], tail_s: float = 0.1) -> tuple[RigOutput, tuple[MotorStateEvent, ...]]:
+                  motor_params: Mapping[str, Any],
+                  tail_s: float = 0.1) -> tuple[RigOutput, tuple[MotorStateEvent, ...]]:
     """Steps 1–2 of the module doc: the rig's whole output and the motor states (one per change).
 
     Between the runner's commands the rig's keep-alive QUERYs (every 0.25 s) stand in for the
@@ -277,7 +280,8 @@ def _reference_stream(*, key: tuple[Any, ...], encoder_counts: np.ndarray, encod
         e += 1
     skipped = {'encoder_gap': model.skipped['encoder_gap'], 'not_ready': model.pending}
     return _ReferenceStream(key=key, encoder_counts=encoder_counts, imu_counter=imu_counter,
-                            keep=np.asarray(keep, dtype=int), reference_mps2=np.asarray(reference, dtype=float).reshape(-1, 3),
+                            keep=np.asarray(keep, dtype=int),
+                            reference_mps2=np.asarray(reference, dtype=float).reshape(-1, 3),
                             omega_rad_s=np.asarray(omega, dtype=float), leg_index=np.asarray(legs, dtype=int),
                             skipped=skipped)
 

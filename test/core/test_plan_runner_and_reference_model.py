@@ -84,7 +84,8 @@ def test_plan_runner_faults_when_the_streams_are_never_heard_and_stays_faulted()
     runner = PlanRunner(SHORT, remount_settle_s=0.5, start_delay_s=1.0, startup_timeout_s=2.0)
     commands = []
     for k in range(200):
-        commands += runner.tick(k * TICK_S, controller_omega_rad_s=0.0, encoder_omega_rad_s=0.0, stale_stream='IMU never heard')
+        commands += runner.tick(k * TICK_S, controller_omega_rad_s=0.0, encoder_omega_rad_s=0.0,
+                                stale_stream='IMU never heard')
     assert runner.state == RunState.FAULT and runner.fault_reason.startswith('IMU never heard at the start')
     assert commands == [Stop()]
     assert runner.tick(10.0, controller_omega_rad_s=0.0, encoder_omega_rad_s=0.0, stale_stream='') == []

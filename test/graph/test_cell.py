@@ -7,7 +7,6 @@ process it started by its pid (the `processes` fixture).
 from __future__ import annotations
 
 import json
-import math
 import signal
 import subprocess
 import sys
@@ -164,7 +163,7 @@ def test_killing_a_node_stops_the_table_and_fails_the_run_naming_it(tmp_path, ro
     assert last.state == 4 and last.omega_command_rad_s == 0.0  # STATE_FAULT
     assert 'IMU' in last.fault_reason or 'stopped on request' in last.fault_reason
     assert (run_dir / 'bag' / 'metadata.yaml').is_file()  # the bag was closed
-    for name, pid in pids.items():
+    for _name, pid in pids.items():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
 
@@ -202,7 +201,8 @@ def test_bad_input_fails_at_start_with_one_line(case, tmp_path, ros_env, process
         args += ['--plan', str(tmp_path / 'plan.yaml')]
         expected = ['plan.yaml', 'chi_deg']
     elif case == 'missing_port':
-        (tmp_path / 'ports.yaml').write_text('motor: /dev/ttyUSB_motor\nencoder: /dev/ttyUSB_enc\nimu: /dev/ttyUSB_imu\n'
+        (tmp_path / 'ports.yaml').write_text('motor: /dev/ttyUSB_motor\nencoder: /dev/ttyUSB_enc\n'
+                                             'imu: /dev/ttyUSB_imu\n'
                                              'imu_sample_rate_hz: 819.2\nencoder_sample_period_s: 0.002\n')
         args += ['--ports', str(tmp_path / 'ports.yaml'), '--plan', str(SHORT_PLAN)]
         expected = ['ports.yaml', '/dev/ttyUSB_motor', 'does not exist']

@@ -10,12 +10,12 @@ import yaml
 from mcap.reader import make_reader
 
 from bag_helpers import tree_hash
-from conftest import FIXTURES, expected, fixture_bag
 from calib_rig.bag.reader import BagReader, schema_type_hash
 from calib_rig.bag.writer import BagWriter
 from calib_rig.core.estimator import appendix_c_noise_sigma_mps2
 from calib_rig.core.spec import load_spec
 from calib_rig.replay import main, replay
+from conftest import FIXTURES, expected, fixture_bag
 
 
 def rewrite(src: Path, dst: Path, *, version: int = 9, definitions: dict[str, str] | None = None) -> Path:
@@ -148,7 +148,7 @@ def test_a_version_8_bag_replays_the_same_and_the_mcap_package_reads_the_fixture
             reader = make_reader(stream)
             summary = reader.get_summary()
             counts = {}
-            for schema, channel, message in reader.iter_messages():
+            for schema, channel, _message in reader.iter_messages():
                 assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
         assert sum(counts.values()) == meta['message_count']

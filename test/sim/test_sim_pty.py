@@ -101,7 +101,8 @@ def test_round_trip_through_ptys_and_drivers_returns_the_physics(server):
 def test_mount_via_the_control_pty(server):
     ports = server.ports
     g = np.array([0.0, 0.0, 9.80665])
-    with serial.Serial(ports.control, timeout=2.0) as control, ImuDriver(ports.imu, sample_rate_hz=200.0, range_mps2=18.0 * 9.80665) as imu:
+    with (serial.Serial(ports.control, timeout=2.0) as control,
+          ImuDriver(ports.imu, sample_rate_hz=200.0, range_mps2=18.0 * 9.80665) as imu):
         control.write(b'TIME?\n')
         word, value = control.readline().decode().split()
         assert word == 'TIME' and 0.0 <= float(value) <= server.sim_time_s + 0.1

@@ -26,8 +26,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from calib_rig.core.kinematics import (  # noqa: E402
-    m_method_omega_rad_s, max_safe_omega_rad_s, mounting_transform, sensor_frame_input_mps2,
-    specific_force_table_frame_mps2, wrapped_count_difference,
+    m_method_omega_rad_s,
+    max_safe_omega_rad_s,
+    mounting_transform,
+    sensor_frame_input_mps2,
+    specific_force_table_frame_mps2,
+    wrapped_count_difference,
 )
 from calib_rig.core.parameters import load_truth  # noqa: E402
 from calib_rig.devices.encoder_driver import EncoderDriver  # noqa: E402

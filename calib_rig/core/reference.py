@@ -24,8 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib_rig.core.kinematics import (ENCODER_COUNTS_PER_REV, sensor_frame_input_mps2,
-                                      specific_force_table_frame_mps2, wrapped_count_difference)
+from calib_rig.core.kinematics import (
+    ENCODER_COUNTS_PER_REV,
+    sensor_frame_input_mps2,
+    specific_force_table_frame_mps2,
+    wrapped_count_difference,
+)
 from calib_rig.core.plan import Plan
 from calib_rig.core.plan_runner import RunState
 

@@ -10,15 +10,26 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from calib_rig.core.kinematics import (m_method_omega_rad_s, velocity_resolution_rad_s,
-                                       wrapped_count_difference)
+from calib_rig.core.kinematics import m_method_omega_rad_s, velocity_resolution_rad_s, wrapped_count_difference
 from calib_rig.devices.encoder_driver import EncoderDriver
 from calib_rig.devices.errors import DeviceError
-from calib_rig_msgs.msg import TableState
-from calib_rig.nodes.common import (ERROR, OK, SENSOR_QOS, WARN, Diagnostics, StartupError, StreamReader,
-                                    device_configuration, key_values, node_configuration, run_node,
-                                    stamp_from_seconds, stats_key_values)
+from calib_rig.nodes.common import (
+    ERROR,
+    OK,
+    SENSOR_QOS,
+    WARN,
+    Diagnostics,
+    StartupError,
+    StreamReader,
+    device_configuration,
+    key_values,
+    node_configuration,
+    run_node,
+    stamp_from_seconds,
+    stats_key_values,
+)
 from calib_rig.topics import TOPIC_TABLE
+from calib_rig_msgs.msg import TableState
 
 
 class EncoderNode(Node):

@@ -13,9 +13,21 @@ from sensor_msgs.msg import Imu
 
 from calib_rig.devices.errors import DeviceError
 from calib_rig.devices.imu_driver import ImuDriver
-from calib_rig.nodes.common import (ERROR, OK, SENSOR_QOS, WARN, Diagnostics, StartupError, StreamReader,
-                                    device_configuration, key_values, node_configuration, run_node,
-                                    stamp_from_seconds, stats_key_values)
+from calib_rig.nodes.common import (
+    ERROR,
+    OK,
+    SENSOR_QOS,
+    WARN,
+    Diagnostics,
+    StartupError,
+    StreamReader,
+    device_configuration,
+    key_values,
+    node_configuration,
+    run_node,
+    stamp_from_seconds,
+    stats_key_values,
+)
 from calib_rig.topics import TOPIC_IMU
 
 

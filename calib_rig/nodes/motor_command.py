@@ -27,9 +27,20 @@ from calib_rig.core.plan_runner import TICK_S, Mount, PlanRunner, RampTo, RunSta
 from calib_rig.devices.errors import DeviceError
 from calib_rig.devices.motor_driver import MotorDriver
 from calib_rig.devices.serial_port import SerialLink
-from calib_rig.nodes.common import (ERROR, OK, RELIABLE_QOS, SENSOR_QOS, Diagnostics, StartupError,
-                                    create_batched_subscription, device_configuration, key_values,
-                                    node_configuration, run_node, stats_key_values)
+from calib_rig.nodes.common import (
+    ERROR,
+    OK,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    Diagnostics,
+    StartupError,
+    create_batched_subscription,
+    device_configuration,
+    key_values,
+    node_configuration,
+    run_node,
+    stats_key_values,
+)
 from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_TABLE
 from calib_rig_msgs.msg import MotorState, TableState
 

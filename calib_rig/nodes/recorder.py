@@ -45,8 +45,19 @@ from calib_rig.bag.writer import BagWriter
 from calib_rig.core.cell_config import load_cell_config
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.node_params import NODE_PARAMETERS, defaults
-from calib_rig.nodes.common import (ERROR, OK, WARN, Diagnostics, StartupError, create_batched_subscription,
-                                    declare_node_parameters, declare_str, key_values, message_class, run_node)
+from calib_rig.nodes.common import (
+    ERROR,
+    OK,
+    WARN,
+    Diagnostics,
+    StartupError,
+    create_batched_subscription,
+    declare_node_parameters,
+    declare_str,
+    key_values,
+    message_class,
+    run_node,
+)
 
 # Deep enough to ride out a GIL pause at 819 Hz (≈ 1.2 s) without the middleware dropping samples.
 SUBSCRIPTION_DEPTH = 1000

@@ -18,8 +18,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from calib_rig.core.reference import Reference, ReferenceModel
-from calib_rig.nodes.common import (OK, RELIABLE_QOS, SENSOR_QOS, WARN, Diagnostics, create_batched_subscription,
-                                    device_configuration, key_values, node_configuration, run_node, stamp_ns)
+from calib_rig.nodes.common import (
+    OK,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    WARN,
+    Diagnostics,
+    create_batched_subscription,
+    device_configuration,
+    key_values,
+    node_configuration,
+    run_node,
+    stamp_ns,
+)
 from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_TABLE
 from calib_rig_msgs.msg import MotorState, TableState
 

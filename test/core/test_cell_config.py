@@ -7,8 +7,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from calib_rig.core.cell_config import (Ports, Sampling, build_cell_config, load_cell_config, parse_cell_config,
-                                        parse_devices)
+from calib_rig.core.cell_config import (
+    Ports,
+    Sampling,
+    build_cell_config,
+    load_cell_config,
+    parse_cell_config,
+    parse_devices,
+)
 from calib_rig.core.errors import CalibRigError, ParameterFileError, PlanError
 from calib_rig.core.node_params import NODE_PARAMETERS, load_node_params
 

@@ -19,13 +19,13 @@ import sys
 import time
 from pathlib import Path
 
-from conftest import fixture_bag
 from calib_rig.bag.qos import Durability, Reliability
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.cell_config import Ports, Sampling, build_cell_config
 from calib_rig.core.results import read_calibration
 from calib_rig.process import stop_process
 from calib_rig.replay import recorded_config, replay
+from conftest import fixture_bag
 
 REPO = Path(__file__).resolve().parents[2]
 NS = '/replay_test'
@@ -140,6 +140,7 @@ def test_player_feeds_the_live_estimator_as_the_offline_replay_computes(tmp_path
 
 def test_the_player_offers_the_recorded_qos_and_reroots_the_cell_namespace():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+
     from calib_rig.nodes.player import cell_namespace, offered_profile, rclpy_profile
     with BagReader(fixture_bag(FIXTURE)) as bag:
         assert cell_namespace(bag.topics) == '/cell'

@@ -20,11 +20,11 @@ import time
 from pathlib import Path
 
 from bag_helpers import tree_hash
-from conftest import fixture_bag
 from calib_rig.bag.errors import TruncatedBagError
 from calib_rig.bag.reader import BagReader
 from calib_rig.bag.writer import DEFAULT_FLUSH_PERIOD_S
 from calib_rig.replay import replay
+from conftest import fixture_bag
 
 NS = '/crash'
 RATE = 2.0

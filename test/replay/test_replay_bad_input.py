@@ -11,11 +11,11 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from bag_helpers import IMU, T0_NS, copy_prefix, make_imu, tree_hash
-from conftest import fixture_bag
 from calib_rig.bag.qos import SENSOR_DATA
 from calib_rig.bag.typestore import cell_typestore
 from calib_rig.bag.writer import BagWriter
 from calib_rig.replay import main
+from conftest import fixture_bag
 
 SEED = 606
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from bag_helpers import tree_hash
-from conftest import DATA, FIXTURES, REPO, expected, fixture_bag
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.results import read_calibration
 from calib_rig.replay import AGREEMENT_RTOL, replay
+from conftest import DATA, FIXTURES, REPO, expected, fixture_bag
 
 RTOL = 1e-9
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import REPO
 from calib_rig.core.calibration import CHUNK_PAIRS, PairedSamples, calibrate, noise_sigma_mps2, rest_hold_ids
 from calib_rig.core.collector import STATE_RUNNING, PairCollector
 from calib_rig.core.error_model import apply_errors
@@ -13,6 +12,7 @@ from calib_rig.core.parameters import load_truth
 from calib_rig.core.plan import load_plan, reference_input_mps2, sample_trajectory, scale_holds
 from calib_rig.core.spec import load_spec
 from calib_rig.replay import PairSpool
+from conftest import REPO
 
 SEED = 20261213
 

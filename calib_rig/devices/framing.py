@@ -213,6 +213,8 @@ class StreamStats:
 
 # Fraction of a sample period by which the stamp offset may fall per read (SampleClock.observe).
 MAX_SLEW = 0.25
+# Farther than this above the lower envelope the clock is still acquiring (or the device clock jumped).
+ACQUIRE_GAP_S = 1e-3
 
 
 class SampleClock:
@@ -222,16 +224,31 @@ class SampleClock:
     bounds the offset from above, so stamps t = offset + k·T_s carry no latency jitter. The
     bound is let rise by ``max_drift`` × elapsed device time, because a device crystal that
     runs slow by δ makes the true offset grow by δ per second and a pure minimum would lag.
+
+    After the first ``acquire_s`` of device time, and once within ACQUIRE_GAP_S of that bound
+    (the first reads after opening a port can wait tens of ms), the offset moves towards it by at
+    most ``max_slew`` × the device time since the last read (200 ppm), and each change is
+    spread over the frames since the last read, so stamps are a continuous function of k
+    with a slope within 200 ppm of T_s. A step of even
+    0.5 ms in the encoder's stamps, which a late-found lower bound used to cause, bends the
+    ±20 ms quadratic fit of the angle into an α spike of ~10 rad/s² at 4 rad/s: seen live as
+    a tangential reference 45 % too large on average, while the offline pipeline (exact
+    stamps) was right. A 200 ppm slope changes ω by 200 ppm while it lasts, nothing more.
     """
 
-    def __init__(self, *, sample_period_s: float, max_drift: float = 100e-6):
+    def __init__(self, *, sample_period_s: float, max_drift: float = 100e-6, max_slew: float = 200e-6,
+                 acquire_s: float = 2.0):
         if not (math.isfinite(sample_period_s) and sample_period_s > 0):
             raise ValueError(f'sample period must be > 0 s, got {sample_period_s!r}')
         self.sample_period_s = sample_period_s
         self._max_drift = max_drift
+        self._max_slew = max_slew
+        self._acquire_counts = acquire_s / sample_period_s
+        self._first_counter = 0
         self._last_raw: int | None = None
         self._unwrapped = 0
         self._offset_s: float | None = None
+        self._bound_s = 0.0
         self._offset_counter = 0
         self.samples = 0
         self.lost_frames = 0
@@ -262,15 +279,22 @@ class SampleClock:
     def observe(self, counter: int, receive_time_s: float) -> None:
         candidate = receive_time_s - counter * self.sample_period_s
         if self._offset_s is None:
-            self._offset_s = candidate
+            self._offset_s = self._bound_s = candidate
+            self._first_counter = counter
         else:
             elapsed = counter - self._offset_counter
-            aged = self._offset_s + self._max_drift * elapsed * self.sample_period_s
-            # A lower bound found late (the first reads after opening a port wait longest)
-            # is slewed in by at most MAX_SLEW of a period per read, so the first frame of this
-            # read still comes at least (1 − MAX_SLEW) of a period after the last of the previous.
-            floor = self._offset_s - MAX_SLEW * self.sample_period_s
-            self._offset_s = max(min(aged, candidate), floor)
+            # The lower envelope, let rise by the largest crystal drift.
+            self._bound_s = min(self._bound_s + self._max_drift * elapsed * self.sample_period_s, candidate)
+            if (counter - self._first_counter < self._acquire_counts
+                    or self._offset_s - self._bound_s > ACQUIRE_GAP_S):
+                # Acquiring: the first reads after opening a port wait longest; a lower bound found
+                # late is slewed in at most MAX_SLEW of a period per frame (spread over the read's
+                # frames), so each stamp still comes at least (1 − MAX_SLEW) of a period after the last.
+                floor = self._offset_s - MAX_SLEW * max(elapsed, 1) * self.sample_period_s
+                self._offset_s = max(self._bound_s, floor)
+            else:
+                step = self._max_slew * elapsed * self.sample_period_s
+                self._offset_s += min(max(self._bound_s - self._offset_s, -step), step)
         self._offset_counter = counter
 
     def stamp_s(self, counter: int) -> float:
@@ -302,11 +326,21 @@ class SampleClock:
 
     def _stamp_segment(self, segment: list[tuple[int, FrameT]],
                        receive_time_s: float) -> list[tuple[int, float, FrameT]]:
-        if segment:
-            # Every frame of a read shares its receive time; the last one waited least,
-            # so it alone bounds the offset (earlier frames give strictly larger candidates).
-            self.observe(segment[-1][0], receive_time_s)
-        return [(k, self.stamp_s(k), f) for k, f in segment]
+        if not segment:
+            return []
+        previous = None if self._offset_s is None else (self._offset_counter, self._offset_s)
+        # Every frame of a read shares its receive time; the last one waited least,
+        # so it alone bounds the offset (earlier frames give strictly larger candidates).
+        last = segment[-1][0]
+        self.observe(last, receive_time_s)
+        assert self._offset_s is not None
+        if previous is None or last <= previous[0]:
+            return [(k, self.stamp_s(k), f) for k, f in segment]
+        # The offset's change since the last read is spread over this read's frames, so the
+        # stamps are continuous in k: a change never shows as a step between two frames.
+        k0, offset0 = previous
+        slope = (self._offset_s - offset0) / (last - k0)
+        return [(k, offset0 + slope * (k - k0) + k * self.sample_period_s, f) for k, f in segment]
 
     def stats(self, decoder: DecoderStats) -> StreamStats:
         return StreamStats(**vars(decoder), samples=self.samples, lost_frames=self.lost_frames,

@@ -65,7 +65,8 @@ def test_lower_envelope_keeps_the_least_latency_offset():
     last = stamps[-5:]
     for counter, stamp, _ in last:
         assert stamp == pytest.approx(1.0005 + counter * period, abs=1e-5)  # not jittered by the 60 ms
-    assert np.diff([s for _, s, _ in last]) == pytest.approx(np.full(4, period), abs=1e-12)
+    # One period apart, to within the slew that spreads the envelope's drift allowance over the read.
+    assert np.diff([s for _, s, _ in last]) == pytest.approx(np.full(4, period), abs=200e-6 * period)
     # The 11.5 ms the first read overestimated is slewed out (MAX_SLEW of a period per read), never
     # stepped: stamps only increase, by at least (1 - MAX_SLEW) of a period.
     steps = np.diff([s for _, s, _ in stamps])

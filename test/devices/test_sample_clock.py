@@ -1,0 +1,49 @@
+"""SampleClock: stamps free of serial latency jitter and, once acquired, without steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib_rig.devices.framing import SampleClock
+
+PERIOD_S = 0.002
+
+
+def _stamps(*, seconds: float, seed: int, drift: float = 0.0, latency_s: float = 0.03):
+    """A 500 Hz device whose frames arrive in reads of 5–40 frames, each read 0.1 ms … latency_s late."""
+    rng = np.random.default_rng(seed)
+    clock = SampleClock(sample_period_s=PERIOD_S)
+    t0 = 1000.0
+    n = int(seconds / PERIOD_S)
+    k, counters, stamps = 0, [], []
+    while k < n:
+        batch = int(rng.integers(5, 40))
+        frames = list(range(k, min(k + batch, n)))
+        last = frames[-1]
+        receive_s = t0 + last * PERIOD_S * (1.0 + drift) + rng.uniform(1e-4, latency_s)
+        for counter, stamp, _ in clock.stamp_frames(frames, frames, receive_s):
+            counters.append(counter)
+            stamps.append(stamp)
+        k += batch
+    true_s = t0 + np.array(counters) * PERIOD_S * (1.0 + drift)
+    return np.array(counters), np.array(stamps), true_s
+
+
+@pytest.mark.parametrize('drift', [0.0, 50e-6, -50e-6])   # a crystal off by 50 ppm either way
+def test_after_acquisition_stamps_never_step_and_follow_the_device(drift):
+    counters, stamps, true_s = _stamps(seconds=60.0, seed=4, drift=drift)
+    # Acquired: past acquire_s and within ACQUIRE_GAP_S of the least-latency bound (a few seconds of reads).
+    acquired = counters * PERIOD_S >= 10.0
+    step = np.diff(stamps)[acquired[1:]]
+    # Consecutive stamps one period apart to within the 200 ppm slew: no step a fit could bend around.
+    assert np.max(np.abs(step / PERIOD_S - 1.0)) <= 200e-6 * (1 + 1e-6)
+    # And close to the true times: late by about the least latency, never by the jitter (30 ms).
+    error_s = (stamps - true_s)[counters * PERIOD_S >= 10.0]
+    assert 0.0 <= error_s.min() and error_s.max() < 2e-3
+
+
+def test_a_jittery_start_is_acquired_quickly():
+    counters, stamps, true_s = _stamps(seconds=4.0, seed=5, latency_s=0.05)
+    error_s = (stamps - true_s)[counters * PERIOD_S >= 2.0]
+    assert error_s.max() < 3e-3

@@ -28,6 +28,7 @@ setup(
         'console_scripts': [
             'calib_rig_recorder = calib_rig.nodes.recorder:main',
             'calib_rig_player = calib_rig.nodes.player:main',
+            'calib_rig_correction = calib_rig.nodes.correction:main',
         ],
     },
 )

@@ -35,3 +35,7 @@ CELL_TOPIC_TYPES = {
     TOPIC_RESULT: RESULT_TYPE,
     TOPIC_CONFIG: CONFIG_TYPE,
 }
+
+# The calibrated stream (nodes.correction): imu/data_raw with a = M⁻¹ (z + β) applied to
+# linear_acceleration and its propagated covariance; not part of a cell run's bag.
+TOPIC_IMU_CORRECTED = 'imu/data'

@@ -62,12 +62,12 @@ class ProcessGroup:
 
     def start(self, name: str, argv: Sequence[str], *, env: Mapping[str, str] | None = None,
               log_path: str | None = None, cwd: str | None = None,
-              stdout=None, stderr=None) -> ManagedProcess:
+              stdout=None, stderr=None, stdin=None) -> ManagedProcess:
         log_file = open(log_path, 'ab') if log_path else None
         try:
             popen = subprocess.Popen(
                 list(argv), env=dict(env) if env is not None else None, cwd=cwd,
-                stdin=subprocess.DEVNULL,
+                stdin=subprocess.DEVNULL if stdin is None else stdin,
                 stdout=log_file if log_file else stdout,
                 stderr=subprocess.STDOUT if log_file else stderr,
                 start_new_session=True)

@@ -28,7 +28,8 @@
     table_rating_rad_s: 36.6              # motor 1750 RPM through the 5:1 belt
     max_alpha_rad_s2: 1.2                 # the table's torque-limited 1.4 rad/s^2 with margin
     stale_timeout_s: 0.5
-    overspeed_margin: 0.05
+    overspeed_margin: 0.05                # either speed channel above the limit by this: ESTOP
+    speed_disagreement_rad_s: 0.5         # encoder and controller speeds further apart: ESTOP
     remount_settle_s: 0.5
     start_delay_s: 2.0
     startup_timeout_s: 15.0               # then encoder and IMU must both be heard, or the run fails

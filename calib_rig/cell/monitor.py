@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import rclpy
 from rclpy.node import Node
@@ -10,9 +12,9 @@ from std_srvs.srv import Trigger
 
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.spec import SensorSpec
-from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS
-from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_MOTOR, TOPIC_RESULT
-from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
+from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_MOTOR, TOPIC_RESULT, TOPIC_TABLE
+from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState, TableState
 
 STATE_NAMES = {MotorState.STATE_IDLE: 'idle', MotorState.STATE_RUNNING: 'running',
                MotorState.STATE_REMOUNT: 'remount', MotorState.STATE_DONE: 'done',
@@ -36,10 +38,31 @@ class CellMonitor(Node):
         if progress:
             self.create_subscription(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, RELIABLE_QOS, raw=True)
         self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
+        # The encoder's speed: whether the table is at rest before the runner ends anything.
+        self.encoder_omega_rad_s: float | None = None
+        self.encoder_heard_s: float | None = None
+        self.motor_heard_s: float | None = None
+        self.create_subscription(TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
         self.stop_client = self.create_client(Trigger, 'motor/stop')
+        self.estop_client = self.create_client(Trigger, 'motor/estop')
 
     def _on_motor(self, msg: MotorState) -> None:
         self.motor = msg
+        self.motor_heard_s = time.monotonic()
+
+    def _on_table(self, msg: TableState) -> None:
+        self.encoder_omega_rad_s = msg.omega_rad_s
+        self.encoder_heard_s = time.monotonic()
+
+    def table_speeds_rad_s(self, *, fresh_s: float = 0.5) -> list[float]:
+        """|ω| from each channel heard within ``fresh_s``: the encoder's, the controller's (motor state)."""
+        now = time.monotonic()
+        speeds = []
+        if self.encoder_heard_s is not None and now - self.encoder_heard_s <= fresh_s:
+            speeds.append(abs(float(self.encoder_omega_rad_s or 0.0)))
+        if self.motor is not None and self.motor_heard_s is not None and now - self.motor_heard_s <= fresh_s:
+            speeds.append(abs(float(self.motor.omega_reported_rad_s)))
+        return speeds
 
     def _on_error_state(self, data: bytes) -> None:
         self._error_state_cdr = data
@@ -47,11 +70,12 @@ class CellMonitor(Node):
     def _on_result(self, msg: CalibrationResult) -> None:
         self.result = msg
 
-    def request_stop(self, timeout_s: float = 2.0) -> bool:
-        """Ask the motor node to stop the table; True when it answered."""
-        if not self.stop_client.wait_for_service(timeout_sec=min(timeout_s, 0.5)):
+    def request_stop(self, timeout_s: float = 2.0, *, emergency: bool = False) -> bool:
+        """Ask the motor node to stop the table (ESTOP: brake); True when it answered."""
+        client = self.estop_client if emergency else self.stop_client
+        if not client.wait_for_service(timeout_sec=min(timeout_s, 0.5)):
             return False
-        future = self.stop_client.call_async(Trigger.Request())
+        future = client.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(self, future, timeout_sec=timeout_s)
         return future.done() and future.result() is not None
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import subprocess
 import sys
 import time
 from datetime import datetime
@@ -35,8 +36,10 @@ import yaml
 from rclpy.node import Node
 
 from calib_rig.cell.monitor import CellMonitor
+from calib_rig.cell.outcomes import VERDICT_OUTCOMES, Outcome
 from calib_rig.core.cell_config import CellConfig, Ports, Sampling, build_cell_config, parse_devices
 from calib_rig.core.errors import CalibRigError
+from calib_rig.core.plan_runner import AT_REST_RAD_S
 from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.process import ProcessGroup, stop_process
 from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
@@ -65,7 +68,11 @@ CELL_CONFIG_NAME = 'cell_config.yaml'
 
 
 class RunFailed(Exception):
-    """The run ended without a calibration; the message says why."""
+    """The run ended without a calibration; the message says why, ``outcome`` is the exit status."""
+
+    def __init__(self, message: str, *, outcome: Outcome = Outcome.BAD_INPUT) -> None:
+        super().__init__(message)
+        self.outcome = outcome
 
 
 def parse_args(argv):
@@ -165,7 +172,72 @@ def _node_argv(name: str, module: str, *, namespace: str, config_file: Path, run
     return argv
 
 
-def run(args) -> int:
+class OperatorConsole:
+    """The operator at the runner's terminal: each line read from standard input is one Enter.
+
+    A remount is confirmed only here, never by a message: the runner passes the word to the motor
+    node through that node's standard input, a pipe only this process holds. End of input is kept
+    (``closed``): with nobody to confirm, a run that needs a remount is aborted with the table at rest.
+    """
+
+    def __init__(self, stream) -> None:
+        import queue
+        import threading
+        self._lines: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self.closed = False
+        self._stream = stream
+        threading.Thread(target=self._read, name='operator-console', daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self._stream:
+            self._lines.put(line)
+        self.closed = True
+
+    def presses(self) -> int:
+        """How many Enters arrived since the last call."""
+        n = 0
+        while not self._lines.empty():
+            self._lines.get_nowait()
+            n += 1
+        return n
+
+
+def _mounting_text(config: CellConfig, leg_index: int) -> str:
+    leg = config.plan.legs[leg_index]
+    m = leg.mounting
+    return (f'leg {leg_index + 1}/{len(config.plan.legs)} ({leg.name}): '
+            f'φ {m.phi_deg:g}°, ψ {m.psi_deg:g}°, θ {m.theta_deg:g}°')
+
+
+def _serve_operator(console: OperatorConsole | None, monitor: CellMonitor, motor, config: CellConfig,
+                    prompted: set[int]) -> None:
+    """Hardware remounts: prompt once the table is at rest, forward each Enter that answers a prompt."""
+    if console is None:
+        return
+    motor_state = monitor.motor
+    awaiting = motor_state is not None and motor_state.awaiting_remount
+    leg = motor_state.leg_index if motor_state is not None else -1
+    if awaiting and leg not in prompted:
+        prompted.add(leg)
+        print(f'\nrun_cell: the table is at rest. Mount the sensor for {_mounting_text(config, leg)}, '
+              'then press Enter (Ctrl-C or end of input aborts)', file=sys.stderr, flush=True)
+    presses = console.presses()
+    if presses and not awaiting:
+        speeds = monitor.table_speeds_rad_s()
+        state = f'ω = {max(speeds):.3f} rad/s' if speeds else 'its speed is not known'
+        print(f'\nrun_cell: remount not confirmed: no remount is awaited now (the table may still turn: {state}); '
+              'press Enter when asked', file=sys.stderr, flush=True)
+    elif presses and awaiting:
+        motor.popen.stdin.write(f'CONFIRM {leg}\n'.encode('ascii'))
+        motor.popen.stdin.flush()
+        print(f'run_cell: remount for leg {leg + 1} confirmed by the operator', file=sys.stderr, flush=True)
+    elif awaiting and console.closed:
+        raise RunFailed('end of input: nobody at the terminal to confirm the remount for '
+                        f'{_mounting_text(config, leg)}; the run is aborted with the table at rest',
+                        outcome=Outcome.ABORTED)
+
+
+def run(args) -> Outcome:
     config, run_dir, _, hardware = prepare(args)   # refusals here: exit 2, nothing started
     simulated = hardware is None
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
@@ -176,6 +248,7 @@ def run(args) -> int:
     env['PYTHONUNBUFFERED'] = '1'
     monitor = None
     interrupted = []
+    console = None if simulated else OperatorConsole(sys.stdin)
 
     def on_signal(signum, _frame):
         interrupted.append(signum)
@@ -192,69 +265,118 @@ def run(args) -> int:
             sim = group.start('simulator', sim_argv, env=env, log_path=str(logs / 'simulator.log'))
             sampling, ports = _wait_for_ports(ports_file, sim)
         else:
+            assert hardware is not None
             sampling, ports = hardware
         config = config.with_devices(sampling=sampling, ports=ports)
         config_file = run_dir / CELL_CONFIG_NAME
         config_file.write_text(config.to_yaml())
         rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         monitor = CellMonitor(namespace, spec=config.spec, progress=not args.quiet)
+        motor = None
         for name, module in NODE_MODULES:
             if name == 'motor_command':
                 # The table moves only once the estimator and the recorder listen to the streams:
                 # an estimator still starting when the plan starts would miss its first pairs.
                 _wait_for_listeners(monitor, group, namespace, interrupted)
             argv = _node_argv(name, module, namespace=namespace, config_file=config_file, run_dir=run_dir)
-            group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'))
+            # The motor node's standard input is the operator's channel (OperatorConsole).
+            started = group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'),
+                                  stdin=subprocess.PIPE if name == 'motor_command' else None)
+            if name == 'motor_command':
+                motor = started
         # Who is who, for an operator (or a test) who must reach one process by its pid.
         (run_dir / 'pids.yaml').write_text(yaml.safe_dump({p.name: p.pid for p in group.processes}))
         plan = config.plan
         timeout_s = args.timeout_s if args.timeout_s is not None else plan.duration_s + 120.0
         deadline = time.monotonic() + timeout_s
         last_print = 0.0
+        prompted: set[int] = set()
         while True:
             rclpy.spin_once(monitor, timeout_sec=0.05)
             if interrupted:
-                raise RunFailed(f'interrupted by signal {signal.Signals(interrupted[0]).name}')
+                raise RunFailed(f'interrupted by signal {signal.Signals(interrupted[0]).name}',
+                                outcome=Outcome.INTERRUPTED)
             dead = group.first_dead()
             if dead is not None:
                 raise RunFailed(f'node {dead.name} died (exit status {dead.popen.returncode}); '
-                                f'see {dead.log_path}: {_last_line(dead.log_path)}')
-            motor = monitor.motor
-            if motor is not None and motor.state == MotorState.STATE_FAULT:
-                raise RunFailed(f'interlock stopped the table: {motor.fault_reason}')
-            if monitor.result is not None and motor is not None and motor.state == MotorState.STATE_DONE:
+                                f'see {dead.log_path}: {_last_line(dead.log_path)}', outcome=Outcome.NODE_FAILURE)
+            motor_state = monitor.motor
+            if motor_state is not None and motor_state.state == MotorState.STATE_FAULT:
+                raise RunFailed(f'interlock stopped the table: {motor_state.fault_reason}', outcome=Outcome.ABORTED)
+            if monitor.result is not None and motor_state is not None and motor_state.state == MotorState.STATE_DONE:
                 break
+            _serve_operator(console, monitor, motor, config, prompted)
             if time.monotonic() > deadline:
-                raise RunFailed(f'no calibration result within {timeout_s:.0f} s')
+                raise RunFailed(f'no calibration result within {timeout_s:.0f} s', outcome=Outcome.ABORTED)
             now = time.monotonic()
             if not args.quiet and now - last_print > 0.25:
                 last_print = now
-                print('\r' + monitor.progress_line(len(plan.legs))[:160].ljust(160), end='', file=sys.stderr,
-                      flush=True)
+                line = monitor.progress_line(len(plan.legs))[:160].ljust(160)
+                print('\r' + line, end='', file=sys.stderr, flush=True)
         if not args.quiet:
             print(file=sys.stderr)
         result = monitor.result
+        _bring_to_rest(monitor, quiet=args.quiet)
         _stop_all(group)
+        outcome = VERDICT_OUTCOMES.get(result.overall_verdict, Outcome.INTERNAL_ERROR)
         verdict = {0: 'PASS', 1: 'FAIL', 2: 'INCONCLUSIVE', 3: 'NOT OBSERVABLE'}.get(result.overall_verdict, '?')
         print(f'calibration complete: {verdict}; rank {result.information_rank}/12; run folder {run_dir}')
         if result.summary:
             print(result.summary)
-        return 0
+        return outcome
     except (RunFailed, CalibRigError) as exc:
         if not args.quiet:
             print(file=sys.stderr)
         if monitor is not None:
             monitor.request_stop()
+            _bring_to_rest(monitor, quiet=args.quiet)
         _stop_all(group)
         print(f'run_cell: FAILED: {exc}', file=sys.stderr)
         print(f'run_cell: logs in {logs}', file=sys.stderr)
-        return 130 if interrupted else 1
+        if interrupted:
+            return Outcome.INTERRUPTED
+        return exc.outcome if isinstance(exc, RunFailed) else Outcome.NODE_FAILURE
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
         if monitor is not None:
             monitor.destroy_node()
         rclpy.try_shutdown()
+
+
+# The table stops (STOP ramps down at the controller's ramp, ≥ 1 rad/s²) well within this; then ESTOP brakes.
+REST_TIMEOUT_S = 30.0
+ESTOP_TIMEOUT_S = 10.0
+
+
+def _bring_to_rest(monitor: CellMonitor, *, quiet: bool) -> bool:
+    """Until every fresh speed channel reads rest; STOP, and ESTOP after REST_TIMEOUT_S. True at rest.
+
+    The processes are ended only after this: a table still turning when the drivers go would be
+    left to the controller's watchdog.
+    """
+    deadline = time.monotonic() + REST_TIMEOUT_S
+    braked = False
+    said = False
+    while True:
+        rclpy.spin_once(monitor, timeout_sec=0.05)
+        speeds = monitor.table_speeds_rad_s()
+        if speeds and max(speeds) < AT_REST_RAD_S:
+            return True
+        now = time.monotonic()
+        if not said and not quiet:
+            print('run_cell: waiting for the table to come to rest before ending the cell', file=sys.stderr,
+                  flush=True)
+            said = True
+        if now > deadline and not braked:
+            print(f'run_cell: the table is not at rest {REST_TIMEOUT_S:g} s after STOP '
+                  f'(|ω| = {max(speeds) if speeds else float("nan"):.3f} rad/s): ESTOP', file=sys.stderr, flush=True)
+            monitor.request_stop(emergency=True)
+            braked, deadline = True, now + ESTOP_TIMEOUT_S
+        elif now > deadline:
+            print('run_cell: no speed channel shows the table at rest; ending the cell anyway '
+                  '(the controller\'s watchdog brakes a table without commands)', file=sys.stderr, flush=True)
+            return False
 
 
 # Who must listen to what before the table moves (node → relative topics it subscribes to).
@@ -303,12 +425,13 @@ def _last_line(path: str | None) -> str:
 
 
 def main(argv=None) -> int:
+    """The exit status is the run's outcome (calib_rig.cell.outcomes; the README lists them)."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        return run(args)
+        return int(run(args))
     except (RunFailed, CalibRigError) as exc:  # before anything started: bad option or file
         print(f'run_cell: error: {exc}', file=sys.stderr)
-        return 2
+        return int(Outcome.BAD_INPUT)
 
 
 if __name__ == '__main__':

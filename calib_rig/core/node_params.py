@@ -104,6 +104,8 @@ NODE_PARAMETERS: dict[str, tuple[NodeParameter, ...]] = {
         _p('stale_timeout_s', float, 0.5, 'stop the table when encoder or IMU is silent this long, s',
            low=0.05, high=10.0),
         _p('overspeed_margin', float, 0.05, 'fault when |ω| exceeds the limit by this fraction', low=0.0, high=0.5),
+        _p('speed_disagreement_rad_s', float, 0.5, 'fault when the encoder\'s and the controller\'s ω differ by '
+                                                   'more than this, rad/s', low=0.05, high=10.0),
         _p('remount_settle_s', float, 0.5, 'wait after a remount before the leg starts, s', low=0.0, high=60.0),
         _p('start_delay_s', float, 2.0, 'wait for the other nodes before the first leg, s', low=0.0, high=600.0),
         _p('startup_timeout_s', float, 15.0, 'after the start delay, fault if encoder or IMU are still silent '

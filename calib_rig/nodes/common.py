@@ -160,7 +160,30 @@ def node_configuration(node: Node) -> tuple[CellConfig, dict]:
         config = load_cell_config(path)
     except CalibRigError as exc:
         raise StartupError(f'{name}: {exc}') from None
-    return config, declare_node_parameters(node, NODE_PARAMETERS[name], dict(config.nodes[name]))
+    params = declare_node_parameters(node, NODE_PARAMETERS[name], dict(config.nodes[name]))
+    refuse_parameter_changes(node)
+    return config, params
+
+
+def refuse_parameter_changes(node: Node) -> None:
+    """Every parameter of a running cell node stays as it started, ``use_sim_time`` included.
+
+    Read-only descriptors cover the node's own parameters; this callback also refuses the ones
+    rclpy declares (use_sim_time: switched on, it stops every timer of the node until /clock
+    comes, the interlock's included). A value given at start (``-p use_sim_time:=true`` for a
+    played bag) is set before this, so it still works.
+    """
+    from rcl_interfaces.msg import SetParametersResult
+
+    def refuse(parameters):
+        # Declaring a new one (a run-specific parameter after this) passes; changing one never does.
+        changed = [p.name for p in parameters if node.has_parameter(p.name)]
+        if not changed:
+            return SetParametersResult(successful=True)
+        return SetParametersResult(successful=False, reason=f'{node.get_name()}: parameters are fixed while the '
+                                                            f'cell runs ({", ".join(changed)})')
+
+    node.add_on_set_parameters_callback(refuse)
 
 
 def device_configuration(config: CellConfig):

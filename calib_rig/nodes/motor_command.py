@@ -5,16 +5,21 @@ follows from the plan's radius, the sensor spec's range and the table's
 rating; an unsafe plan never reaches this node) and the driver refuses any
 setpoint above that limit again. The plan's execution is
 core.plan_runner.PlanRunner, ticked every 20 ms: leg by leg stop, remount (in
-simulation by the simulator's control port; on hardware the operator calls
-``motor/confirm_remount``), settle, and each segment of the leg's speed
+simulation by the simulator's control port; on hardware the operator, at the
+runner's terminal), settle, and each segment of the leg's speed
 profile. While the table may move the node stops it, and says why, when the
-encoder or IMU stream goes stale, when the measured speed exceeds the limit,
-or when the controller reports a fault.
+encoder or IMU stream goes stale, when either speed channel (the encoder's ω,
+the controller's reported ω) exceeds the limit or the two disagree, or when the
+controller reports a fault. On hardware a remount is confirmed by the operator
+at the runner's terminal only (OperatorChannel); ``motor/stop`` and
+``motor/estop`` are the only requests the node takes.
 """
 
 from __future__ import annotations
 
 import math
+import sys
+import threading
 import time
 
 from rclpy.node import Node
@@ -69,6 +74,31 @@ class SimMountClient:
         self._link.close()
 
 
+class OperatorChannel:
+    """Lines "CONFIRM <leg index>" on this node's standard input: the runner passes the operator's Enter.
+
+    A pipe held by the runner only: no participant of any DDS domain can write to it.
+    """
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self._legs: list[int] = []
+        self._lock = threading.Lock()
+        threading.Thread(target=self._read, name='operator-channel', daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self._stream:
+            words = line.split()
+            if len(words) == 2 and words[0] == 'CONFIRM' and words[1].isdigit():
+                with self._lock:
+                    self._legs.append(int(words[1]))
+
+    def confirmed_legs(self) -> list[int]:
+        with self._lock:
+            legs, self._legs = self._legs, []
+        return legs
+
+
 class MotorCommandNode(Node):
 
     def __init__(self):
@@ -80,6 +110,7 @@ class MotorCommandNode(Node):
         self.max_alpha_rad_s2 = params['max_alpha_rad_s2']
         self.stale_timeout_s = params['stale_timeout_s']
         self.overspeed_margin = params['overspeed_margin']
+        self.disagreement_rad_s = params['speed_disagreement_rad_s']
         self.runner = PlanRunner(self.plan, remount_settle_s=params['remount_settle_s'],
                                  start_delay_s=params['start_delay_s'], startup_timeout_s=params['startup_timeout_s'])
         try:
@@ -103,8 +134,11 @@ class MotorCommandNode(Node):
         create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
         # Only the arrival time matters here: take the bytes, skip deserialisation.
         create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS, raw=True)
-        self.create_service(Trigger, 'motor/confirm_remount', self._on_confirm_remount)
+        # Stopping is the only request anyone may make; a remount is confirmed at the runner's
+        # terminal, which writes "CONFIRM <leg>" to this node's standard input (OperatorChannel).
         self.create_service(Trigger, 'motor/stop', self._on_stop_request)
+        self.create_service(Trigger, 'motor/estop', self._on_estop_request)
+        self.operator = OperatorChannel(sys.stdin) if self.mount_client is None else None
         self.create_timer(TICK_S, self._tick)
         # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor).
         self.create_timer(0.02, self._publish_state)
@@ -118,16 +152,26 @@ class MotorCommandNode(Node):
     def _on_imu(self, _raw: bytes) -> None:
         self._last_imu_s = time.monotonic()
 
-    def _on_confirm_remount(self, _request, response):
-        if self.runner.confirm_remount():
-            response.success, response.message = True, f'remount for leg {self.runner.leg_index} confirmed'
-        else:
-            response.success, response.message = False, 'no remount is awaited'
-        return response
+    def _confirmations(self) -> None:
+        """The operator's word from the runner's terminal: confirm the awaited remount, refuse any other."""
+        if self.operator is None:
+            return
+        for leg_index in self.operator.confirmed_legs():
+            if leg_index == self.runner.leg_index and self.runner.confirm_remount():
+                self.get_logger().info(f'remount for leg {leg_index} confirmed by the operator')
+            else:
+                self.get_logger().warning(f'confirmation for leg {leg_index} refused: no such remount is awaited')
 
     def _on_stop_request(self, _request, response):
         self._fault('stopped on request (motor/stop)', emergency=False)
         response.success, response.message = True, 'table commanded to stop'
+        return response
+
+    def _on_estop_request(self, _request, response):
+        self._fault('emergency stop on request (motor/estop)', emergency=True)
+        if self.runner.state == RunState.FAULT:   # already faulted: brake all the same
+            self._execute([Stop(emergency=True)])
+        response.success, response.message = True, 'table braked (ESTOP)'
         return response
 
     # ------------------------------------------------------------------ loop
@@ -144,10 +188,11 @@ class MotorCommandNode(Node):
         if self.status.faulted:
             self._fault(f'speed controller reports fault {self.status.fault_code.name}', emergency=True)
             return
-        if abs(self._last_omega_rad_s) > self.omega_limit_rad_s * (1.0 + self.overspeed_margin):
-            self._fault(f'measured speed {self._last_omega_rad_s:.3f} rad/s exceeds the limit '
-                        f'{self.omega_limit_rad_s:.3f} rad/s', emergency=True)
+        speed_fault = self._speed_fault(now)
+        if speed_fault:
+            self._fault(speed_fault, emergency=True)
             return
+        self._confirmations()
         stale = self._stale_stream(now)
         if stale and self.runner.state != RunState.IDLE:
             self._fault(stale, emergency=False)
@@ -165,6 +210,20 @@ class MotorCommandNode(Node):
                 self.get_logger().info(f'leg {self.runner.leg_index} ({leg.name}) running')
             elif self.runner.state == RunState.DONE:
                 self.get_logger().info('plan complete')
+
+    def _speed_fault(self, now: float) -> str:
+        """Two channels: the encoder's ω and the controller's. Either over the limit, or both fresh and apart."""
+        limit = self.omega_limit_rad_s * (1.0 + self.overspeed_margin)
+        controller = self.status.omega_rad_s
+        for name, omega in (('encoder', self._last_omega_rad_s), ('controller', controller)):
+            if abs(omega) > limit:
+                return (f'{name} speed {omega:.3f} rad/s exceeds the limit {self.omega_limit_rad_s:.3f} rad/s '
+                        f'(+{self.overspeed_margin:.0%})')
+        encoder_fresh = self._last_table_s is not None and now - self._last_table_s <= self.stale_timeout_s
+        if encoder_fresh and abs(self._last_omega_rad_s - controller) > self.disagreement_rad_s:
+            return (f'speed channels disagree: encoder {self._last_omega_rad_s:.3f} rad/s, controller '
+                    f'{controller:.3f} rad/s (tolerance {self.disagreement_rad_s:g} rad/s)')
+        return ''
 
     def _stale_stream(self, now: float) -> str:
         """Why a stream is stale ('' if both are fresh)."""
@@ -196,8 +255,8 @@ class MotorCommandNode(Node):
     def _mount(self, leg_index: int) -> None:
         leg = self.plan.legs[leg_index]
         if self.mount_client is None:
-            self.get_logger().info(f'leg {leg_index} ({leg.name}): mount the sensor as {leg.mounting}, '
-                                   'then call motor/confirm_remount')
+            self.get_logger().info(f'leg {leg_index} ({leg.name}): mount the sensor as {leg.mounting}; '
+                                   'waiting for the operator to confirm at the runner\'s terminal')
             return
         try:
             self.mount_client.mount(leg)
@@ -233,6 +292,8 @@ class MotorCommandNode(Node):
         msg.omega_command_rad_s = float(runner.omega_command_rad_s)
         msg.omega_limit_rad_s = float(self.omega_limit_rad_s)
         msg.fault_reason = runner.fault_reason
+        msg.omega_encoder_rad_s = float(self._last_omega_rad_s)
+        msg.awaiting_remount = bool(self.operator is not None and runner.awaiting_mount)
         if self.status is not None:
             msg.omega_setpoint_rad_s = float(self.status.omega_setpoint_rad_s)
             msg.omega_reported_rad_s = float(self.status.omega_rad_s)

@@ -232,6 +232,8 @@ def _build(cls: type[_Config], mapping: object, *, source: str, prefix: str) -> 
             continue
         if isinstance(raw, bool) or not isinstance(raw, (int, float)):
             raise SimConfigError(f'{source}: {prefix}{name} is {raw!r}, not a number')
+        if not math.isfinite(raw):
+            raise SimConfigError(f'{source}: {prefix}{name} is {raw!r}; expected a finite number')
         if kind is int and float(raw) != int(raw):
             raise SimConfigError(f'{source}: {prefix}{name} is {raw!r}, not an integer')
         values[name] = int(raw) if kind is int else float(raw)

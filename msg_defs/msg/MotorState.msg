@@ -25,3 +25,8 @@ bool enabled
 float64 omega_limit_rad_s
 # why the node is in STATE_FAULT (empty otherwise)
 string fault_reason
+# the table's speed as the encoder measures it (rad/s): the interlock's second channel
+float64 omega_encoder_rad_s
+# true while the table is at rest and the plan waits for the operator to confirm a remount
+# (at the runner's terminal; never by a message)
+bool awaiting_remount

@@ -145,6 +145,12 @@ def _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes):
     return cell, run_dir
 
 
+def _assert_table_at_rest_at_the_end(run_dir: Path) -> None:
+    """The runner ended the processes only once the table was at rest: the encoder's last word is |ω| ≈ 0."""
+    table = list(_messages(BagReader(run_dir / 'bag'), 'table/state'))
+    assert abs(table[-1].omega_rad_s) < 0.02 and max(abs(m.omega_rad_s) for m in table) > 0.5   # it had turned
+
+
 def _last_motor_state(run_dir: Path):
     bag = BagReader(run_dir / 'bag')
     return list(_messages(bag, 'motor/state'))[-1]
@@ -155,9 +161,10 @@ def test_killing_a_node_stops_the_table_and_fails_the_run_naming_it(tmp_path, ro
     pids = yaml.safe_load((run_dir / 'pids.yaml').read_text())
     import os
     os.kill(pids['imu_driver'], signal.SIGKILL)
-    out, err = cell.popen.communicate(timeout=60)
-    assert cell.popen.returncode == 1
+    out, err = cell.popen.communicate(timeout=90)
+    assert cell.popen.returncode == 21, err.decode()   # Outcome.NODE_FAILURE
     assert 'imu_driver' in err.decode(), err.decode()
+    _assert_table_at_rest_at_the_end(run_dir)
     # The interlock saw the IMU go silent and stopped the table before the runner ended everything.
     last = _last_motor_state(run_dir)
     assert last.state == 4 and last.omega_command_rad_s == 0.0  # STATE_FAULT
@@ -171,9 +178,10 @@ def test_killing_a_node_stops_the_table_and_fails_the_run_naming_it(tmp_path, ro
 def test_ctrl_c_stops_the_table_first_then_everything(tmp_path, ros_env, ros_domain_id, processes):
     cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
     cell.popen.send_signal(signal.SIGINT)
-    out, err = cell.popen.communicate(timeout=60)
+    out, err = cell.popen.communicate(timeout=90)
     assert cell.popen.returncode == 130, err.decode()
     assert 'interrupted' in err.decode()
+    _assert_table_at_rest_at_the_end(run_dir)
     assert _log_says(run_dir / 'logs' / 'motor_command.log', 'stopped on request (motor/stop)')
     last = _last_motor_state(run_dir)
     assert last.state == 4 and last.omega_command_rad_s == 0.0

@@ -45,6 +45,11 @@ def test_bad_values_are_refused():
         config_from_mapping({'imu': {'sample_rate_hz': 'fast'}})
     with pytest.raises(SimConfigError, match=r'outside 1\.0\.\.819\.2'):
         config_from_mapping({'imu': {'sample_rate_hz': 1000}})
+    for bad in (float('nan'), float('inf')):   # a key without a range check of its own too
+        with pytest.raises(SimConfigError, match=r'geometry\.tilt_azimuth_rad is .*; expected a finite number'):
+            config_from_mapping({'geometry': {'tilt_azimuth_rad': bad}})
+    with pytest.raises(SimConfigError, match='top level must be a mapping'):
+        config_from_mapping([1, 2])
     with pytest.raises(SimConfigError, match='not found'):
         load_rig_config(REPO / 'nope.yaml')
     partial = config_from_mapping({'geometry': {'radius_m': 0.3}})

@@ -300,42 +300,58 @@ def run_node(node_factory: Callable[[], Node], args=None, *, spin: Callable[[Nod
 
 
 class StreamReader:
-    """Reads a stream driver on a thread of its own and hands each batch of samples on.
+    """Reads a stream driver on a thread of its own and hands each batch of samples on, from another.
 
-    rclpy's publish is thread-safe, so publishing from here keeps the serial
-    port drained whatever the executor is doing. A device error stops the
-    thread and is kept; ``raise_if_failed`` re-raises it on the executor's
-    thread, where it ends spin() and the node exits saying why.
+    The reading thread only reads: it keeps the serial port drained (a pty holds ~4 KiB, 0.15 s at
+    819.2 Hz) even while a publish blocks, which a DDS writer does for up to a second when a peer is
+    killed mid-write. A second thread takes the batches in order and publishes them (rclpy's publish
+    is thread-safe). A device error stops the reading and is kept; ``raise_if_failed`` re-raises it
+    on the executor's thread, where it ends spin() and the node exits saying why.
     """
 
     def __init__(self, *, read: Callable[[float], list], on_samples: Callable[[list], None],
                  name: str, poll_s: float = 0.05):
+        import queue
         import threading
         self._read = read
         self._on_samples = on_samples
         self._poll_s = poll_s
         self._stop = threading.Event()
+        self._batches: queue.SimpleQueue[list | None] = queue.SimpleQueue()
         self.error: BaseException | None = None
         self.last_sample_monotonic_s: float | None = None
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._publisher = threading.Thread(target=self._publish, name=f'{name}-publish', daemon=True)
+        self._publisher.start()
         self._thread.start()
 
     def _run(self) -> None:
         import time
-        while not self._stop.is_set():
-            try:
-                samples = self._read(self._poll_s)
-            except BaseException as exc:  # noqa: BLE001 - kept and re-raised on the node's thread
-                self.error = exc
-                return
-            if samples:
-                self.last_sample_monotonic_s = time.monotonic()
+        try:
+            while not self._stop.is_set():
                 try:
-                    self._on_samples(samples)
-                except BaseException as exc:  # noqa: BLE001
-                    if rclpy.ok():
-                        self.error = exc
-                    return  # else: shutting down (Ctrl-C reached rclpy first); nothing to report
+                    samples = self._read(self._poll_s)
+                except BaseException as exc:  # noqa: BLE001 - kept and re-raised on the node's thread
+                    self.error = exc
+                    return
+                if samples:
+                    self.last_sample_monotonic_s = time.monotonic()
+                    self._batches.put(samples)
+        finally:
+            self._batches.put(None)   # the publisher ends after the last batch
+
+    def _publish(self) -> None:
+        while True:
+            samples = self._batches.get()
+            if samples is None:
+                return
+            try:
+                self._on_samples(samples)
+            except BaseException as exc:  # noqa: BLE001
+                if rclpy.ok() and self.error is None:
+                    self.error = exc
+                self._stop.set()
+                return   # else: shutting down (Ctrl-C reached rclpy first); nothing to report
 
     def raise_if_failed(self) -> None:
         if self.error is not None:
@@ -344,7 +360,7 @@ class StreamReader:
     def stop(self, timeout_s: float = 1.0) -> None:
         self._stop.set()
         self._thread.join(timeout_s)
-
+        self._publisher.join(timeout_s)
 
 def message_class(msgtype: str):
     """The Python class of a ROS message type name (``sensor_msgs/msg/Imu`` → ``sensor_msgs.msg.Imu``).

@@ -17,6 +17,7 @@ at the runner's terminal only (OperatorChannel); ``motor/stop`` and
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import threading
@@ -102,7 +103,8 @@ class OperatorChannel:
 class MotorCommandNode(Node):
 
     def __init__(self):
-        super().__init__('motor_command')
+        # No /rosout: a log line from the interlock's thread must not become a DDS write that can block.
+        super().__init__('motor_command', enable_rosout=False)
         config, params = node_configuration(self)
         _, ports = device_configuration(config)
         self.plan = config.plan
@@ -129,6 +131,14 @@ class MotorCommandNode(Node):
         self._last_omega_rad_s = 0.0
         self._published_state = (self.runner.state, self.runner.leg_index)
         self.exit_status = 0
+        # The interlock runs on a thread of its own (InterlockLoop): a publish that blocks (a DDS peer
+        # killed mid-write holds a writer for up to a second) or a busy executor never delays a
+        # check or a command. State changes it makes wait here, stamped when they happened, for the
+        # executor to publish.
+        self._lock = threading.RLock()
+        self._changes: collections.deque[MotorState] = collections.deque()
+        self._loop_error: BaseException | None = None
+        self._halt = threading.Event()
 
         self.state_pub = self.create_publisher(MotorState, TOPIC_MOTOR, RELIABLE_QOS)
         create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
@@ -139,10 +149,29 @@ class MotorCommandNode(Node):
         self.create_service(Trigger, 'motor/stop', self._on_stop_request)
         self.create_service(Trigger, 'motor/estop', self._on_estop_request)
         self.operator = OperatorChannel(sys.stdin) if self.mount_client is None else None
-        self.create_timer(TICK_S, self._tick)
         # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor).
         self.create_timer(0.02, self._publish_state)
         self.diagnostics = Diagnostics(self, hardware_id=f'speed controller on {ports.motor}', collect=self._diagnose)
+        self._interlock = threading.Thread(target=self._interlock_loop, name='interlock', daemon=True)
+        self._interlock.start()
+
+    def _interlock_loop(self) -> None:
+        """_tick every TICK_S on the monotonic clock, whatever the executor does; an error ends the node."""
+        next_s = time.monotonic()
+        while not self._halt.is_set():
+            try:
+                with self._lock:
+                    self._tick()
+            except BaseException as exc:  # noqa: BLE001 - re-raised on the executor's thread
+                self._loop_error = exc
+                with self._lock:
+                    self._fault(f'interlock failed: {exc!r}', emergency=True)
+                return
+            next_s += TICK_S
+            delay_s = next_s - time.monotonic()
+            if delay_s < 0:   # fell behind (a stall): tick now, and keep the grid from here
+                next_s, delay_s = time.monotonic(), 0.0
+            self._halt.wait(delay_s)
 
     # ------------------------------------------------------------------ inputs
     def _on_table(self, msg: TableState) -> None:
@@ -163,14 +192,16 @@ class MotorCommandNode(Node):
                 self.get_logger().warning(f'confirmation for leg {leg_index} refused: no such remount is awaited')
 
     def _on_stop_request(self, _request, response):
-        self._fault('stopped on request (motor/stop)', emergency=False)
+        with self._lock:
+            self._fault('stopped on request (motor/stop)', emergency=False)
         response.success, response.message = True, 'table commanded to stop'
         return response
 
     def _on_estop_request(self, _request, response):
-        self._fault('emergency stop on request (motor/estop)', emergency=True)
-        if self.runner.state == RunState.FAULT:   # already faulted: brake all the same
-            self._execute([Stop(emergency=True)])
+        with self._lock:
+            self._fault('emergency stop on request (motor/estop)', emergency=True)
+            if self.runner.state == RunState.FAULT:   # already faulted: brake all the same
+                self._execute([Stop(emergency=True)])
         response.success, response.message = True, 'table braked (ESTOP)'
         return response
 
@@ -204,7 +235,7 @@ class MotorCommandNode(Node):
             self.exit_status = 1
             self.get_logger().error(f'stopping the table: {self.runner.fault_reason}')
         if (self.runner.state, self.runner.leg_index) != self._published_state:
-            self._publish_state()
+            self._record_change()
             if self.runner.state == RunState.RUNNING:
                 leg = self.plan.legs[self.runner.leg_index]
                 self.get_logger().info(f'leg {self.runner.leg_index} ({leg.name}) running')
@@ -271,7 +302,7 @@ class MotorCommandNode(Node):
         self.exit_status = 1
         self.get_logger().error(f'stopping the table: {reason}')
         self._execute(self.runner.fault(reason, emergency=emergency))
-        self._publish_state()
+        self._record_change()
 
     def _query_quietly(self) -> None:
         try:
@@ -280,9 +311,8 @@ class MotorCommandNode(Node):
             pass
 
     # ------------------------------------------------------------------ outputs
-    def _publish_state(self) -> None:
+    def _state_message(self) -> MotorState:
         runner = self.runner
-        self._published_state = (runner.state, runner.leg_index)
         msg = MotorState()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.state = int(runner.state)
@@ -299,6 +329,25 @@ class MotorCommandNode(Node):
             msg.omega_reported_rad_s = float(self.status.omega_rad_s)
             msg.current_a = float(self.status.current_a)
             msg.enabled = bool(self.status.enabled)
+        return msg
+
+    def _record_change(self) -> None:
+        """A state change, stamped now (on the interlock's thread), for the executor to publish in order.
+
+        The stamp, not the publish, tells the reference model from when a leg runs or a remount
+        began, so a late publish cannot let a sample through with the wrong mounting.
+        """
+        self._published_state = (self.runner.state, self.runner.leg_index)
+        self._changes.append(self._state_message())
+
+    def _publish_state(self) -> None:
+        """50 Hz on the executor: the changes the interlock recorded, then the present state."""
+        if self._loop_error is not None:
+            raise self._loop_error
+        while self._changes:
+            self.state_pub.publish(self._changes.popleft())
+        with self._lock:
+            msg = self._state_message()
         self.state_pub.publish(msg)
 
     def _diagnose(self):
@@ -312,6 +361,8 @@ class MotorCommandNode(Node):
                     RunState.DONE: 'plan complete'}.get(runner.state, '?'), values
 
     def close(self) -> None:
+        self._halt.set()
+        self._interlock.join(1.0)
         # Whatever ended the node, the last word to the controller is: stop.
         try:
             self.driver.stop()

@@ -25,6 +25,24 @@ deceleration (fail-safe) and latch until ENABLE. ENABLE takes the table over
 where it is (setpoint = ω, bumpless) with a command of 0, so after a fault the
 table comes to rest unless a speed is commanded. Codes and rejections are the
 speed-controller protocol's ``MotorErrorCode``.
+
+Injected runaway (``start_runaway``, the simulator's ``FAULT RUNAWAY``): the power
+stage stops following the loop and drives the table at a fixed α in the
+direction it was turning at injection (+ at rest), up to the motor's no-load
+limit (``table_rating_rad_s``), where it holds:
+
+    α = d · clip((ω_max − d ω) / dt, ±α_runaway),   d = sgn ω at injection (+1 at rest)
+
+SET_SPEED, SET_RAMP, STOP and DISABLE are still checked and answered as usual
+but change nothing; only a latched fault (ESTOP, or the watchdog, which here
+trips whenever the table turns with the host silent, enabled or not) brakes the
+table, and the brake wins over the runaway while it is latched. ENABLE clears the
+latch as usual, after which the runaway, still injected, drives again. The
+reported ω is the true ω; the current is what the runaway torque I α + friction
+draws; the loop's overcurrent trip does not act (the loop is not in control).
+``end_runaway`` hands the table back to the loop where it is: enabled, the
+setpoint and the command become the present ω (the table holds its speed until
+told otherwise); disabled, it coasts.
 """
 
 from __future__ import annotations
@@ -85,6 +103,8 @@ class TableDynamics:
         self._saturated_s = 0.0
         self._current_a = 0.0
         self._last_command_s = 0.0
+        self._runaway_rad_s2: float | None = None  # injected runaway's |α|, None when the drive is sound
+        self._runaway_direction = 1.0
         self._plan_step()
 
     # --- time ----------------------------------------------------------------------------------
@@ -121,6 +141,31 @@ class TableDynamics:
     def ramp_rad_s2(self) -> float:
         return self._ramp_rad_s2
 
+    @property
+    def runaway_rad_s2(self) -> float | None:
+        """The injected runaway's |α|, or None when the drive follows its loop."""
+        return self._runaway_rad_s2
+
+    # --- injected faults (simulation only; see the module docstring) -----------------------------
+
+    def start_runaway(self, alpha_rad_s2: float) -> None:
+        """From the next step the drive accelerates the table at ``alpha_rad_s2`` (> 0) and ignores the loop."""
+        if not (math.isfinite(alpha_rad_s2) and alpha_rad_s2 > 0):
+            raise ValueError(f'runaway alpha must be a finite value > 0 rad/s^2, got {alpha_rad_s2!r}')
+        if self._runaway_rad_s2 is None:
+            self._runaway_direction = -1.0 if self._omega_rad_s < 0 else 1.0
+        self._runaway_rad_s2 = float(alpha_rad_s2)
+
+    def end_runaway(self) -> None:
+        """The drive follows its loop again from the next step, taking the table over where it is."""
+        if self._runaway_rad_s2 is None:
+            return
+        self._runaway_rad_s2 = None
+        if self._enabled and self._fault is MotorErrorCode.NONE:
+            # The runaway still drives this step; the loop takes over at the next one, at that ω.
+            self._setpoint_rad_s = self._command_rad_s = self._omega_rad_s + self._alpha_rad_s2 * self.step_s
+            self._saturated_s = 0.0
+
     # --- commands: each returns MotorErrorCode.NONE when accepted, else the NAK code ------------
 
     def kick(self) -> None:
@@ -139,6 +184,8 @@ class TableDynamics:
 
     def disable(self) -> MotorErrorCode:
         """Drive output off: the table coasts down on friction."""
+        if self._runaway_rad_s2 is not None:
+            return MotorErrorCode.NONE  # acknowledged; the runaway drive ignores it
         self._enabled = False
         self._command_rad_s = 0.0
         return MotorErrorCode.NONE
@@ -152,18 +199,21 @@ class TableDynamics:
             return MotorErrorCode.NOT_ENABLED
         if not (math.isfinite(omega_rad_s) and abs(omega_rad_s) <= self.table_rating_rad_s):
             return MotorErrorCode.SPEED_OUT_OF_RANGE
-        self._command_rad_s = float(omega_rad_s)
+        if self._runaway_rad_s2 is None:
+            self._command_rad_s = float(omega_rad_s)
         return MotorErrorCode.NONE
 
     def set_ramp(self, ramp_rad_s2: float) -> MotorErrorCode:
         if not (math.isfinite(ramp_rad_s2) and 0 < ramp_rad_s2 <= self._controller.max_ramp_rad_s2):
             return MotorErrorCode.RAMP_OUT_OF_RANGE
-        self._ramp_rad_s2 = float(ramp_rad_s2)
+        if self._runaway_rad_s2 is None:
+            self._ramp_rad_s2 = float(ramp_rad_s2)
         return MotorErrorCode.NONE
 
     def stop(self) -> MotorErrorCode:
         """Controlled stop: ramp to rest at the ramp rate, drive stays enabled."""
-        self._command_rad_s = 0.0
+        if self._runaway_rad_s2 is None:
+            self._command_rad_s = 0.0
         return MotorErrorCode.NONE
 
     def estop(self) -> MotorErrorCode:
@@ -189,6 +239,9 @@ class TableDynamics:
             # Brake: constant deceleration, landing exactly at rest.
             self._current_a = 0.0
             self._alpha_rad_s2 = -_sign(omega) * min(self._controller.estop_decel_rad_s2, abs(omega) / dt)
+            return
+        if self._runaway_rad_s2 is not None:
+            self._plan_runaway_step(self._runaway_rad_s2)
             return
         torque_n_m = 0.0
         if (self._enabled and (omega != 0.0 or self._command_rad_s != 0.0)
@@ -222,6 +275,22 @@ class TableDynamics:
         alpha = (torque_n_m - friction_n_m) / self.inertia_kg_m2
         if omega != 0.0 and abs(torque_n_m) <= coulomb_n_m and _sign(omega + alpha * dt) != _sign(omega):
             alpha = -omega / dt  # friction stops the table inside this step; it does not reverse it
+        self._alpha_rad_s2 = alpha
+
+    def _plan_runaway_step(self, runaway_rad_s2: float) -> None:
+        dt, omega, direction = self.step_s, self._omega_rad_s, self._runaway_direction
+        if omega != 0.0 and self.time_s - self._last_command_s > self._controller.watchdog_timeout_s:
+            self._trip(MotorErrorCode.WATCHDOG)  # the table turns and the host is silent: brake
+            self._plan_step()
+            return
+        # Towards ±ω_max at |α| ≤ α_runaway, landing on the limit exactly and holding it there.
+        alpha = direction * min(max((self.table_rating_rad_s - direction * omega) / dt, -runaway_rad_s2),
+                                runaway_rad_s2)
+        friction_n_m = (self._table.viscous_friction_n_m_s_per_rad * omega
+                        + self._table.coulomb_friction_n_m * _sign(omega if omega else direction))
+        torque_n_m = self.inertia_kg_m2 * alpha + friction_n_m
+        self._current_a = self._motor.full_load_current_a * abs(torque_n_m) / self.torque_limit_n_m
+        self._saturated_s = 0.0
         self._alpha_rad_s2 = alpha
 
     def _integrate_step(self) -> None:

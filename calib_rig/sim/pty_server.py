@@ -5,10 +5,22 @@ Four ptys, each a device as the drivers see it through pyserial:
 - motor:   bidirectional; command frames in, reply frames out (devices.motor_protocol)
 - encoder: stream of encoder frames, one per k·T_s (devices.encoder_protocol)
 - imu:     stream of ADIS16400 bursts, one per k/f_s (devices.imu_protocol)
-- control: what only exists in simulation, one ASCII line each way:
+- control: what only exists in simulation, one ASCII line each way (docs/protocols/sim_control.md):
       ``MOUNT <phi_rad> <psi_rad> <theta_rad>`` → ``OK``   (the operator remounts the block)
       ``TIME?``                                 → ``TIME <sim_time_s>``
-      anything else                             → ``ERR <reason>``
+      ``STATE?``                                → ``OK t=<sim_s> omega=<rad/s> angle=<rad> faults=<list|none>``
+      ``FAULT RUNAWAY <alpha_rad_s2>``          → ``OK``   (drive ignores SET_SPEED/SET_RAMP/STOP/DISABLE,
+                                                          accelerates at α to the no-load limit; ESTOP brakes)
+      ``FAULT ENCODER_GAIN <gain>``             → ``OK``   (encoder angle advances gain × the true angle)
+      ``FAULT ENCODER_FREEZE``                  → ``OK``   (the encoder card sends no more frames)
+      ``FAULT CLEAR``                           → ``OK``   (all three undone; a runaway's speed stays)
+      anything else, or a bad argument          → ``ERR <reason>``
+
+  Every command acts at once, at the rig's present time. ``STATE?`` is the true
+  state: unwrapped angle, and the active injected faults in the order
+  RUNAWAY,ENCODER_GAIN,ENCODER_FREEZE (``none`` if there are none). Each FAULT
+  command, applied or refused, is logged with the sim time, e.g.
+  ``sim t=12.345 s: FAULT RUNAWAY 2.0 applied`` (to stderr unless ``log`` is given).
 
 One thread runs the loop: sim time = (wall time since start) · time_scale; every
 tick it advances the rig to that time, writes the frames that fell due, and
@@ -29,6 +41,7 @@ import errno
 import math
 import os
 import select
+import sys
 import termios
 import threading
 import time
@@ -43,7 +56,26 @@ from calib_rig.sim.errors import PtyServerError, SimError
 from calib_rig.sim.rig import RigOutput, SimulatedRig
 
 MAX_CONTROL_LINE_BYTES = 256
+CONTROL_COMMANDS = ('MOUNT', 'TIME?', 'STATE?', 'FAULT')
+FAULT_KINDS = ('RUNAWAY', 'ENCODER_GAIN', 'ENCODER_FREEZE', 'CLEAR')
 _Item = TypeVar('_Item')
+
+
+def _log_to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _one_number(kind: str, args: list[str], what: str) -> float | str:
+    """The single numeric argument of ``FAULT <kind>``, or the ERR reply naming what is wrong."""
+    if len(args) != 1:
+        return f'ERR FAULT {kind} needs 1 number {what}, got {len(args)} arguments'
+    try:
+        value = float(args[0])
+    except ValueError:
+        return f'ERR FAULT {kind} {what} is {args[0]!r}, not a number'
+    if not math.isfinite(value):
+        return f'ERR FAULT {kind} {what} must be finite, got {args[0]!r}'
+    return value
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -201,7 +233,7 @@ class RigPtyServer:
 
     def __init__(self, rig: SimulatedRig, *, time_scale: float = 1.0, tick_s: float = 0.002,
                  max_pending_bytes: int = 65536, record_outputs: bool = False,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, log: Callable[[str], None] = _log_to_stderr):
         if not (math.isfinite(time_scale) and time_scale > 0):
             raise PtyServerError(f'time_scale must be > 0, got {time_scale!r}')
         if not 0 < tick_s <= 0.1:
@@ -212,6 +244,7 @@ class RigPtyServer:
         self._max_pending = max_pending_bytes
         self._record = record_outputs
         self._clock = clock
+        self._log = log  # one line per FAULT command, called from the server thread
         self._outputs: list[RigOutput] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -336,6 +369,18 @@ class RigPtyServer:
         word, *args = line.split()
         if word == 'TIME?' and not args:
             return f'TIME {self.rig.time_s:.9f}'
+        if word == 'STATE?' and not args:
+            state = self.rig.true_state()
+            faults = ','.join(self.rig.injected_faults) or 'none'
+            return (f'OK t={self.rig.time_s:.9f} omega={state.omega_rad_s:.9g} angle={state.angle_rad:.12g} '
+                    f'faults={faults}')
+        if word in ('TIME?', 'STATE?'):
+            return f'ERR {word} takes no arguments, got {" ".join(args)!r}'
+        if word == 'FAULT':
+            reply, applied = self._fault_command(args)
+            when = f'sim t={self.rig.time_s:.3f} s: FAULT {" ".join(args)}'.rstrip()
+            self._log(f'{when} {applied}' if reply == 'OK' else f'{when} refused: {reply.removeprefix("ERR ")}')
+            return reply
         if word == 'MOUNT':
             try:
                 phi, psi, theta = (float(a) for a in args)
@@ -346,4 +391,34 @@ class RigPtyServer:
             except SimError as exc:
                 return f'ERR {exc}'
             return 'OK'
-        return f'ERR unknown command {word!r} (known: MOUNT, TIME?)'
+        return f'ERR unknown command {word!r} (known: {", ".join(CONTROL_COMMANDS)})'
+
+    def _fault_command(self, args: list[str]) -> tuple[str, str]:
+        """(reply, what the log says after the command when it was applied)."""
+        if not args:
+            return f'ERR FAULT needs a kind: one of {", ".join(FAULT_KINDS)}', ''
+        kind, *rest = args
+        rig = self.rig
+        if kind == 'RUNAWAY':
+            alpha = _one_number(kind, rest, '<alpha_rad_s2>')
+            if isinstance(alpha, str):
+                return alpha, ''
+            if alpha <= 0:
+                return f'ERR FAULT RUNAWAY <alpha_rad_s2> must be > 0, got {rest[0]!r}', ''
+            rig.inject_runaway(alpha)
+            return 'OK', 'applied'
+        if kind == 'ENCODER_GAIN':
+            gain = _one_number(kind, rest, '<gain>')
+            if isinstance(gain, str):
+                return gain, ''
+            rig.inject_encoder_gain(gain)
+            return 'OK', 'applied'
+        if kind in ('ENCODER_FREEZE', 'CLEAR'):
+            if rest:
+                return f'ERR FAULT {kind} takes no arguments, got {" ".join(rest)!r}', ''
+            if kind == 'ENCODER_FREEZE':
+                rig.inject_encoder_freeze()
+                return 'OK', 'applied'
+            cleared = rig.clear_faults()
+            return 'OK', f'applied (cleared: {",".join(cleared) or "none"})'
+        return f'ERR unknown fault {kind!r} (known: {", ".join(FAULT_KINDS)})', ''

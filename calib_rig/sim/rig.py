@@ -7,6 +7,22 @@ behind each sample alongside (for tests and plots; never sent on a port).
 Motor commands act at the rig's present time. Nothing here waits on a wall
 clock: a 30 s profile runs in well under a second (``run``), and the pty
 server paces the same object to real time.
+
+Injected faults (for the interlock's tests; the control port's ``FAULT``
+commands), each acting from the present time on, until ``clear_faults``:
+
+- runaway (``inject_runaway``): the drive ignores the loop and accelerates the
+  table (``TableDynamics.start_runaway``); only a brake stops it.
+- encoder gain (``inject_encoder_gain``): the encoder reports
+  θ_rep = θ_rep(t_f) + g (θ − θ(t_f)), wrapped to 19 bits like the true position,
+  so its M-method ω is g ω while the table and the controller's ω are unchanged.
+  Injected again, it re-anchors at the reported angle of that moment (continuous).
+  Cleared, the absolute encoder reports the true angle again: one step in position.
+- encoder freeze (``inject_encoder_freeze``): the card sends no frames; the
+  sample counter runs on, so frames resume after the clear at the present k.
+
+The truth in ``RigOutput`` (``encoder_motion``) stays the true motion of the
+frames that were sent.
 """
 
 from __future__ import annotations
@@ -35,7 +51,7 @@ from calib_rig.devices.motor_protocol import (
     encode_reply,
 )
 from calib_rig.sim.config import RigConfig
-from calib_rig.sim.dynamics import DriveStatus, TableDynamics
+from calib_rig.sim.dynamics import AxisState, DriveStatus, TableDynamics
 from calib_rig.sim.errors import SimError
 from calib_rig.sim.sensors import EncoderModel, ImuModel
 
@@ -124,6 +140,9 @@ class SimulatedRig:
         self._time_s = 0.0
         self._next_encoder_index = 0
         self._next_imu_index = 0
+        # Encoder gain fault: (gain, true angle at the anchor, reported angle at the anchor).
+        self._encoder_gain: tuple[float, float, float] | None = None
+        self._encoder_frozen = False
         mount = config.geometry.mount
         self.mount(phi_rad=mount.phi_rad, psi_rad=mount.psi_rad, theta_rad=mount.theta_rad)
 
@@ -152,6 +171,52 @@ class SimulatedRig:
 
     def drive_status(self) -> DriveStatus:
         return self._dynamics.status()
+
+    def true_state(self) -> AxisState:
+        """The true motion now (angle unwrapped)."""
+        return self._dynamics.state_at(self._time_s)
+
+    # --- injected faults ---------------------------------------------------------------------------
+
+    @property
+    def injected_faults(self) -> tuple[str, ...]:
+        """Names of the active injected faults, in a fixed order: RUNAWAY, ENCODER_GAIN, ENCODER_FREEZE."""
+        active = (('RUNAWAY', self._dynamics.runaway_rad_s2 is not None),
+                  ('ENCODER_GAIN', self._encoder_gain is not None), ('ENCODER_FREEZE', self._encoder_frozen))
+        return tuple(name for name, on in active if on)
+
+    def inject_runaway(self, alpha_rad_s2: float) -> None:
+        """The drive ignores SET_SPEED/SET_RAMP/STOP/DISABLE and accelerates the table at ``alpha_rad_s2``."""
+        alpha = float(alpha_rad_s2)
+        if not (math.isfinite(alpha) and alpha > 0):
+            raise SimError(f'runaway alpha must be a finite number > 0 rad/s^2, got {alpha_rad_s2!r}')
+        self._dynamics.start_runaway(alpha)
+
+    def inject_encoder_gain(self, gain: float) -> None:
+        """The encoder reports angles as if the table turned ``gain`` times as fast, from now on."""
+        gain = float(gain)
+        if not math.isfinite(gain):
+            raise SimError(f'encoder gain must be a finite number, got {gain!r}')
+        angle_rad = self.true_state().angle_rad
+        self._encoder_gain = (gain, angle_rad, self._reported_angle_rad(angle_rad))
+
+    def inject_encoder_freeze(self) -> None:
+        """The encoder card stops sending frames (a hung decoder card)."""
+        self._encoder_frozen = True
+
+    def clear_faults(self) -> tuple[str, ...]:
+        """Undo every injected fault; the names of those that were active. A runaway's speed stays."""
+        cleared = self.injected_faults
+        self._dynamics.end_runaway()
+        self._encoder_gain = None
+        self._encoder_frozen = False
+        return cleared
+
+    def _reported_angle_rad(self, angle_rad: float) -> float:
+        if self._encoder_gain is None:
+            return angle_rad
+        gain, anchor_true_rad, anchor_reported_rad = self._encoder_gain
+        return anchor_reported_rad + gain * (angle_rad - anchor_true_rad)
 
     def mount(self, *, phi_rad: float, psi_rad: float, theta_rad: float) -> None:
         """The operator remounts the block (between legs of a run)."""
@@ -208,6 +273,8 @@ class SimulatedRig:
             self._time_s = until_s
             return _empty_output(start_s, until_s)
         encoder_idx = np.arange(self._next_encoder_index, encoder_end)
+        if self._encoder_frozen:
+            encoder_idx = encoder_idx[:0]  # the card is hung: the samples fall due, nothing is sent
         imu_idx = np.arange(self._next_imu_index, imu_end)
         self._next_encoder_index = max(encoder_end, self._next_encoder_index)
         self._next_imu_index = max(imu_end, self._next_imu_index)
@@ -227,9 +294,13 @@ class SimulatedRig:
                                  alpha_rad_s2=alpha[n_enc:])
         imu = self._imu.sample(sample_indices=imu_idx, transform=self._transform, angle_rad=imu_motion.angle_rad,
                                omega_rad_s=imu_motion.omega_rad_s, alpha_rad_s2=imu_motion.alpha_rad_s2)
+        encoder_angle_rad = enc_motion.angle_rad
+        if self._encoder_gain is not None:
+            gain, anchor_true_rad, anchor_reported_rad = self._encoder_gain
+            encoder_angle_rad = anchor_reported_rad + gain * (encoder_angle_rad - anchor_true_rad)
         return RigOutput(
             start_time_s=start_s, end_time_s=until_s,
-            encoder_frames=self._encoder.frames(encoder_idx, enc_motion.angle_rad), encoder_motion=enc_motion,
+            encoder_frames=self._encoder.frames(encoder_idx, encoder_angle_rad), encoder_motion=enc_motion,
             imu_bursts=imu.bursts, imu_motion=imu_motion,
             imu_specific_force_sensor_mps2=imu.specific_force_sensor_mps2,
             imu_expected_output_mps2=imu.expected_output_mps2, imu_accel_saturated=imu.accel_saturated,

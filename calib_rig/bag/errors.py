@@ -29,3 +29,7 @@ class MissingTopicsError(BagError):
 
 class UnrecoverableBagError(BagError):
     """Nothing intact to rebuild a bag from."""
+
+
+class CorruptBagError(BagError):
+    """A CRC in the bag does not match its bytes: the file changed after it was written."""

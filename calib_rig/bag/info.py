@@ -1,4 +1,9 @@
-"""Summarize a bag like ``ros2 bag info``: files, size, duration, span, topics with types and counts.
+"""Summarize a bag like ``ros2 bag info``: files, size, duration, span, topics with types and counts, CRCs.
+
+The ``CRC-32:`` line says what the MCAP CRCs verified (calib_rig.bag.integrity:
+every chunk's, the data section's, the summary's; this reads the whole
+file), or "not verified" for a bag written without them (CRC 0: bags from
+before the cell wrote CRCs). A mismatch is an error naming the chunk: exit 1.
 
 Usage: python -m calib_rig.bag.info BAG
 """
@@ -11,6 +16,7 @@ import time
 from pathlib import Path
 
 from calib_rig.bag.errors import BagError
+from calib_rig.bag.integrity import crc_line
 from calib_rig.bag.reader import BagReader
 
 
@@ -39,6 +45,7 @@ def info_lines(bag: BagReader) -> list[str]:
         f'{"Start:":<19}{_stamp(bag.start_ns)}',
         f'{"End:":<19}{_stamp(bag.end_ns)}',
         f'{"Messages:":<19}{bag.message_count}',
+        f'{"CRC-32:":<19}{crc_line(bag.verify_crcs())}',
     ]
     for i, topic in enumerate(bag.topics.values()):
         lines.append(f'{label if i == 0 else " " * 19}Topic: {topic.name} | Type: {topic.msgtype} | '

@@ -6,6 +6,15 @@ it), a bag without the topics the caller needs, a topic whose type the
 typestore does not know or knows with another definition than the bag was
 recorded with.
 
+Integrity: every MCAP chunk read is checked against its CRC-32 when it has
+one (calib_rig.bag.integrity; BagWriter writes them), whichever path reads it
+(``records``' own chunk scan, or rosbags for ``messages``/``raw_messages``). A
+mismatch is :class:`~calib_rig.bag.errors.CorruptBagError`: one line naming
+the file, the chunk's index (file order, from 0) and byte offset, and both
+CRCs. A chunk written with CRC 0 (bags from before the cell wrote CRCs) reads
+unverified; :meth:`BagReader.verify_crcs` checks a whole bag and says what it
+could not verify.
+
 Topic names: an absolute name matches exactly; a relative one (``imu/data_raw``)
 matches the one recorded topic that ends with it, so a bag recorded under
 ``/cell_07`` serves callers that use the cell's relative names.
@@ -29,11 +38,18 @@ from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from calib_rig.bag.errors import BagError, MessageDefinitionError, MissingTopicsError, NotABagError, TruncatedBagError
+from calib_rig.bag.errors import (
+    BagError,
+    CorruptBagError,
+    MessageDefinitionError,
+    MissingTopicsError,
+    NotABagError,
+    TruncatedBagError,
+)
+from calib_rig.bag.integrity import CHUNK_CRC_OFFSET, MCAP_MAGIC, CrcReport, check_mcap, verify_chunk
 from calib_rig.bag.qos import QosProfile
 from calib_rig.bag.typestore import cell_typestore
 
-MCAP_MAGIC = b'\x89MCAP0\r\n'
 _RECORD = struct.Struct('<BQ')       # MCAP record: opcode, body length
 _MESSAGE = struct.Struct('<HIQ')     # message record: channel id, sequence, log time (then publish time, data)
 _CRC = struct.Struct('<I')
@@ -70,6 +86,23 @@ class Message:
 
 def _one_line(exc: BaseException) -> str:
     return ' '.join(str(exc).split()) or type(exc).__name__
+
+
+def _mcap_files(path: Path) -> list[Path]:
+    return sorted(path.glob('*.mcap')) if path.is_dir() else [path]
+
+
+def _corrupt_or(path: Path, exc: BaseException, what: str) -> BagError:
+    """The error for rosbags' ``exc``: the corrupt chunk, named, if a CRC fails (rosbags' "Chunk checksum
+    mismatch." says not which); else ``what`` and rosbags' words. Only on this error path is the file read whole."""
+    for mcap in _mcap_files(path):
+        try:
+            check_mcap(mcap)
+        except CorruptBagError as corrupt:
+            return corrupt
+        except BagError:
+            pass
+    return BagError(f'{path}: {what} ({_one_line(exc)})')
 
 
 def check_mcap_file(path: Path, *, bag: Path | None = None) -> None:
@@ -154,7 +187,7 @@ class BagReader:
         try:
             self._storage.open()
         except (ReaderError, OSError, KeyError, ValueError, TypeError) as exc:
-            raise BagError(f'{self.file}: cannot read the bag ({_one_line(exc)})') from exc
+            raise _corrupt_or(self.file, exc, 'cannot read the bag') from exc
         self._open = True
         self._checked: set[str] = set()
         try:
@@ -284,7 +317,14 @@ class BagReader:
             for conn, timestamp, data in self._storage.messages(connections, start_ns, stop_ns):
                 yield RawMessage(conn.topic, conn.msgtype, timestamp, bytes(data))
         except (ReaderError, OSError, ValueError) as exc:
-            raise BagError(f'{self._where}: cannot read messages ({_one_line(exc)})') from exc
+            raise _corrupt_or(self._where, exc, 'cannot read messages') from exc
+
+    def verify_crcs(self) -> list[CrcReport]:
+        """Check every CRC of the bag's MCAP files (reads them whole); a mismatch raises CorruptBagError.
+
+        Empty for sqlite3 storage, which has no CRCs.
+        """
+        return [check_mcap(f) for f in self.storage_files()] if self.storage_id == 'mcap' else []
 
     def records(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
         """(topic, timestamp_ns, CDR bytes) of every message of ``topics``, in the order raw_messages gives.
@@ -324,14 +364,17 @@ class BagReader:
                      channels: dict[int, str]) -> Iterator[tuple[str, int, bytes]]:
         bio = storage.bio
         assert bio is not None, 'an open McapReader (_chunk_scan checked)'
+        file = _storage_file(storage)
+        index = {offset: k for k, offset in enumerate(sorted(c.chunk_start_offset for c in storage.chunks))}
         record, message, by_time = _RECORD.unpack_from, _MESSAGE.unpack_from, itemgetter(1)
         try:
             for chunk in chunks:
                 # Chunk record body: start, end, uncompressed size (3 x u64), crc (u32), compression, records.
-                bio.seek(chunk.chunk_start_offset + 9 + 24)
+                bio.seek(chunk.chunk_start_offset + CHUNK_CRC_OFFSET)
                 (crc,) = _CRC.unpack(bio.read(4))
                 bio.seek(chunk.chunk_start_offset + 9 + 40 + len(chunk.compression))
-                data = decompress(bio.read(chunk.compressed_size), chunk.compression, chunk.uncompressed_size, crc)
+                data = decompress(bio.read(chunk.compressed_size), chunk.compression, chunk.uncompressed_size, 0)
+                verify_chunk(file, index[chunk.chunk_start_offset], chunk.chunk_start_offset, crc, data)
                 found, pos, end = [], 0, len(data)
                 while pos < end:
                     opcode, length = record(data, pos)

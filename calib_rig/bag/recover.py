@@ -10,6 +10,15 @@ writes them. Schemas, channels and messages go to a new bag (own folder,
 metadata.yaml, offered QoS and message definitions as recorded); the input is
 only ever opened for reading.
 
+CRCs: every whole chunk is checked against its CRC-32 before its messages are
+used; a chunk whose CRC does not match is left out and reported as corrupt
+(index, byte offset, both CRCs), as is one that does not parse. The report
+says how many chunks were verified and how many carry no CRC (0: written
+before the cell wrote CRCs, not verified), and that the messages salvaged
+from a cut chunk are not verified (its CRC covers the whole chunk). The new
+bag is written by BagWriter, so with chunk, data-section and summary CRCs
+over what it holds: they certify the copy from here on, not the input.
+
 Usage: python -m calib_rig.bag.recover BAG_DIR_OR_MCAP [--out DIR] [--bag-version 8|9]
 """
 
@@ -32,8 +41,9 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys.store import Typestore
 
 from calib_rig.bag.errors import BagError, BagExistsError, UnrecoverableBagError
+from calib_rig.bag.integrity import MCAP_MAGIC
 from calib_rig.bag.qos import QosProfile
-from calib_rig.bag.reader import MCAP_MAGIC, schema_type_hash
+from calib_rig.bag.reader import schema_type_hash
 from calib_rig.bag.typestore import cell_typestore
 from calib_rig.bag.writer import DEFAULT_CHUNK_SIZE_BYTES, BagWriter
 
@@ -78,6 +88,9 @@ class McapScan:
     complete: bool = False  # the data section ended properly (DataEnd or Footer seen)
     tail: str = ''  # what ended the scan early, for the report
     lost_chunks: list[LostChunk] = field(default_factory=list)
+    chunks: int = 0  # chunk records met (whole or cut), in file order
+    verified_chunks: int = 0  # whole chunks whose CRC matched
+    unverified_chunks: int = 0  # whole chunks written with CRC 0, used unverified
 
     def records(self) -> Iterator[Schema | Channel | Message]:
         try:
@@ -159,6 +172,8 @@ class McapScan:
             p += _RECORD.size + length
 
     def _chunk(self, offset: int, body: bytes) -> Iterator[Schema | Channel | Message]:
+        index = self.chunks
+        self.chunks += 1
         try:
             start_ns, end_ns, size, crc = _CHUNK_HEAD.unpack_from(body, 0)
             (name_len,) = struct.unpack_from('<I', body, _CHUNK_HEAD.size)
@@ -166,17 +181,26 @@ class McapScan:
             (records_len,) = struct.unpack_from('<Q', body, 32 + name_len)
             records = body[40 + name_len:40 + name_len + records_len]
             data = _decompress(records, compression, size)
-            if len(data) != size or (crc and zlib.crc32(data) != crc):
-                raise ValueError('size or CRC mismatch')
-        except Exception as exc:  # struct, decode, decompressor errors: the chunk is corrupt, skip it
+            if len(data) != size:
+                raise ValueError(f'{len(data)} bytes of records, the chunk says {size}')
+            computed = zlib.crc32(data) if crc else 0
+            if computed != crc:
+                raise ValueError(f'CRC-32 of its records 0x{computed:08x}, written with 0x{crc:08x}')
+        except Exception as exc:  # struct, decode, decompressor errors, a CRC mismatch: the chunk is corrupt
             first_ns, last_ns = struct.unpack_from('<QQ', body) if len(body) >= 16 else (None, None)
-            self.lost_chunks.append(LostChunk(offset, first_ns, last_ns, 0, f'corrupt chunk ({exc})'))
+            self.lost_chunks.append(LostChunk(offset, first_ns, last_ns, 0, f'corrupt chunk {index} ({exc})'))
             return
+        if crc:
+            self.verified_chunks += 1
+        else:
+            self.unverified_chunks += 1
         yield from self._inner(data)
 
     def _partial_chunk(self, offset: int, body: bytes) -> Iterator[Schema | Channel | Message]:
+        index = self.chunks
+        self.chunks += 1
         start_ns, end_ns = struct.unpack_from('<QQ', body) if len(body) >= 16 else (None, None)
-        lost = LostChunk(offset, start_ns, end_ns, 0, 'chunk cut by the end of the file')
+        lost = LostChunk(offset, start_ns, end_ns, 0, f'chunk {index} cut by the end of the file')
         self.lost_chunks.append(lost)
         if len(body) < 32:
             return
@@ -188,6 +212,8 @@ class McapScan:
             return
         yield from self._inner(body[40 + name_len:])
         lost.salvaged = self._salvaged
+        if self._salvaged:
+            lost.reason += ' (what is salvaged of it is not verified: its CRC covers the whole chunk)'
         if self._last_ns is not None:
             lost.start_ns = self._last_ns
 
@@ -236,8 +262,14 @@ class RecoveryReport:
                f'({((self.end_ns or 0) - (self.start_ns or 0)) / 1e9:.3f} s)']
         for t in self.topics.values():
             out.append(f'  {t.topic}  {t.msgtype}  {t.count} messages  {s(t.first_ns)} .. {s(t.last_ns)} s')
+        scan = self.scan
+        crcs = f'CRC-32 checked: {scan.verified_chunks} of {scan.chunks} chunks verified'
+        if scan.unverified_chunks:
+            crcs += f', {scan.unverified_chunks} written without a CRC (0) used unverified'
+        out.append(crcs + '; the new bag is written with chunk, data-section and summary CRCs')
         if self.scan.complete:
-            out.append('lost: nothing (the data section of the file is complete)')
+            out.append('lost: nothing (the data section of the file is complete)' if not self.scan.lost_chunks
+                       else 'lost at the tail: nothing (the data section of the file is complete); inside it:')
         else:
             out.append(f'lost at the tail: {self.lost_bytes} bytes after byte {self.scan.intact_end}: {self.scan.tail}')
         for chunk in self.scan.lost_chunks:

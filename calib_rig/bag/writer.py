@@ -1,12 +1,48 @@
-"""Write the cell's bags: rosbag2 layout (metadata.yaml + one MCAP file) through rosbags.
+"""Write the cell's bags: rosbag2 layout (metadata.yaml + one MCAP file), every MCAP CRC written.
+
+Who writes what
+---------------
+rosbags' ``Writer`` keeps the rosbag2 side: the folder, the connections, the
+offered QoS as rosbag2 serializes them, metadata.yaml (version 8 or 9). Its
+MCAP storage (``rosbags.rosbag2.storage_mcap.McapWriter``, rosbags 0.11)
+writes 0 into every CRC field the MCAP spec has: each Chunk's
+``uncompressed_crc``, DataEnd's ``data_section_crc`` and the Footer's
+``summary_crc`` ("0: not computed"), and it has no option to compute them.
+So a bag damaged after it was written (a bad disk block, a copy over a flaky
+network share) read back as good data.
+
+Patching rosbags' output (seeking back into each written chunk, or
+subclassing its ``close_chunk``/``close`` and copying their bodies) would
+tie us to its internals. Instead this module plugs its own MCAP storage,
+:class:`McapStorage`, into rosbags' ``Writer`` through the table rosbags
+itself chooses storages from (``Writer.STORAGE_PLUGINS``), and that storage
+writes the file with the reference implementation's writer, the ``mcap``
+package's ``mcap.writer.Writer`` (``enable_crcs``, ``enable_data_crcs``):
+
+- every Chunk carries the CRC-32 (zlib.crc32) of its uncompressed records,
+- DataEnd carries the CRC-32 of every byte of the file before it (the magic,
+  the header, the chunks and their message indexes, the metadata record),
+- the Footer carries the CRC-32 of the summary section and the Footer's own
+  fields up to ``summary_offset_start``.
+
+The file is the one rosbags wrote otherwise: profile ``ros2``, schemas
+``ros2msg`` with the definitions as given, channels with
+``offered_qos_profiles`` in their metadata, uncompressed chunks, the
+``rosbag2`` metadata record (``serialized_metadata``), and a summary with
+schemas, channels, chunk indexes, statistics and summary offsets; rosbags,
+the ``mcap`` package and ``ros2 bag`` read it. Our reader (reader.py) checks
+every non-zero chunk CRC it reads; ``python -m calib_rig.bag.info`` checks
+all three and says "not verified" for a bag written before (CRC 0).
+sqlite3 storage stays rosbags' own (no CRCs in that format). The price: the
+``mcap`` writer takes ~16 µs a message where rosbags' took ~10 µs (one core,
+Imu messages): at the cell's ~3000 messages/s (819 Hz) about 2 % more of a
+core for the recorder.
 
 What a crash can lose
 ---------------------
-rosbags' MCAP writer keeps the open chunk in memory (a ``BytesIO``) and writes
-it to the file only when it closes the chunk, which it does by itself only
-beyond 1 MiB (``2**20``, hard-coded in ``McapWriter.write``). So a recorder
-killed by SIGKILL or a power cut loses exactly the open chunk. This writer
-closes the chunk earlier, whichever comes first:
+The open chunk is in memory until it is closed, so a recorder killed by
+SIGKILL or a power cut loses exactly the open chunk. This writer closes it,
+whichever comes first, when
 
 - ``chunk_size_bytes``: the open chunk holds that many bytes (MCAP records:
   payload + 31 bytes of record header per message), and
@@ -15,7 +51,9 @@ closes the chunk earlier, whichever comes first:
   recorder calls from a timer so an idle topic is bounded too),
 
 then hands the chunk to the OS (``flush``) and, with ``fsync=True``, to the
-disk (``os.fsync``), so a power cut keeps it as well as a kill does.
+disk (``os.fsync``), so a power cut keeps it as well as a kill does. A chunk
+reaches the file with its CRC, so what a crash keeps is checkable too (the
+recovery checks it).
 
 Bound: lost data ≤ min(chunk_size_bytes / R, flush_period_s) seconds (plus
 one sample interval, as the check runs on a write), R the recorded byte rate;
@@ -27,7 +65,8 @@ TableState (68 + 31 B) ≈ 809 B per sample ≈ 0.66 MB/s, plus ErrorState (1504
 (256 KiB, 1 s): 262144 / 0.66e6 ≈ 0.4 s at 819 Hz; at 200 Hz (≈ 0.16 MB/s)
 the size alone would allow 1.6 s, so the 1 s period bounds it. If the
 estimator publishes ErrorState at the IMU rate (+1.26 MB/s) the bound drops
-to ≈ 0.14 s. A chunk never exceeds 1 MiB (rosbags' own limit), so
+to ≈ 0.14 s. A chunk never exceeds 1 MiB (``MAX_CHUNK_SIZE_BYTES``, the limit
+rosbags had, kept so recovery's bound on a cut chunk holds), so
 ``chunk_size_bytes`` is capped there. With sqlite3 storage the same two
 settings bound an uncommitted transaction instead (``flush`` commits).
 
@@ -45,13 +84,14 @@ import os
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
+from importlib.metadata import version as package_version
 from pathlib import Path
 from types import TracebackType
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, Protocol, cast
 
-from rosbags.interfaces import Connection
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-from rosbags.rosbag2.storage_mcap import McapWriter
+from mcap.writer import CompressionType, Writer as McapFileWriter
+from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinitionFormat
+from rosbags.rosbag2 import CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys.store import Typestore
 
@@ -59,9 +99,12 @@ from calib_rig.bag.errors import BagError, BagExistsError, MessageDefinitionErro
 from calib_rig.bag.qos import QosLike, as_profile
 from calib_rig.bag.typestore import cell_message_definitions, cell_typestore
 
+if TYPE_CHECKING:
+    from rosbags.rosbag2.writer import StorageWriter
+
 DEFAULT_CHUNK_SIZE_BYTES = 256 * 1024
 MIN_CHUNK_SIZE_BYTES = 1024
-MAX_CHUNK_SIZE_BYTES = 2**20  # rosbags closes a chunk by itself beyond this
+MAX_CHUNK_SIZE_BYTES = 2**20  # the MCAP storage closes a chunk by itself beyond this
 DEFAULT_FLUSH_PERIOD_S = 1.0
 STORAGES = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
 VERSIONS = (8, 9)
@@ -83,6 +126,97 @@ def message_definition(typestore: Typestore, msgtype: str, originals: Mapping[st
         pkg, _, name = header.removeprefix('MSG: ').partition('/')
         out.append(f'{header}\n{originals.get(f"{pkg}/msg/{name}", body)}')
     return _SEPARATOR.join(text if text.endswith('\n') else text + '\n' for text in out)
+
+
+class _McapFile(Protocol):
+    """The part of ``mcap.writer.Writer`` used here, typed (the package leaves these methods unannotated)."""
+
+    def start(self, profile: str = '', library: str = '') -> None: ...
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int: ...
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str]) -> int: ...
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None: ...
+    def add_metadata(self, name: str, data: dict[str, str]) -> None: ...
+    def flush(self) -> None: ...
+    def finish(self) -> None: ...
+
+
+def _str_bytes(text: str) -> int:
+    """Bytes of an MCAP string field: u32 length + UTF-8."""
+    return 4 + len(text.encode())
+
+
+class McapStorage:
+    """rosbags' storage-writer protocol (``rosbags.rosbag2.writer.StorageWriter``) on the ``mcap`` package's writer.
+
+    The module docstring says why. rosbags' ``Writer`` calls ``add_msgtype``
+    once per type, ``add_connection`` per topic, ``write`` per message and
+    ``close`` (with the rosbag2 metadata text) or ``abort``; BagWriter calls
+    :meth:`flush_chunk` and reads :attr:`pending_bytes` to bound a crash's loss.
+    """
+
+    def __init__(self, path: Path, compression: CompressionMode) -> None:
+        if compression != CompressionMode.NONE:
+            raise WriterError(f'{path}: compressed MCAP chunks are not supported (the cell writes them plain, '
+                              'so a chunk cut by a crash can still be salvaged)')
+        self.path = path / f'{path.name}.mcap'
+        self.bio = self.path.open('xb')
+        self._mcap = cast(_McapFile, McapFileWriter(
+            self.bio, chunk_size=MAX_CHUNK_SIZE_BYTES, compression=CompressionType.NONE, enable_crcs=True,
+            enable_data_crcs=True))
+        self._mcap.start(profile='ros2', library=f'calib_rig (mcap {package_version("mcap")}, '
+                                                 f'rosbags {package_version("rosbags")})')
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[int, int] = {}   # rosbags connection id → MCAP channel id
+        self.pending_bytes = 0       # records in the open chunk (what a crash now would lose)
+        self.pending_messages = 0
+
+    def add_msgtype(self, connection: Connection) -> None:
+        encoding = 'ros2msg' if connection.msgdef.format == MessageDefinitionFormat.MSG else 'ros2idl'
+        data = connection.msgdef.data.encode()
+        self._schemas[connection.msgtype] = self._mcap.register_schema(
+            name=connection.msgtype, encoding=encoding, data=data)
+        self.pending_bytes += 9 + 2 + _str_bytes(connection.msgtype) + _str_bytes(encoding) + 4 + len(data)
+
+    def add_connection(self, connection: Connection, offered_qos_profiles: str) -> None:
+        ext = connection.ext
+        assert isinstance(ext, ConnectionExtRosbag2), 'a rosbag2 Writer makes rosbag2 connections'
+        metadata = {'offered_qos_profiles': offered_qos_profiles}
+        self._channels[connection.id] = self._mcap.register_channel(
+            topic=connection.topic, message_encoding=ext.serialization_format,
+            schema_id=self._schemas[connection.msgtype], metadata=metadata)
+        self.pending_bytes += (9 + 2 + 2 + _str_bytes(connection.topic) + _str_bytes(ext.serialization_format)
+                               + 4 + sum(_str_bytes(k) + _str_bytes(v) for k, v in metadata.items()))
+
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        self._mcap.add_message(channel_id=self._channels[connection.id], log_time=timestamp, data=bytes(data),
+                               publish_time=timestamp, sequence=0)
+        self.pending_bytes += 31 + len(data)
+        self.pending_messages += 1
+
+    def flush_chunk(self) -> None:
+        """Close the open chunk (with its CRC) and hand it to the OS; a chunk without messages stays open."""
+        self._mcap.flush()
+        if self.pending_messages:
+            self.pending_bytes = self.pending_messages = 0
+
+    def close(self, version: int, metadata: str) -> None:
+        """The last chunk, the ``rosbag2`` metadata record, DataEnd (with its CRC), the summary, the footer."""
+        self._mcap.flush()
+        self._mcap.add_metadata('rosbag2', {'serialized_metadata': metadata})
+        self._mcap.finish()
+        self.bio.close()
+
+    def abort(self) -> None:
+        self.bio.close()
+
+
+class _Rosbag2Writer(Writer):
+    """rosbags' rosbag2 writer with :class:`McapStorage` as its MCAP storage."""
+
+    STORAGE_PLUGINS: Mapping[StoragePlugin, type[StorageWriter]] = {
+        StoragePlugin.SQLITE3: Sqlite3Writer, StoragePlugin.MCAP: McapStorage}
 
 
 class BagWriter:
@@ -129,7 +263,7 @@ class BagWriter:
         self._pending = 0
         self._pending_since: float | None = None
         rosbag2_version: Literal[8, 9] = 8 if version == 8 else 9   # version is in VERSIONS (checked above)
-        self._writer = Writer(self.path, version=rosbag2_version, storage_plugin=STORAGES[storage])
+        self._writer = _Rosbag2Writer(self.path, version=rosbag2_version, storage_plugin=STORAGES[storage])
         try:
             self._writer.open()
         except (WriterError, OSError) as exc:
@@ -263,12 +397,12 @@ class BagWriter:
 
     def _pending_bytes(self) -> int:
         storage = self._writer.storage
-        return storage.chunk.bio.tell() if isinstance(storage, McapWriter) else 0
+        return storage.pending_bytes if isinstance(storage, McapStorage) else 0
 
     def _flush_locked(self) -> None:
         storage = self._writer.storage
-        if isinstance(storage, McapWriter) and storage.chunk.msgs:
-            storage.close_chunk()
+        if isinstance(storage, McapStorage):
+            storage.flush_chunk()
         elif isinstance(storage, Sqlite3Writer):
             storage.conn.commit()
         self._sync()
@@ -278,7 +412,7 @@ class BagWriter:
 
     def _sync(self) -> None:
         storage = self._writer.storage
-        if isinstance(storage, McapWriter):
+        if isinstance(storage, McapStorage):
             storage.bio.flush()
             if self._fsync:
                 os.fsync(storage.bio.fileno())

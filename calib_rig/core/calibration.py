@@ -224,8 +224,13 @@ def _fit_single_axis(chunks: Sequence[PairedSamples], *, axis: str, noise_sigma_
 def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
               imu_rate_hz: float | None = None, truth_state: npt.ArrayLike | None = None,
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
-              history_points: int = 400, rejected: Mapping[str, int] | None = None) -> RunOutcome:
-    """Steps 1–3 of the module doc; writes calibration.yaml, report.md and plots into out_dir if given."""
+              history_points: int = 400, rejected: Mapping[str, int] | None = None, run_complete: bool = True,
+              incomplete_reason: str = '') -> RunOutcome:
+    """Steps 1–3 of the module doc; writes calibration.yaml, report.md and plots into out_dir if given.
+
+    ``run_complete``: the plan reached DONE (the live node calls this only then); the replay of an
+    aborted run passes False and ``incomplete_reason``: the verdict is then never pass (core.results).
+    """
     n = len(samples)
     if n == 0:
         raise ValueError('no paired samples: nothing to calibrate from')
@@ -249,7 +254,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
             series.add(offset, chunk, history)
         offset += len(chunk)
     estimate = estimator.result()
-    calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state)
+    calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state,
+                           run_complete=run_complete, incomplete_reason=incomplete_reason)
     extra = {'noise_model': noise_model, 'n_pairs': int(n), 'n_rest_pairs': n_rest, 'legs': sorted(legs)}
     if rejected:
         extra['rejected'] = {k: int(v) for k, v in rejected.items()}

@@ -5,12 +5,14 @@
     units: {misalign: rad, scale: '1', bias: m/s^2}
     sensor: ADIS16400
     plan: default
+    run: {complete: true}       # or {complete: false, reason: '...'}: the plan did not reach DONE
     parameters:                 # the 12 names of parameters.PARAMETER_NAMES, SI units
       misalign_xy: {value: 0.00243, sigma: 6.6e-05, observable: true}
       ...
       bias_z: {value: null, sigma: null, observable: false}   # never a number when not observable
     verdict:
       overall: pass | fail | inconclusive | not_observable
+      reasons: []               # why overall is not what the parameters say: e.g. the run is incomplete
       rule: ...
       parameters: {misalign_xy: {verdict: pass, nominal: 0.0, limit: 0.0034}, ...}
     correction:                 # null unless all 12 are observable
@@ -23,6 +25,13 @@
     simulation:                 # only in simulation (a --truth file was given)
       truth: {name: value, ...}
       error: {name: {error: e, error_over_sigma: e/σ}, ...}   # null for unobservable
+    evidence:                   # the bag the result is from (calib_rig.bag.evidence), once known
+      bag: path, files: [...], content_sha256: hex, messages: N
+
+An incomplete run (``run_complete=False``: the plan never reached DONE, e.g.
+the recovered bag of an aborted run) is never PASS: overall is inconclusive,
+the reason first in ``verdict.reasons``, the per-parameter verdicts as the
+data give them.
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import EstimateResult
 from calib_rig.core.observability import ObservabilityReport, analyse
 from calib_rig.core.parameters import BIAS_SLICE, PARAMETER_NAMES, SIGN_CONVENTION
-from calib_rig.core.spec import SensorSpec, SpecVerdict, judge
+from calib_rig.core.spec import SensorSpec, SpecVerdict, Verdict, judge
 from calib_rig.core.yaml_files import load_yaml_file
 
 if TYPE_CHECKING:
@@ -52,7 +61,8 @@ FORMAT = 'calib_rig.calibration/1'
 CORRECTION_EQUATION = 'a = M^-1 (z + beta)'
 VERDICT_RULE = ('d = value - nominal, interval d +- {k} sigma: pass if inside [-limit, limit], fail if entirely '
                 'outside, inconclusive if it straddles a limit, not_observable if the data do not determine it; '
-                'overall pass only if all 12 are observable and pass')
+                'overall pass only if all 12 are observable and pass, and the run is complete (an incomplete '
+                'run is inconclusive overall whatever its parameters)')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -88,6 +98,10 @@ class CalibrationResult:
     simulation: dict[str, Any] | None = None
     created: str = ''
     confidence_sigma: float = 2.0       # k of the verdict's k-σ interval
+    run_complete: bool = True           # the plan reached DONE (False: overall never pass)
+    incomplete_reason: str = ''         # why not, when run_complete is False
+    verdict_reasons: tuple[str, ...] = ()   # why overall differs from the parameters' verdict
+    evidence: dict[str, Any] | None = None  # the bag: calib_rig.bag.evidence.bag_evidence
 
     def by_name(self) -> dict[str, ParameterResult]:
         return {p.name: p for p in self.parameters}
@@ -97,10 +111,29 @@ class CalibrationResult:
         return all(p.observable for p in self.parameters)
 
 
+def overall_for_run(verdict: SpecVerdict, *, run_complete: bool,
+                    incomplete_reason: str = '') -> tuple[str, tuple[str, ...]]:
+    """(overall verdict, its reasons): the parameters' overall if the run is complete, else inconclusive."""
+    if run_complete:
+        if incomplete_reason:
+            raise ValueError('incomplete_reason given for a complete run')
+        return verdict.overall.value, ()
+    if not incomplete_reason.strip():
+        raise ValueError('an incomplete run needs its incomplete_reason')
+    return Verdict.INCONCLUSIVE.value, (f'the run is incomplete: {incomplete_reason}',
+                                        f'the parameters alone give {verdict.overall.value}; their own verdicts '
+                                        'stay in verdict.parameters')
+
+
 def build_calibration(*, estimate: EstimateResult, observability: ObservabilityReport, verdict: SpecVerdict,
                       sensor: str, plan: str, truth_state: npt.ArrayLike | None = None,
-                      extra_estimator_info: Mapping[str, Any] | None = None) -> CalibrationResult:
-    """Assemble the result; parameters observability.py calls undetermined get value and sigma None."""
+                      extra_estimator_info: Mapping[str, Any] | None = None, run_complete: bool = True,
+                      incomplete_reason: str = '') -> CalibrationResult:
+    """Assemble the result; parameters observability.py calls undetermined get value and sigma None.
+
+    ``run_complete=False`` (with ``incomplete_reason``) makes overall inconclusive (:func:`overall_for_run`).
+    """
+    overall, reasons = overall_for_run(verdict, run_complete=run_complete, incomplete_reason=incomplete_reason)
     determined = observability.determined
     sigma = estimate.sigma
     parameters = tuple(
@@ -130,20 +163,24 @@ def build_calibration(*, estimate: EstimateResult, observability: ObservabilityR
                                  zip(PARAMETER_NAMES, np.sqrt(np.diag(estimate.prior_covariance)))}}
     estimator.update(dict(extra_estimator_info or {}))
     return CalibrationResult(
-        parameters=parameters, verdict=verdict.overall.value,
+        parameters=parameters, verdict=overall,
         parameter_verdicts={p.name: {'verdict': p.verdict.value, 'nominal': p.nominal, 'limit': p.limit}
                             for p in verdict.parameters},
         correction=correction, observability=observability.summary(), sensor=sensor, plan=plan,
         estimator=estimator, simulation=simulation,
         created=_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds'),
-        confidence_sigma=float(verdict.confidence_sigma))
+        confidence_sigma=float(verdict.confidence_sigma), run_complete=run_complete,
+        incomplete_reason=incomplete_reason if not run_complete else '', verdict_reasons=reasons)
 
 
 def conclude(*, estimate: EstimateResult, spec: SensorSpec, plan: Plan | None = None, rate_hz: float | None = None,
-             truth_state: npt.ArrayLike | None = None, k_sigma: float = 2.0) -> CalibrationResult:
+             truth_state: npt.ArrayLike | None = None, k_sigma: float = 2.0, run_complete: bool = True,
+             incomplete_reason: str = '') -> CalibrationResult:
     """Observability → verdict → result in one call (what the estimator node and the replay do at the end).
 
     With ``plan`` and ``rate_hz`` the observability advice proposes extra mountings when needed.
+    ``run_complete``: the plan reached DONE; if not, ``incomplete_reason`` says how it ended and the
+    overall verdict is inconclusive (never pass), the per-parameter verdicts kept.
     """
     observability = analyse(estimate.information_matrix, prior_covariance=estimate.prior_covariance, plan=plan,
                             rate_hz=rate_hz, noise_sigma_mps2=estimate.noise_sigma_mps2)
@@ -151,7 +188,8 @@ def conclude(*, estimate: EstimateResult, spec: SensorSpec, plan: Plan | None = 
                     observable=[observability.determined[name] for name in PARAMETER_NAMES], spec=spec,
                     k_sigma=k_sigma)
     return build_calibration(estimate=estimate, observability=observability, verdict=verdict, sensor=spec.name,
-                             plan=plan.name if plan is not None else '', truth_state=truth_state)
+                             plan=plan.name if plan is not None else '', truth_state=truth_state,
+                             run_complete=run_complete, incomplete_reason=incomplete_reason)
 
 
 def _plain(value: Any) -> Any:
@@ -175,9 +213,12 @@ def calibration_to_mapping(result: CalibrationResult) -> dict[str, Any]:
         'created': result.created,
         'sensor': result.sensor,
         'plan': result.plan,
+        'run': ({'complete': True} if result.run_complete else
+                {'complete': False, 'reason': result.incomplete_reason}),
         'parameters': {p.name: {'value': p.value, 'sigma': p.sigma, 'observable': p.observable}
                        for p in result.parameters},
-        'verdict': {'overall': result.verdict, 'confidence_sigma': result.confidence_sigma,
+        'verdict': {'overall': result.verdict, 'reasons': list(result.verdict_reasons),
+                    'confidence_sigma': result.confidence_sigma,
                     'rule': VERDICT_RULE.format(k=f'{result.confidence_sigma:g}'),
                     'parameters': result.parameter_verdicts},
     }
@@ -193,6 +234,8 @@ def calibration_to_mapping(result: CalibrationResult) -> dict[str, Any]:
     document['estimator'] = result.estimator
     if result.simulation is not None:
         document['simulation'] = result.simulation
+    if result.evidence is not None:
+        document['evidence'] = result.evidence
     plain: dict[str, Any] = _plain(document)
     return plain
 
@@ -253,13 +296,19 @@ def read_calibration(path: str | Path) -> CalibrationResult:
         correction = Correction(m=np.array(c['M'], dtype=float), m_inverse=np.array(c['M_inverse'], dtype=float),
                                 beta_mps2=np.array(c['beta_mps2'], dtype=float))
     verdict = document.get('verdict') or {}
+    run = document.get('run') or {}   # a file from before the run was recorded: complete (only DONE wrote one)
+    evidence = document.get('evidence')
     return CalibrationResult(parameters=tuple(parameters), verdict=str(verdict.get('overall')),
                              parameter_verdicts=dict(verdict.get('parameters') or {}), correction=correction,
                              observability=dict(document.get('observability') or {}),
                              sensor=str(document.get('sensor')), plan=str(document.get('plan')),
                              estimator=dict(document.get('estimator') or {}), simulation=document.get('simulation'),
                              created=str(document.get('created', '')),
-                             confidence_sigma=float(verdict.get('confidence_sigma', 2.0)))
+                             confidence_sigma=float(verdict.get('confidence_sigma', 2.0)),
+                             run_complete=bool(run.get('complete', True)),
+                             incomplete_reason=str(run.get('reason') or ''),
+                             verdict_reasons=tuple(str(r) for r in verdict.get('reasons') or ()),
+                             evidence=dict(evidence) if isinstance(evidence, Mapping) else None)
 
 
 def state_from_calibration(result: CalibrationResult) -> npt.NDArray[np.float64]:
@@ -270,4 +319,4 @@ def state_from_calibration(result: CalibrationResult) -> npt.NDArray[np.float64]
 
 
 __all__ = ['CalibrationResult', 'Correction', 'ParameterResult', 'build_calibration', 'calibration_to_mapping',
-           'conclude', 'read_calibration', 'state_from_calibration', 'write_calibration']
+           'conclude', 'overall_for_run', 'read_calibration', 'state_from_calibration', 'write_calibration']

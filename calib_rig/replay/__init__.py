@@ -35,9 +35,18 @@ topic recorded with another definition of its type is decoded with the bag's
 own (embedded) definition instead, so an old bag still replays when the
 fields the replay reads are still there.
 
-Bad input (not a bag, no cell topics, a truncated MCAP, a type unknown or
-not the cell's) is one line naming the file and the problem, exit status 1;
-the input is only ever read.
+Evidence: every CRC of the bag is checked before anything is read (a damaged
+chunk: one line naming the file, the chunk's index and byte offset and both
+CRCs, exit status 1, nothing written), and calibration.yaml records the bag
+(``evidence``: path, sha256 of its data files, message count, what its CRCs
+verified; calib_rig.bag.evidence) and whether the run was complete (``run``):
+a bag without motor/state DONE, such as the recovered bag of an aborted run,
+is marked incomplete with the reason, and its overall verdict is
+inconclusive, never pass (the per-parameter verdicts kept).
+
+Bad input (not a bag, no cell topics, a truncated MCAP, a damaged chunk, a
+type unknown or not the cell's) is one line naming the file and the problem,
+exit status 1; the input is only ever read.
 
 The modules, one job each (topic names and types: calib_rig.topics):
 

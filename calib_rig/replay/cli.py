@@ -40,6 +40,13 @@ def summary_lines(result: ReplayResult) -> list[str]:
              f'({result.real_time_factor:.0f}x real time)',
              f'calibration {calibration.verdict.upper()}; rank {calibration.observability.get("rank")}/12; '
              f'written to {result.out_dir / "calibration.yaml"}']
+    if not calibration.run_complete:
+        lines.append(f'run INCOMPLETE: {calibration.incomplete_reason}. Overall verdict inconclusive, never pass; '
+                     f'{"; ".join(calibration.verdict_reasons[1:])}')
+    evidence = calibration.evidence
+    if evidence is not None:
+        lines.append(f'evidence: {", ".join(evidence["files"])} sha256 {evidence["content_sha256"]} '
+                     f'({evidence["messages"]} messages in the bag); CRC-32 {evidence.get("crc", "not checked")}')
     undetermined = [p.name for p in calibration.parameters if not p.observable]
     if undetermined:
         lines.append(f'not determined by these data: {", ".join(undetermined)}')

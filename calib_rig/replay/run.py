@@ -5,6 +5,15 @@ The settings are those the live estimator recorded on ``calibration/config``
 sensor spec and truth are parsed from their recorded texts; a copy of each
 goes to ``DIR/config/`` for a person (and for the player's estimator), and
 the replay never reads it back.
+
+Evidence: before anything is read, every CRC of the bag is checked (a
+damaged chunk stops the replay with one line naming it, nothing written);
+calibration.yaml gets ``evidence`` (calib_rig.bag.evidence: the bag, the
+sha256 of its data files, its message count, what its CRCs verified) and
+``run``: complete only if motor/state reached DONE in the bag. The bag of an
+aborted run (recovered after a crash, or cut short) has no DONE: its result
+is marked incomplete with the reason (how the plan's last recorded state left
+it) and its overall verdict is inconclusive, never pass (core.results).
 """
 
 from __future__ import annotations
@@ -13,19 +22,21 @@ import math
 import shutil
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from calib_rig.bag.errors import BagError
+from calib_rig.bag.evidence import reader_evidence
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.calibration import CHUNK_PAIRS, NOISE_MODELS, RunOutcome, calibrate
 from calib_rig.core.collector import PairCollector
 from calib_rig.core.estimator import saturated_readings
 from calib_rig.core.parameters import SensorTruth, load_truth, parse_truth
 from calib_rig.core.plan import Plan, load_plan, parse_plan
+from calib_rig.core.plan_runner import RunState
 from calib_rig.core.results import write_calibration
 from calib_rig.core.run_config import EstimatorConfig, parse_estimator_config
 from calib_rig.core.spec import SensorSpec, load_spec, parse_spec
@@ -140,6 +151,29 @@ def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None,
         source='recorded in the bag' if config is not None else 'from the options')
 
 
+def _seconds(ns: int) -> str:
+    return f'{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} s'
+
+
+def incomplete_reason(last_motor: tuple[int, int, int] | None, *, plan: Plan | None, bag_end_ns: int) -> str:
+    """How a run without DONE ended, from its last recorded motor/state (stamp ns, state, leg index)."""
+    if last_motor is None:
+        return f'the bag has no {TOPIC_MOTOR} message: nothing shows the plan running, let alone reaching DONE'
+    stamp, state, leg = last_motor
+    try:
+        name = RunState(state).name
+    except ValueError:
+        name = f'in state {state}'
+    if plan is not None and 0 <= leg < len(plan.legs):
+        where = f'leg {leg} ({plan.legs[leg].name}; the plan {plan.name} has {len(plan.legs)} legs)'
+    else:
+        where = f'leg {leg}'
+    if state == RunState.FAULT:
+        return f'the plan stopped in FAULT in {where} at {_seconds(stamp)} and never reached DONE'
+    return (f'the recording ends at {_seconds(bag_end_ns)} with the plan {name} in {where}, its last {TOPIC_MOTOR} '
+            f'at {_seconds(stamp)}, before DONE: an aborted run, or a bag cut short')
+
+
 def _check_out_dir(bag_path: Path, out_dir: Path) -> None:
     bag_dir = bag_path.resolve() if bag_path.is_dir() else bag_path.resolve().parent
     out = out_dir.resolve()
@@ -181,6 +215,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
         if missing:
             raise ReplayError(f'{bag.path}: not a bag of the cell: it lacks {", ".join(missing)} '
                               f'(it has: {", ".join(bag.topics) or "no topic"})')
+        evidence = reader_evidence(bag)   # every CRC checked first: a damaged bag stops here
         topics = {bag.resolve(t): t for t in EXPECTED_TYPES}
         decoders = {recorded: make_decoder(bag, recorded, relative) for recorded, relative in topics.items()}
         notes = [d.note for d in decoders.values() if d.note]
@@ -221,6 +256,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                 spool.append(piece)
 
             pending = 0
+            last_motor: tuple[int, int, int] | None = None
             for topic, _, data in bag.records(list(topics)):
                 k = kind[topic]
                 # The node's callbacks (nodes/estimator.py _on_measured/_on_reference/_on_motor), in bag order.
@@ -233,6 +269,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                 else:
                     stamp, state, leg = motor_decode(data)
                     collector.add_motor_state(stamp_ns=stamp, state=state, leg_index=leg)
+                    last_motor = (stamp, state, leg)
                     continue
                 if pair is not None:
                     keep(pair)
@@ -252,10 +289,13 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                                   f'({counts[bag.resolve(TOPIC_IMU)]} measured, {counts[bag.resolve(TOPIC_REFERENCE)]} '
                                   'reference samples): nothing to calibrate from')
             rejected = collector.rejected(saturated=saturated)
+            complete = collector.done_stamp_ns is not None
+            reason = '' if complete else incomplete_reason(last_motor, plan=plan_obj, bag_end_ns=bag.end_ns)
             live_msg = _last_message(bag, _optional(bag, TOPIC_RESULT)) if compare else None
             outcome = calibrate(spool, spec=spec, plan=plan_obj, noise_model=settings.noise_model,
                                 imu_rate_hz=settings.imu_rate_hz, truth_state=truth_state,
-                                out_dir=out_dir if report else None, rejected=rejected)
+                                out_dir=out_dir if report else None, rejected=rejected, run_complete=complete,
+                                incomplete_reason=reason)
             live = compare_with_live(outcome, live_msg) if live_msg is not None else None
             if live is not None and not live.agrees and settings.legs is None:
                 explain(live, error_states=_error_states(bag, _optional(bag, TOPIC_ERROR_STATE)),
@@ -269,7 +309,8 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                             (out_dir / name).unlink(missing_ok=True)
                     outcome = calibrate(spool, spec=spec, plan=plan_obj, noise_model=settings.noise_model,
                                         imu_rate_hz=settings.imu_rate_hz, truth_state=truth_state,
-                                        out_dir=out_dir if report else None, rejected=rejected)
+                                        out_dir=out_dir if report else None, rejected=rejected,
+                                        run_complete=complete, incomplete_reason=reason)
                     explanation = live.explanation
                     live = compare_with_live(outcome, live_msg)
                     live.explanation = explanation + [f'with the first {spool.skip} pairs left out (--as-live)']
@@ -280,8 +321,9 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                 notes.append('--as-live: the bag holds no live result to match')
         finally:
             spool.close()
-    if not report:   # calibration.yaml alone (calibrate writes it only with the report)
-        write_calibration(outcome.calibration, out_dir / 'calibration.yaml')
+    # With the evidence: calibration.yaml as calibrate wrote it (with the report), plus the bag it is from.
+    outcome = replace(outcome, calibration=replace(outcome.calibration, evidence=evidence))
+    write_calibration(outcome.calibration, out_dir / 'calibration.yaml')
     span_s = ((last_ns or 0) - (first_ns or 0)) * 1e-9
     return ReplayResult(bag=bag_path, out_dir=out_dir, settings=settings, outcome=outcome, messages=counts,
                         rejected=rejected, n_pairs=n_pairs, data_span_s=span_s,

@@ -1,15 +1,19 @@
-"""Shared by the bag tests: seeded messages of the cell's types, file hashes, a stdout line reader."""
+"""Shared by the bag tests: seeded messages of the cell's types, file hashes, chunk surgery, a stdout line reader."""
 
 from __future__ import annotations
 
 import hashlib
 import queue
 import shutil
+import struct
 import threading
 import time
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
 
 from calib_rig.bag.qos import LATCHED, SENSOR_DATA
 from calib_rig.bag.writer import BagWriter
@@ -107,6 +111,83 @@ def copy_prefix(src: Path, dst: Path, size: int) -> Path:
 def copy_tree(src: Path, dst: Path) -> Path:
     shutil.copytree(src, dst)
     return dst
+
+
+@dataclass(frozen=True)
+class ChunkSpan:
+    """Where one chunk of an MCAP file is: its index in file order, record offset, records and their CRC."""
+
+    index: int
+    offset: int            # the chunk record's first byte (its opcode)
+    records_start: int     # the first byte of its (uncompressed) records field
+    records_length: int
+    crc: int               # uncompressed_crc as written
+    compression: str
+
+
+def chunk_spans(mcap: Path) -> list[ChunkSpan]:
+    """Every chunk of ``mcap`` (from its summary), in file order."""
+    with mcap.open('rb') as stream:
+        indexes = sorted(make_reader(stream).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+        spans = []
+        for k, c in enumerate(indexes):
+            stream.seek(c.chunk_start_offset + 9 + 24)
+            (crc,) = struct.unpack('<I', stream.read(4))
+            start = c.chunk_start_offset + 9 + 28 + 4 + len(c.compression) + 8
+            spans.append(ChunkSpan(k, c.chunk_start_offset, start, c.compressed_size, crc, c.compression))
+    return spans
+
+
+def message_spans(mcap: Path, span: ChunkSpan, channel_id: int) -> list[tuple[int, int]]:
+    """(file offset, length) of the data of each message of ``channel_id`` in an uncompressed chunk."""
+    assert span.compression == '', 'only uncompressed chunks (what BagWriter writes)'
+    with mcap.open('rb') as stream:
+        stream.seek(span.records_start)
+        records = stream.read(span.records_length)
+    out, pos = [], 0
+    while pos < len(records):
+        opcode, length = struct.unpack_from('<BQ', records, pos)
+        if opcode == 0x05 and struct.unpack_from('<H', records, pos + 9)[0] == channel_id:
+            out.append((span.records_start + pos + 31, length - 22))
+        pos += 9 + length
+    return out
+
+
+def channel_id(mcap: Path, topic: str) -> int:
+    with mcap.open('rb') as stream:
+        (found,) = [c.id for c in make_reader(stream).get_summary().channels.values() if c.topic == topic]
+    return found
+
+
+@dataclass(frozen=True)
+class Corruption:
+    chunk: ChunkSpan
+    at: int                # file offset of the first overwritten byte
+    computed_crc: int      # CRC-32 of the chunk's records after the damage
+
+
+def corrupt_chunk(mcap: Path, *, seed: int, topic: str, n_bytes: int = 64, chunks: range | None = None) -> Corruption:
+    """Overwrite ``n_bytes`` random bytes (seeded) inside the data of one message of ``topic``, in place.
+
+    The chunk (among ``chunks``, indices in file order; default all) and the message are picked at
+    random among those holding ``topic``; the record framing stays intact, so a reader that does
+    not check CRCs reads the damaged bytes as data. ``mcap`` must be whole (its summary is read).
+    """
+    rng = np.random.default_rng(seed)
+    cid = channel_id(mcap, topic)
+    candidates = [(span, m) for span in chunk_spans(mcap) if chunks is None or span.index in chunks
+                  for m in message_spans(mcap, span, cid) if m[1] >= n_bytes]
+    span, (start, length) = candidates[int(rng.integers(len(candidates)))]
+    at = start + int(rng.integers(length - n_bytes + 1))
+    damage = rng.bytes(n_bytes)
+    with mcap.open('r+b') as stream:
+        stream.seek(at)
+        assert stream.read(n_bytes) != damage
+        stream.seek(at)
+        stream.write(damage)
+        stream.seek(span.records_start)
+        computed = zlib.crc32(stream.read(span.records_length))
+    return Corruption(span, at, computed)
 
 
 class Lines:

@@ -6,7 +6,8 @@ cell run; mid-way through the first leg the test kills the recorder by its
 pid with SIGKILL. The bag then has no metadata.yaml and an MCAP without
 footer; calib_rig.bag.recover rebuilds a new bag from it (the input stays
 untouched), and the replay re-estimates what was saved: one leg's worth, so
-rank 9 and the parameters one mounting cannot determine reported as such.
+rank 9 and the parameters one mounting cannot determine reported as such, and
+the run marked incomplete (no DONE): inconclusive overall.
 """
 
 from __future__ import annotations
@@ -75,5 +76,9 @@ def test_a_bag_whose_recorder_was_killed_is_recovered_and_replays(tmp_path, ros_
     result = replay(tmp_path / 'rec', out_dir=tmp_path / 'out', report=False)
     calibration = result.outcome.calibration
     assert result.n_pairs > 100 and calibration.estimator['legs'] == [0]
-    assert calibration.observability['rank'] == 9 and calibration.verdict == 'not_observable'
+    assert calibration.observability['rank'] == 9
+    assert {v['verdict'] for v in calibration.parameter_verdicts.values()} >= {'not_observable'}
+    # The plan never reached DONE: incomplete, so inconclusive overall whatever the parameters say.
+    assert not calibration.run_complete and 'before DONE' in calibration.incomplete_reason
+    assert calibration.verdict == 'inconclusive' and 'alone give not_observable' in calibration.verdict_reasons[1]
     assert result.live is None   # the run never got to its result

@@ -171,7 +171,8 @@ class EstimatorNode(Node):
         try:
             outcome = calibrate(samples, spec=self.spec, plan=self.plan, noise_model=self.noise_model,
                                 imu_rate_hz=self.imu_rate_hz, truth_state=self.truth_state,
-                                out_dir=self.output_dir or None, rejected=rejected)
+                                out_dir=self.output_dir or None, rejected=rejected,
+                                run_complete=self.done_at is not None)   # finishing only follows DONE
         except (CalibRigError, ValueError) as exc:
             self._fail(f'final estimate failed: {exc}')
             return

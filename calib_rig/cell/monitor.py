@@ -12,8 +12,8 @@ from std_srvs.srv import Trigger
 
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.spec import SensorSpec
-from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
-from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_MOTOR, TOPIC_RESULT, TOPIC_TABLE
+from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, PublisherGuard
+from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, TOPIC_TABLE
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState, TableState
 
 STATE_NAMES = {MotorState.STATE_IDLE: 'idle', MotorState.STATE_RUNNING: 'running',
@@ -43,6 +43,9 @@ class CellMonitor(Node):
         self.encoder_heard_s: float | None = None
         self.motor_heard_s: float | None = None
         self.create_subscription(TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
+        # Every control-relevant stream has one writer; a second one ends the run (runner: ABORTED).
+        self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_TABLE, TOPIC_MOTOR),
+                                    on_foreign=lambda topic, names: None)
         self.stop_client = self.create_client(Trigger, 'motor/stop')
         self.estop_client = self.create_client(Trigger, 'motor/estop')
 

@@ -300,6 +300,8 @@ def run(args) -> Outcome:
             if dead is not None:
                 raise RunFailed(f'node {dead.name} died (exit status {dead.popen.returncode}); '
                                 f'see {dead.log_path}: {_last_line(dead.log_path)}', outcome=Outcome.NODE_FAILURE)
+            if monitor.guard.foreign:
+                raise RunFailed(f'a foreign participant in the cell: {monitor.guard.summary}', outcome=Outcome.ABORTED)
             motor_state = monitor.motor
             if motor_state is not None and motor_state.state == MotorState.STATE_FAULT:
                 raise RunFailed(f'interlock stopped the table: {motor_state.fault_reason}', outcome=Outcome.ABORTED)

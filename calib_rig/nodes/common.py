@@ -299,6 +299,52 @@ def run_node(node_factory: Callable[[], Node], args=None, *, spin: Callable[[Nod
     return status
 
 
+class PublisherGuard:
+    """Each control-relevant topic has one publisher; a second one is a foreign participant, named.
+
+    Inside the cell's private domain every stream has exactly one writer (the driver, the model,
+    the motor node, or a player replaying a bag). A second writer on the same topic (a local
+    process gone wrong, a copy of the samples 1 ms later) is found from the graph every
+    ``period_s`` and reported once per topic to ``on_foreign(topic, ['/ns/node', ...])``.
+    """
+
+    def __init__(self, node: Node, topics: Iterable[str], *, on_foreign: Callable[[str, list[str]], None],
+                 period_s: float = 0.5) -> None:
+        self._node = node
+        self._topics = [node.resolve_topic_name(t) for t in topics]
+        self._on_foreign = on_foreign
+        self.foreign: dict[str, list[str]] = {}
+        self._unnamed: dict[str, int] = {}
+        node.create_timer(period_s, self.check)
+
+    # A writer's node name reaches the graph a little after the writer itself: wait this many checks for it.
+    NAME_WAIT_CHECKS = 3
+
+    def check(self) -> None:
+        for topic in self._topics:
+            if topic in self.foreign:
+                continue
+            writers = self._node.get_publishers_info_by_topic(topic)
+            if len(writers) <= 1:
+                self._unnamed.pop(topic, None)
+                continue
+            unknown = [w for w in writers if w.node_name == '_NODE_NAME_UNKNOWN_']
+            if unknown:
+                self._unnamed[topic] = self._unnamed.get(topic, 0) + 1
+                if self._unnamed[topic] < self.NAME_WAIT_CHECKS:
+                    continue
+            names = sorted(f'{w.node_namespace.rstrip("/")}/{w.node_name}' if w.node_name != '_NODE_NAME_UNKNOWN_'
+                           else f'an unnamed participant (writer {bytes(w.endpoint_gid[:8]).hex()})'
+                           for w in writers)
+            self.foreign[topic] = names
+            self._on_foreign(topic, names)
+
+    @property
+    def summary(self) -> str:
+        return '; '.join(f'{len(names)} publishers on {topic} ({", ".join(names)})'
+                         for topic, names in self.foreign.items())
+
+
 class StreamReader:
     """Reads a stream driver on a thread of its own and hands each batch of samples on, from another.
 

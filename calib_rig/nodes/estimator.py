@@ -37,6 +37,7 @@ from calib_rig.nodes.common import (
     SENSOR_QOS,
     WARN,
     Diagnostics,
+    PublisherGuard,
     StartupError,
     create_batched_subscription,
     declare_str,
@@ -96,12 +97,18 @@ class EstimatorNode(Node):
         create_batched_subscription(self, Imu, TOPIC_IMU, self._on_measured, SENSOR_QOS)
         create_batched_subscription(self, Imu, TOPIC_REFERENCE, self._on_reference, SENSOR_QOS)
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
+        self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR),
+                                    on_foreign=self._on_foreign_publisher)
         # The grace period is wall time (time.monotonic), so its timer is too: under use_sim_time a
         # ROS-time timer would stop with /clock when a player reaches the end of its bag.
         self.create_timer(0.1, self._check_finish, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.diagnostics = Diagnostics(self, hardware_id='12-state error estimator', collect=self._diagnose)
 
     # ------------------------------------------------------------------ inputs
+    def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
+        self.get_logger().error(f'a second publisher on {topic}: {", ".join(names)}; '
+                                'this run\'s result cannot pass')
+
     def _on_motor(self, msg: MotorState) -> None:
         self.collector.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state, leg_index=msg.leg_index)
         if msg.state == MotorState.STATE_DONE and self.done_at is None:
@@ -172,7 +179,10 @@ class EstimatorNode(Node):
             outcome = calibrate(samples, spec=self.spec, plan=self.plan, noise_model=self.noise_model,
                                 imu_rate_hz=self.imu_rate_hz, truth_state=self.truth_state,
                                 out_dir=self.output_dir or None, rejected=rejected,
-                                run_complete=self.done_at is not None)   # finishing only follows DONE
+                                # Finishing only follows DONE; a foreign sample may be in the pairs
+                                # once a second publisher was seen: then the result is never PASS.
+                                run_complete=self.done_at is not None and not self.guard.foreign,
+                                incomplete_reason=self.guard.summary)
         except (CalibRigError, ValueError) as exc:
             self._fail(f'final estimate failed: {exc}')
             return
@@ -221,6 +231,8 @@ class EstimatorNode(Node):
                             noise_model=self.noise_model, finished=self.finished)
         if self.failure:
             return ERROR, self.failure, values
+        if self.guard.foreign:
+            return ERROR, self.guard.summary, values
         if self.saturated or stats.out_of_order or stats.duplicate:
             return WARN, (f'{self.saturated} saturated, {stats.out_of_order} out of order, '
                           f'{stats.duplicate} duplicate'), values

@@ -39,6 +39,7 @@ from calib_rig.nodes.common import (
     RELIABLE_QOS,
     SENSOR_QOS,
     Diagnostics,
+    PublisherGuard,
     StartupError,
     create_batched_subscription,
     device_configuration,
@@ -149,6 +150,8 @@ class MotorCommandNode(Node):
         self.create_service(Trigger, 'motor/stop', self._on_stop_request)
         self.create_service(Trigger, 'motor/estop', self._on_estop_request)
         self.operator = OperatorChannel(sys.stdin) if self.mount_client is None else None
+        # The interlock trusts one encoder and one IMU: a second writer on either stops the table.
+        self.guard = PublisherGuard(self, (TOPIC_TABLE, TOPIC_IMU), on_foreign=self._on_foreign_publisher)
         # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor).
         self.create_timer(0.02, self._publish_state)
         self.diagnostics = Diagnostics(self, hardware_id=f'speed controller on {ports.motor}', collect=self._diagnose)
@@ -190,6 +193,10 @@ class MotorCommandNode(Node):
                 self.get_logger().info(f'remount for leg {leg_index} confirmed by the operator')
             else:
                 self.get_logger().warning(f'confirmation for leg {leg_index} refused: no such remount is awaited')
+
+    def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
+        with self._lock:
+            self._fault(f'a second publisher on {topic}: {", ".join(names)}', emergency=False)
 
     def _on_stop_request(self, _request, response):
         with self._lock:

@@ -19,11 +19,13 @@ from sensor_msgs.msg import Imu
 
 from calib_rig.core.reference import Reference, ReferenceModel
 from calib_rig.nodes.common import (
+    ERROR,
     OK,
     RELIABLE_QOS,
     SENSOR_QOS,
     WARN,
     Diagnostics,
+    PublisherGuard,
     create_batched_subscription,
     device_configuration,
     key_values,
@@ -50,7 +52,12 @@ class ReferenceModelNode(Node):
         create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS)
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
         self.create_timer(0.1, self.model.expire)
+        self.guard = PublisherGuard(self, (TOPIC_TABLE, TOPIC_IMU, TOPIC_MOTOR), on_foreign=self._on_foreign_publisher)
         self.diagnostics = Diagnostics(self, hardware_id='input-acceleration model', collect=self._diagnose)
+
+    def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
+        self.get_logger().error(f'a second publisher on {topic}: {", ".join(names)}; its samples may be in the '
+                                'reference from now on')
 
     def _on_motor(self, msg: MotorState) -> None:
         self._publish(self.model.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state,
@@ -77,6 +84,8 @@ class ReferenceModelNode(Node):
         values = key_values(plan=self.plan.name, published=self.model.published, pending=self.model.pending,
                             half_window_s=self.model.history.half_window_s,
                             **{f'skipped_{k}': v for k, v in skipped.items()})
+        if self.guard.foreign:
+            return ERROR, self.guard.summary, values
         if skipped['encoder_gap'] or skipped['waited_too_long']:
             return WARN, 'IMU samples without encoder coverage', values
         return OK, 'running', values

@@ -1,0 +1,68 @@
+"""Defence in depth inside the private domain: a local process gone wrong changes nothing unseen.
+
+A second writer on a control topic stops the run and is named; the nodes' parameters, use_sim_time
+included, cannot be changed while the cell runs.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from calib_rig.bag.reader import BagReader
+from calib_rig.cell.outcomes import Outcome
+
+REPO = Path(__file__).resolve().parents[2]
+SHORT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'
+INTRUDER = [sys.executable, str(REPO / 'test' / 'scripts' / 'local_intruder.py')]
+
+
+def _start_cell(processes, env, tmp_path: Path, namespace: str):
+    run_dir = tmp_path / 'run'
+    cell = processes.start('cell', [sys.executable, '-m', 'calib_rig.cell', '--plan', str(SHORT_PLAN),
+                                    '--namespace', namespace, '--out', str(run_dir), '--quiet'],
+                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    log = run_dir / 'logs' / 'motor_command.log'
+    deadline = time.monotonic() + 90
+    while not (log.is_file() and 'leg 0 (upright) running' in log.read_text(errors='replace')):
+        assert cell.alive() and time.monotonic() < deadline, 'the first leg did not start'
+        time.sleep(0.2)
+    return cell, run_dir
+
+
+def test_a_second_imu_publisher_stops_the_run_and_is_named(tmp_path, ros_env, ros_domain_id, processes):
+    namespace = f'/intrude_{ros_domain_id}'
+    cell, run_dir = _start_cell(processes, ros_env, tmp_path, namespace)
+    intruder = processes.start('intruder', INTRUDER + ['publish', f'{namespace}/imu/data_raw', '10'],
+                               env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = cell.popen.communicate(timeout=120)
+    assert cell.popen.returncode == int(Outcome.ABORTED), err.decode()[-3000:]
+    failure = [line for line in err.decode().splitlines() if line.startswith('run_cell: FAILED')]
+    assert len(failure) == 1 and 'imu/data_raw' in failure[0] and 'intruder' in failure[0], failure
+    # The interlock stopped the table itself, naming the intruder; no result was published.
+    bag = BagReader(run_dir / 'bag')
+    motor = [m.msg for m in bag.messages([bag.resolve('motor/state')])]
+    assert any(m.state == 4 and 'intruder' in m.fault_reason for m in motor), motor[-1].fault_reason
+    assert not (run_dir / 'calibration.yaml').exists()
+    statuses = [s for m in bag.messages(['/diagnostics']) for s in m.msg.status if 'intruder' in s.message]
+    assert statuses, 'no node named the intruder on /diagnostics'
+    intruder.popen.communicate(timeout=30)
+
+
+def test_parameters_cannot_be_changed_while_the_cell_runs(tmp_path, ros_env, ros_domain_id, processes):
+    namespace = f'/params_{ros_domain_id}'
+    cell, run_dir = _start_cell(processes, ros_env, tmp_path, namespace)
+    for node in ('motor_command', 'imu_driver', 'encoder'):
+        probe = processes.start(f'probe_{node}', INTRUDER + ['parameters', f'{namespace}/{node}'],
+                                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        out, err = probe.popen.communicate(timeout=60)
+        answer = json.loads(out.decode().strip().splitlines()[-1])
+        assert answer['results'] and not any(r['successful'] for r in answer['results']), (node, answer)
+    assert cell.popen.wait(timeout=180) == int(Outcome.PASS)
+    config = yaml.safe_load((run_dir / 'cell_config.yaml').read_text())
+    assert config['files']['params']   # the values in force are the recorded ones

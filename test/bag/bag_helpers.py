@@ -221,3 +221,25 @@ class Lines:
         """Everything still to come, up to end of stream (the child has exited)."""
         self.wait_for(lambda _: False, timeout_s)
         return self.seen
+
+
+def strip_crcs(mcap: Path) -> None:
+    """Zero every CRC of ``mcap`` in place (chunks, DataEnd, Footer): a bag as writers before the CRCs wrote it."""
+    spans = chunk_spans(mcap)
+    with mcap.open('r+b') as stream:
+        for span in spans:
+            stream.seek(span.offset + 9 + 24)
+            stream.write(b'\0\0\0\0')
+        size = stream.seek(0, 2)
+        footer = size - 8 - (9 + 20)            # Footer record (opcode 0x02, 20 bytes), then the magic
+        stream.seek(footer)
+        opcode, _, summary_start = struct.unpack('<BQQ', stream.read(17))
+        assert opcode == 0x02
+        stream.seek(footer + 9 + 16)            # summary_crc
+        stream.write(b'\0\0\0\0')
+        if summary_start:
+            data_end = summary_start - (9 + 4)  # DataEnd (opcode 0x0F, 4 bytes) ends the data section
+            stream.seek(data_end)
+            assert stream.read(1) == b'\x0f'
+            stream.seek(data_end + 9)
+            stream.write(b'\0\0\0\0')

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from mcap.records import DataEnd, Footer
 from mcap.stream_reader import CRCValidationError, StreamReader
 
-from bag_helpers import REPO, chunk_spans, copy_prefix, corrupt_chunk, tree_hash, write_cell_bag
+from bag_helpers import REPO, chunk_spans, copy_prefix, copy_tree, corrupt_chunk, strip_crcs, tree_hash, write_cell_bag
 from calib_rig.bag.errors import CorruptBagError
 from calib_rig.bag.evidence import add_evidence, bag_evidence
 from calib_rig.bag.integrity import check_mcap
@@ -28,7 +28,7 @@ from calib_rig.bag.typestore import cell_typestore
 from calib_rig.core.results import read_calibration, write_calibration
 
 SEED = 20261215
-FIXTURE = REPO / 'test' / 'data' / 'two_legs'   # a real cell bag written before CRCs (all 0)
+FIXTURE = REPO / 'test' / 'data' / 'two_legs'   # a real cell bag; strip_crcs makes it one written before CRCs
 
 
 @pytest.fixture(scope='module')
@@ -104,8 +104,9 @@ def test_a_damaged_summary_or_data_section_is_found_by_the_whole_file_check(tmp_
         check_mcap(mcap)
 
 
-def test_a_bag_written_without_crcs_still_reads_and_says_not_verified():
-    bag = FIXTURE / 'bag'
+def test_a_bag_written_without_crcs_still_reads_and_says_not_verified(tmp_path):
+    bag = copy_tree(FIXTURE / 'bag', tmp_path / 'old')
+    strip_crcs(bag / 'bag.mcap')
     assert all(span.crc == 0 for span in chunk_spans(bag / 'bag.mcap'))
     with BagReader(bag) as reader:
         assert len(list(reader.records())) == len(list(reader.raw_messages())) == reader.message_count
@@ -147,7 +148,8 @@ def test_recovery_checks_the_crcs_and_writes_them(tmp_path, crc_bag):
 
 
 def test_recovering_a_bag_written_without_crcs_says_its_chunks_were_not_verified(tmp_path):
-    mcap = FIXTURE / 'bag' / 'bag.mcap'
+    mcap = copy_tree(FIXTURE / 'bag', tmp_path / 'whole') / 'bag.mcap'
+    strip_crcs(mcap)
     cut = copy_prefix(mcap, tmp_path / 'old' / 'bag.mcap', mcap.stat().st_size // 2)
     report = recover_bag(cut.parent, tmp_path / 'out')
     assert report.scan.verified_chunks == 0 and report.scan.unverified_chunks > 0

@@ -113,7 +113,8 @@ def make(name: str, work: Path, env: dict) -> None:
     command = cell_command(name, params, run_dir)
     print(f'{name}: {" ".join(command)}', flush=True)
     done = subprocess.run(command, cwd=REPO, env=env, text=True, capture_output=True, timeout=300)
-    if done.returncode != 0:
+    # A result of any verdict is a fixture (exit 0 pass, 10 fail, 11 inconclusive, 12 not observable).
+    if done.returncode not in (0, 10, 11, 12):
         raise SystemExit(f'{name}: the cell failed ({done.returncode}): {done.stderr.strip()[-2000:]}')
     print(f'{name}: {done.stdout.strip()}')
     result = replay(run_dir / 'bag', out_dir=work / f'{name}_replay', report=False)

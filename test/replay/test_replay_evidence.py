@@ -15,7 +15,7 @@ import sys
 import pytest
 import yaml
 
-from bag_helpers import copy_prefix, corrupt_chunk
+from bag_helpers import copy_prefix, copy_tree, corrupt_chunk, strip_crcs
 from calib_rig.bag.integrity import check_mcap
 from calib_rig.bag.reader import BagReader
 from calib_rig.bag.recover import recover_bag
@@ -103,7 +103,9 @@ def test_a_complete_run_is_marked_complete_and_its_bag_pinned_in_the_evidence(re
 
 
 def test_a_bag_written_before_crcs_replays_with_its_crcs_reported_not_verified(tmp_path):
-    replay(fixture_bag('single_mounting'), out_dir=tmp_path / 'out', report=False)
+    old = copy_tree(fixture_bag('single_mounting'), tmp_path / 'old_bag')
+    strip_crcs(old / 'bag.mcap')   # as the writer wrote every bag before the CRCs
+    replay(old, out_dir=tmp_path / 'out', report=False)
     document = yaml.safe_load((tmp_path / 'out' / 'calibration.yaml').read_text())
     assert document['evidence']['crc'].startswith('not verified (written without CRCs')
     assert document['run'] == {'complete': True} and document['verdict']['overall'] == 'not_observable'

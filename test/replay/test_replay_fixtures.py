@@ -96,7 +96,7 @@ def test_the_cli_writes_the_run_folder_outputs_faster_than_real_time(tmp_path):
     for name in ('calibration.yaml', 'report.md', 'inputs.png', 'convergence.png', 'innovations.png'):
         assert (tmp_path / 'out' / name).is_file(), name
     assert 'calibration FAIL; rank 12/12' in done.stdout
-    assert 'live result in the bag: the same (885 pairs' in done.stdout
+    assert f'live result in the bag: the same ({expected("out_of_spec_fail")["n_pairs"]} pairs' in done.stdout
     factor = float(done.stdout.split('x real time')[0].rsplit('(', 1)[1])
     assert factor > 1.0
     assert not any(p.name.startswith('.replay-pairs') for p in (tmp_path / 'out').iterdir())   # spool removed

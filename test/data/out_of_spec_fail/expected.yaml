@@ -10,58 +10,58 @@ recorded_with:
   namespace: /cell
 verdict: fail
 rank: 12
-n_pairs: 885
-n_samples_used: 885
+n_pairs: 1251
+n_samples_used: 1251
 noise_sigma_mps2:
-- 0.11484127870797527
-- 0.11729493053081382
-- 0.11251148057856936
+- 0.11219654524883162
+- 0.1152958011747194
+- 0.11737524732936352
 parameters:
   misalign_xy:
-    value: 0.001464446272715288
-    sigma: 0.001712284507714052
+    value: 0.0011258529406694895
+    sigma: 0.001356465353529387
     observable: true
   misalign_xz:
-    value: 0.0008531028034405494
-    sigma: 0.0007575203491544681
+    value: 0.0005718355071657083
+    sigma: 0.0006883268813318568
     observable: true
   misalign_yx:
-    value: -0.0021730340336254435
-    sigma: 0.001570772217905947
+    value: -0.0014238262836789614
+    sigma: 0.0012682875910206824
     observable: true
   misalign_yz:
-    value: 0.0024260321871086843
-    sigma: 0.0007737018784524954
+    value: 0.001980541932521253
+    sigma: 0.0007073376626899292
     observable: true
   misalign_zx:
-    value: 0.00893607280334372
-    sigma: 0.0015067326781786604
+    value: 0.004941233786943544
+    sigma: 0.0012911574339572872
     observable: true
   misalign_zy:
-    value: -0.0025993222515650434
-    sigma: 0.001677557748108818
+    value: -0.002843885355574028
+    sigma: 0.0014190634942623645
     observable: true
   scale_x:
-    value: 1.0033681895211366
-    sigma: 0.0015379236863630676
+    value: 1.0028404088899436
+    sigma: 0.0012342013785802233
     observable: true
   scale_y:
-    value: 1.0214784996679611
-    sigma: 0.0017488566501197226
+    value: 1.017317633735466
+    sigma: 0.001393928159887218
     observable: true
   scale_z:
-    value: 0.9987377914491993
-    sigma: 0.0007421554275752124
+    value: 0.9974499975895478
+    sigma: 0.0007200928034324812
     observable: true
   bias_x:
-    value: 0.7864867826495866
-    sigma: 0.005309807969317065
+    value: 0.7861279709936023
+    sigma: 0.004244192173502935
     observable: true
   bias_y:
-    value: -0.09475003050982236
-    sigma: 0.00542323704042447
+    value: -0.09906664148095602
+    sigma: 0.004361419375628812
     observable: true
   bias_z:
-    value: 0.20692879130155664
-    sigma: 0.0052021034491112365
+    value: 0.19752217089198076
+    sigma: 0.004440072431833433
     observable: true

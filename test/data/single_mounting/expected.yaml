@@ -10,12 +10,12 @@ recorded_with:
   namespace: /cell
 verdict: not_observable
 rank: 9
-n_pairs: 626
-n_samples_used: 626
+n_pairs: 625
+n_samples_used: 625
 noise_sigma_mps2:
-- 0.11873287416607255
-- 0.11207547521228571
-- 0.1057801087113714
+- 0.117606671799542
+- 0.11614033282667477
+- 0.11331176082963605
 parameters:
   misalign_xy:
     value: null

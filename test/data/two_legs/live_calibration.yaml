@@ -6,28 +6,30 @@ format: calib_rig.calibration/1
 sign_convention: z_i = scale_i * a_i + misalign_ij * a_j + misalign_ik * a_k - bias_i + noise_i; a = reference specific force
   in the sensor frame (m/s^2), z = sensor output (m/s^2)
 units: {misalign: rad, scale: '1', bias: m/s^2}
-created: '2026-12-13T18:01:02+00:00'
+created: '2026-12-15T11:02:58+00:00'
 sensor: ADIS16400
 plan: fixture_two_legs
+run: {complete: true}
 parameters:
-  misalign_xy: {value: 0.0013664952915438512, sigma: 0.0003599583092631751, observable: true}
-  misalign_xz: {value: -0.002113080015415866, sigma: 0.0002553922107655264, observable: true}
-  misalign_yx: {value: 0.0009964145331154291, sigma: 0.000252060385423346, observable: true}
-  misalign_yz: {value: 0.0016299881266445668, sigma: 0.0002352475851535213, observable: true}
-  misalign_zx: {value: -0.0012222600672428792, sigma: 0.0002541387322123148, observable: true}
-  misalign_zy: {value: 0.0024989848732357898, sigma: 0.0003342997875806968, observable: true}
-  scale_x: {value: 1.003501193581638, sigma: 0.00027364470243437724, observable: true}
-  scale_y: {value: 0.9966197936933876, sigma: 0.0003315658900995302, observable: true}
-  scale_z: {value: 1.0059728542028377, sigma: 0.00023718730438387263, observable: true}
-  bias_x: {value: 0.1919493259355278, sigma: 0.0035337779466877595, observable: true}
-  bias_y: {value: -0.11608731936281895, sigma: 0.0032550441445415553, observable: true}
-  bias_z: {value: 0.2917214021137793, sigma: 0.0032818833369794463, observable: true}
+  misalign_xy: {value: 0.0013366562870759705, sigma: 0.0003228808354329506, observable: true}
+  misalign_xz: {value: -0.0020526769278143373, sigma: 0.00022964699621841713, observable: true}
+  misalign_yx: {value: 0.0010402216348787711, sigma: 0.00024830371985124275, observable: true}
+  misalign_yz: {value: 0.0015447867752227007, sigma: 0.00023240216894879946, observable: true}
+  misalign_zx: {value: -0.0011096643187289085, sigma: 0.0002355727973012141, observable: true}
+  misalign_zy: {value: 0.002712935936620075, sigma: 0.00031000137783736504, observable: true}
+  scale_x: {value: 1.0034769381553184, sigma: 0.0002453600328900517, observable: true}
+  scale_y: {value: 0.9967555954629947, sigma: 0.00032675456305454543, observable: true}
+  scale_z: {value: 1.005984000027859, sigma: 0.00022048653733224282, observable: true}
+  bias_x: {value: 0.19210358692287724, sigma: 0.0031778318640714154, observable: true}
+  bias_y: {value: -0.11533698325402694, sigma: 0.0032159575701814097, observable: true}
+  bias_z: {value: 0.2941513667376637, sigma: 0.0030510706540182553, observable: true}
 verdict:
   overall: pass
+  reasons: []
   confidence_sigma: 2.0
   rule: 'd = value - nominal, interval d +- 2 sigma: pass if inside [-limit, limit], fail if entirely outside, inconclusive
     if it straddles a limit, not_observable if the data do not determine it; overall pass only if all 12 are observable and
-    pass'
+    pass, and the run is complete (an incomplete run is inconclusive overall whatever its parameters)'
   parameters:
     misalign_xy: {verdict: pass, nominal: 0.0, limit: 0.0034}
     misalign_xz: {verdict: pass, nominal: 0.0, limit: 0.0034}
@@ -44,20 +46,20 @@ verdict:
 correction:
   equation: a = M^-1 (z + beta)
   M:
-  - [1.003501193581638, 0.0013664952915438512, -0.002113080015415866]
-  - [0.0009964145331154291, 0.9966197936933876, 0.0016299881266445668]
-  - [-0.0012222600672428792, 0.0024989848732357898, 1.0059728542028377]
+  - [1.0034769381553184, 0.0013366562870759705, -0.0020526769278143373]
+  - [0.0010402216348787711, 0.9967555954629947, 0.0015447867752227007]
+  - [-0.0011096643187289085, 0.002712935936620075, 1.005984000027859]
   M_inverse:
-  - [0.9965149361568746, -0.0013716057408675543, 0.0020954357654103532]
-  - [-0.000998293985254234, 1.0033971215688346, -0.0016279115909484418]
-  - [0.0012132485775781532, -0.00249425287878393, 0.994069198901331]
-  beta_mps2: [0.1919493259355278, -0.11608731936281895, 0.2917214021137793]
+  - [0.9965387509554449, -0.0013419055569636005, 0.002035464838069441]
+  - [-0.0010417033154939755, 1.0032605608429623, -0.0015427302291200265]
+  - [0.0011020548721402414, -0.0027070715776242307, 0.9940580009058676]
+  beta_mps2: [0.19210358692287724, -0.11533698325402694, 0.2941513667376637]
 observability:
   rank: 12
   n_parameters: 12
   rank_rtol: 1.0e-09
-  condition_number: 6.077763279880616
-  condition_number_observable: 6.077763279880616
+  condition_number: 6.136816409282628
+  condition_number_observable: 6.136816409282628
   all_observable: true
   undetermined_parameters: []
   unobservable_directions: []
@@ -65,7 +67,7 @@ observability:
 estimator:
   n_samples_used: 2252
   n_saturated: 0
-  noise_sigma_mps2: [0.11935095196020085, 0.10993677420269309, 0.11084326102816473]
+  noise_sigma_mps2: [0.10724224488356397, 0.10852888938326206, 0.1029643843935249]
   prior_sigma:
     misalign_xy: 0.1
     misalign_xz: 0.1
@@ -81,10 +83,10 @@ estimator:
     bias_z: 1.0
   noise_model: static
   n_pairs: 2252
-  n_rest_pairs: 155
+  n_rest_pairs: 153
   legs: [0, 1]
   rejected:
-    expired_measured: 427
+    expired_measured: 469
     expired_reference: 0
     out_of_order: 0
     duplicate: 0
@@ -104,15 +106,15 @@ simulation:
     bias_y: -0.118
     bias_z: 0.294
   error:
-    misalign_xy: {error: 0.00016649529154385135, error_over_sigma: 0.46254048665986547}
-    misalign_xz: {error: -0.00011308001541586584, error_over_sigma: -0.4427700244925783}
-    misalign_yx: {error: 0.0001964145331154291, error_over_sigma: 0.7792360262622888}
-    misalign_yz: {error: 0.00012998812664456673, error_over_sigma: 0.5525588139820317}
-    misalign_zx: {error: -0.00022226006724287918, error_over_sigma: -0.874561957982842}
-    misalign_zy: {error: -1.0151267642102835e-06, error_over_sigma: -0.003036576156858136}
-    scale_x: {error: -0.0004988064183619745, error_over_sigma: -1.8228250498713503}
-    scale_y: {error: -0.0003802063066123962, error_over_sigma: -1.1466990965152206}
-    scale_z: {error: -2.7145797162342333e-05, error_over_sigma: -0.11444877807797242}
-    bias_x: {error: -0.0040506740644722095, error_over_sigma: -1.1462729479844485}
-    bias_y: {error: 0.001912680637181044, error_over_sigma: 0.5876051298377793}
-    bias_z: {error: -0.0022785978862207013, error_over_sigma: -0.6942958211055299}
+    misalign_xy: {error: 0.0001366562870759706, error_over_sigma: 0.423240626507697}
+    misalign_xz: {error: -5.2676927814337277e-05, error_over_sigma: -0.22938217647853004}
+    misalign_yx: {error: 0.00024022163487877107, error_over_sigma: 0.9674508099302193}
+    misalign_yz: {error: 4.4786775222700704e-05, error_over_sigma: 0.19271238054825418}
+    misalign_zx: {error: -0.00010966431872890849, error_over_sigma: -0.46552199568563385}
+    misalign_zy: {error: 0.00021293593662007494, error_over_sigma: 0.6868870651658419}
+    scale_x: {error: -0.0005230618446816493, error_over_sigma: -2.131813557899377}
+    scale_y: {error: -0.00024440453700524944, error_over_sigma: -0.7479758957932311}
+    scale_z: {error: -1.59999721409676e-05, error_over_sigma: -0.0725666625026536}
+    bias_x: {error: -0.003896413077122768, error_over_sigma: -1.2261231065040399}
+    bias_y: {error: 0.0026630167459730514, error_over_sigma: 0.8280633956942512}
+    bias_z: {error: 0.00015136673766369402, error_over_sigma: 0.04961102341708943}

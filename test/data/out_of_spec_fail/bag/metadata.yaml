@@ -3,32 +3,32 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 54349181306
+    nanoseconds: 37746726579
   files:
   - duration:
-      nanoseconds: 54349181306
-    message_count: 4490
+      nanoseconds: 37746726579
+    message_count: 4814
     path: bag.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797184725918600969
-  message_count: 4490
+      nanoseconds_since_epoch: 1797332767442721977
+  message_count: 4814
   relative_file_paths:
   - bag.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797184725918600969
+    nanoseconds_since_epoch: 1797332767442721977
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 2719
+  - message_count: 1
     topic_metadata:
-      name: /cell/imu/data_raw
+      name: /cell/calibration/config
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
           nsec: 854775807
           sec: 9223372036
         depth: 0
-        durability: volatile
+        durability: transient_local
         history: unknown
         lifespan:
           nsec: 854775807
@@ -37,35 +37,12 @@ rosbag2_bagfile_information:
         liveliness_lease_duration:
           nsec: 854775807
           sec: 9223372036
-        reliability: best_effort
+        reliability: reliable
       serialization_format: cdr
-      type: sensor_msgs/msg/Imu
+      type: std_msgs/msg/String
       type_description_hash: 
-        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 885
-    topic_metadata:
-      name: /cell/imu/reference
-      offered_qos_profiles:
-      - avoid_ros_namespace_conventions: false
-        deadline:
-          nsec: 854775807
-          sec: 9223372036
-        depth: 0
-        durability: volatile
-        history: unknown
-        lifespan:
-          nsec: 854775807
-          sec: 9223372036
-        liveliness: automatic
-        liveliness_lease_duration:
-          nsec: 854775807
-          sec: 9223372036
-        reliability: best_effort
-      serialization_format: cdr
-      type: sensor_msgs/msg/Imu
-      type_description_hash: 
-        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 8
+        RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
+  - message_count: 12
     topic_metadata:
       name: /cell/calibration/error_state
       offered_qos_profiles:
@@ -111,16 +88,16 @@ rosbag2_bagfile_information:
       type: calib_rig_msgs/msg/CalibrationResult
       type_description_hash: 
         RIHS01_d36d1d2c920848f72de6c30ad97237fd46c264854ac3e2c171c4b9b2cbade894
-  - message_count: 1
+  - message_count: 1888
     topic_metadata:
-      name: /cell/calibration/config
+      name: /cell/imu/data_raw
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
           nsec: 854775807
           sec: 9223372036
         depth: 0
-        durability: transient_local
+        durability: volatile
         history: unknown
         lifespan:
           nsec: 854775807
@@ -129,12 +106,35 @@ rosbag2_bagfile_information:
         liveliness_lease_duration:
           nsec: 854775807
           sec: 9223372036
-        reliability: reliable
+        reliability: best_effort
       serialization_format: cdr
-      type: std_msgs/msg/String
+      type: sensor_msgs/msg/Imu
       type_description_hash: 
-        RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-  - message_count: 876
+        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
+  - message_count: 1251
+    topic_metadata:
+      name: /cell/imu/reference
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: best_effort
+      serialization_format: cdr
+      type: sensor_msgs/msg/Imu
+      type_description_hash: 
+        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
+  - message_count: 1661
     topic_metadata:
       name: /cell/motor/state
       offered_qos_profiles:
@@ -156,5 +156,5 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: calib_rig_msgs/msg/MotorState
       type_description_hash: 
-        RIHS01_1eec66dfb0d3fdf022e36234c43051645ede5dc9caa10d32fea09d90a016699d
+        RIHS01_716d5e66e9870966bb5ebc019364ccbee304821541907724bbde28675ad1d6ba
   version: 9

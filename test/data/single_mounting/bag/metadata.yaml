@@ -3,23 +3,23 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 25200281291
+    nanoseconds: 24940228095
   files:
   - duration:
-      nanoseconds: 25200281291
-    message_count: 2251
+      nanoseconds: 24940228095
+    message_count: 2994
     path: bag.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797184694642818591
-  message_count: 2251
+      nanoseconds_since_epoch: 1797332734348005154
+  message_count: 2994
   relative_file_paths:
   - bag.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797184694642818591
+    nanoseconds_since_epoch: 1797332734348005154
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1261
+  - message_count: 1248
     topic_metadata:
       name: /cell/imu/data_raw
       offered_qos_profiles:
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 626
+  - message_count: 625
     topic_metadata:
       name: /cell/imu/reference
       offered_qos_profiles:
@@ -134,7 +134,7 @@ rosbag2_bagfile_information:
       type: calib_rig_msgs/msg/CalibrationResult
       type_description_hash: 
         RIHS01_d36d1d2c920848f72de6c30ad97237fd46c264854ac3e2c171c4b9b2cbade894
-  - message_count: 356
+  - message_count: 1113
     topic_metadata:
       name: /cell/motor/state
       offered_qos_profiles:
@@ -156,5 +156,5 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: calib_rig_msgs/msg/MotorState
       type_description_hash: 
-        RIHS01_1eec66dfb0d3fdf022e36234c43051645ede5dc9caa10d32fea09d90a016699d
+        RIHS01_716d5e66e9870966bb5ebc019364ccbee304821541907724bbde28675ad1d6ba
   version: 9

@@ -3,68 +3,22 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 60436645575
+    nanoseconds: 60214908245
   files:
   - duration:
-      nanoseconds: 60436645575
-    message_count: 6383
+      nanoseconds: 60214908245
+    message_count: 8072
     path: bag.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797184805599692528
-  message_count: 6383
+      nanoseconds_since_epoch: 1797332523890444058
+  message_count: 8072
   relative_file_paths:
   - bag.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797184805599692528
+    nanoseconds_since_epoch: 1797332523890444058
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 3023
-    topic_metadata:
-      name: /cell/imu/data_raw
-      offered_qos_profiles:
-      - avoid_ros_namespace_conventions: false
-        deadline:
-          nsec: 854775807
-          sec: 9223372036
-        depth: 0
-        durability: volatile
-        history: unknown
-        lifespan:
-          nsec: 854775807
-          sec: 9223372036
-        liveliness: automatic
-        liveliness_lease_duration:
-          nsec: 854775807
-          sec: 9223372036
-        reliability: best_effort
-      serialization_format: cdr
-      type: sensor_msgs/msg/Imu
-      type_description_hash: 
-        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 2252
-    topic_metadata:
-      name: /cell/imu/reference
-      offered_qos_profiles:
-      - avoid_ros_namespace_conventions: false
-        deadline:
-          nsec: 854775807
-          sec: 9223372036
-        depth: 0
-        durability: volatile
-        history: unknown
-        lifespan:
-          nsec: 854775807
-          sec: 9223372036
-        liveliness: automatic
-        liveliness_lease_duration:
-          nsec: 854775807
-          sec: 9223372036
-        reliability: best_effort
-      serialization_format: cdr
-      type: sensor_msgs/msg/Imu
-      type_description_hash: 
-        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
   - message_count: 1
     topic_metadata:
       name: /cell/calibration/config
@@ -134,7 +88,53 @@ rosbag2_bagfile_information:
       type: calib_rig_msgs/msg/CalibrationResult
       type_description_hash: 
         RIHS01_d36d1d2c920848f72de6c30ad97237fd46c264854ac3e2c171c4b9b2cbade894
-  - message_count: 1084
+  - message_count: 3012
+    topic_metadata:
+      name: /cell/imu/data_raw
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: best_effort
+      serialization_format: cdr
+      type: sensor_msgs/msg/Imu
+      type_description_hash: 
+        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
+  - message_count: 2252
+    topic_metadata:
+      name: /cell/imu/reference
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: best_effort
+      serialization_format: cdr
+      type: sensor_msgs/msg/Imu
+      type_description_hash: 
+        RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
+  - message_count: 2784
     topic_metadata:
       name: /cell/motor/state
       offered_qos_profiles:
@@ -156,5 +156,5 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       type: calib_rig_msgs/msg/MotorState
       type_description_hash: 
-        RIHS01_1eec66dfb0d3fdf022e36234c43051645ede5dc9caa10d32fea09d90a016699d
+        RIHS01_716d5e66e9870966bb5ebc019364ccbee304821541907724bbde28675ad1d6ba
   version: 9

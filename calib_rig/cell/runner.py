@@ -284,6 +284,7 @@ def run(args) -> Outcome:
                                   stdin=subprocess.PIPE if name == 'motor_command' else None)
             if name == 'motor_command':
                 motor = started
+                _prioritise(started, group)
         # Who is who, for an operator (or a test) who must reach one process by its pid.
         (run_dir / 'pids.yaml').write_text(yaml.safe_dump({p.name: p.pid for p in group.processes}))
         plan = config.plan
@@ -344,6 +345,31 @@ def run(args) -> Outcome:
         if monitor is not None:
             monitor.destroy_node()
         rclpy.try_shutdown()
+
+
+# The interlock's process runs at a higher scheduling priority than the rest of the cell: under a
+# competing load its 20 ms loop is served first (the reaction times in the README are met so).
+MOTOR_NICENESS = -10
+OTHERS_NICENESS = 5   # used instead when lowering the motor node's niceness is not allowed (not root)
+
+
+def _prioritise(motor, group: ProcessGroup) -> None:
+    """Niceness is per thread on Linux: set it on every thread there is now; later ones inherit it."""
+    try:
+        for task in sorted(Path(f'/proc/{motor.pid}/task').iterdir()) or [Path(str(motor.pid))]:
+            os.setpriority(os.PRIO_PROCESS, int(task.name), MOTOR_NICENESS)
+    except FileNotFoundError:
+        pass   # it died at once; the loop reports it
+    except PermissionError:
+        # Without the right to raise one, lower the others: the order is what matters.
+        for process in group.processes:
+            if process is not motor and process.alive():
+                try:
+                    os.setpriority(os.PRIO_PROCESS, process.pid, OTHERS_NICENESS)
+                except (PermissionError, ProcessLookupError):
+                    pass
+    except ProcessLookupError:
+        pass   # it died at once; the loop reports it
 
 
 # The table stops (STOP ramps down at the controller's ramp, ≥ 1 rad/s²) well within this; then ESTOP brakes.

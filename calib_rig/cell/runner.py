@@ -54,6 +54,7 @@ DEFAULTS = {
     'params': CONFIG / 'cell.yaml',
     'rig': CONFIG / 'rig' / 'sim_rig.yaml',
     'sensor': CONFIG / 'sensors' / 'adis16400.yaml',
+    'site': CONFIG / 'site.yaml',
 }
 # Start order: recorder first (it must hear everything), the motor node last (it moves the table).
 NODE_MODULES = (
@@ -86,8 +87,11 @@ def parse_args(argv):
     parser.add_argument('--namespace', default='cell', help='ROS namespace of the whole cell (default: cell)')
     parser.add_argument('--out', type=Path, default=None, help='run folder (default: runs/<time stamp>)')
     parser.add_argument('--params', type=Path, default=DEFAULTS['params'], help='ROS parameter file of the nodes')
-    parser.add_argument('--rig-config', type=Path, default=DEFAULTS['rig'], help='simulation only: rig parameters')
+    parser.add_argument('--rig', '--rig-config', dest='rig_config', type=Path, default=DEFAULTS['rig'],
+                        help='simulation only: the simulated rig and its imperfections (config/rig/sim_rig.yaml)')
     parser.add_argument('--sensor-spec', type=Path, default=DEFAULTS['sensor'], help='sensor specification')
+    parser.add_argument('--site', type=Path, default=DEFAULTS['site'],
+                        help='the site: local gravity, measured or from latitude and height (config/site.yaml)')
     parser.add_argument('--imu-rate-hz', type=float, default=None,
                         help='simulation only: the simulated IMU\'s rate, Hz (default: the rig file\'s); on '
                              'hardware the ports file states the rate the IMU is configured to')
@@ -127,7 +131,7 @@ def prepare(args) -> tuple[CellConfig, Path, RigConfig | None, tuple[Sampling, P
                         'IMU is configured to (imu_sample_rate_hz), and the driver verifies it')
     config = build_cell_config(plan_file=args.plan, sensor_spec_file=args.sensor_spec, params_file=args.params,
                                truth_file=args.truth if simulated else None, simulated=simulated,
-                               run_id=run_dir.name)
+                               run_id=run_dir.name, site_file=args.site)
     if args.bag_version is not None:
         config = config.with_override('recorder', 'bag_version', args.bag_version)
     rig = devices = None

@@ -7,6 +7,7 @@ What one run depends on, each fact from one source:
   so a ±8 g spec lowers the speed limit of the same run;
 - the node parameters (``--params``, ROS params-file format): each node's own
   settings and the table's limits, checked against core.node_params;
+- the site (``--site``, core.site): local gravity, measured or from latitude and height;
 - in simulation the truth file; on hardware nothing else;
 - the devices: their ports and their sample rates, announced by the simulator
   or stated in the hardware ports file, and verified by each driver against
@@ -47,6 +48,7 @@ from calib_rig.core.kinematics import max_safe_omega_rad_s
 from calib_rig.core.node_params import NODE_PARAMETERS, parse_params_document
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, SensorTruth, parse_truth
 from calib_rig.core.plan import Plan, check_plan_limits, parse_plan
+from calib_rig.core.site import Site, site_from_mapping
 from calib_rig.core.spec import SensorSpec, parse_spec
 from calib_rig.core.yaml_files import parse_yaml_text, read_text_file
 from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
@@ -54,7 +56,11 @@ from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
 FORMAT = 'calib_rig.cell_config/1'
 REQUIRED_FILES = ('plan', 'sensor_spec', 'params')
 FILE_WHAT = {'plan': 'plan file', 'sensor_spec': 'sensor spec file', 'params': 'cell parameter file',
-             'truth': 'truth file'}
+             'truth': 'truth file', 'site': 'site file'}
+DEFAULT_SITE_FILE = Path(__file__).resolve().parents[2] / 'config' / 'site.yaml'
+# A cell configuration recorded before sites existed: the standard value, the Earth's spread as its uncertainty.
+_UNSURVEYED_SITE = Site(gravity_mps2=STANDARD_GRAVITY_MPS2, gravity_uncertainty_mps2=0.026,
+                        how='not given: standard gravity', source='<default>')
 DEVICE_PORTS = ('motor', 'encoder', 'imu')
 
 
@@ -101,6 +107,7 @@ class CellConfig:
     plan: Plan
     spec: SensorSpec
     truth: SensorTruth | None
+    site: Site
     nodes: Mapping[str, Mapping[str, Any]]       # node → validated parameters (core.node_params)
     files: Mapping[str, RecordedFile]            # kind (FILE_WHAT) → the file as read
     sampling: Sampling | None = None
@@ -119,7 +126,7 @@ class CellConfig:
     @property
     def omega_limit_rad_s(self) -> float:
         """The largest safe table speed of this plan and sensor (kinematics.max_safe_omega_rad_s)."""
-        return safe_omega_limit_rad_s(self.plan, self.spec, self.limits)
+        return safe_omega_limit_rad_s(self.plan, self.spec, self.limits, gravity_mps2=self.site.gravity_mps2)
 
     def node(self, name: str) -> Mapping[str, Any]:
         return self.nodes[name]
@@ -155,10 +162,11 @@ class CellConfig:
         return yaml.safe_dump(document, sort_keys=False, width=100, allow_unicode=True)
 
 
-def safe_omega_limit_rad_s(plan: Plan, spec: SensorSpec, limits: TableLimits) -> float:
+def safe_omega_limit_rad_s(plan: Plan, spec: SensorSpec, limits: TableLimits, *,
+                           gravity_mps2: float = STANDARD_GRAVITY_MPS2) -> float:
     return max_safe_omega_rad_s(radius_m=plan.radius_m, sensor_range_mps2=spec.range_mps2,
                                 table_rating_rad_s=limits.table_rating_rad_s, range_margin=limits.range_margin,
-                                max_alpha_rad_s2=limits.max_alpha_rad_s2)
+                                max_alpha_rad_s2=limits.max_alpha_rad_s2, gravity_mps2=gravity_mps2)
 
 
 def _apply_overrides(nodes: Mapping[str, Mapping[str, Any]], overrides: Mapping[str, Mapping[str, Any]], *,
@@ -187,9 +195,13 @@ def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simula
     nodes = parse_params_document(parse_yaml_text(params.text, source=params.path, what='cell parameter file'),
                                   source=params.path)
     truth = parse_truth(files['truth'].text, source=files['truth'].path) if 'truth' in files else None
+    site = _UNSURVEYED_SITE
+    if 'site' in files:
+        site = site_from_mapping(parse_yaml_text(files['site'].text, source=files['site'].path, what='site file'),
+                                 source=files['site'].path)
     if overrides:
         nodes = _apply_overrides(nodes, overrides, source=f'{source} (overrides)')
-    config = CellConfig(run_id=run_id, simulated=simulated, plan=plan, spec=spec, truth=truth, nodes=nodes,
+    config = CellConfig(run_id=run_id, simulated=simulated, plan=plan, spec=spec, truth=truth, site=site, nodes=nodes,
                         files=dict(files), sampling=sampling, ports=ports, overrides=dict(overrides or {}),
                         source=source)
     limit = config.omega_limit_rad_s
@@ -205,13 +217,14 @@ def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simula
 
 
 def build_cell_config(*, plan_file: str | Path, sensor_spec_file: str | Path, params_file: str | Path,
-                      simulated: bool, truth_file: str | Path | None = None, run_id: str = '') -> CellConfig:
+                      simulated: bool, truth_file: str | Path | None = None, run_id: str = '',
+                      site_file: str | Path | None = DEFAULT_SITE_FILE) -> CellConfig:
     """Read each file once, validate everything, check the plan against the limits; no devices yet."""
     if simulated != (truth_file is not None):
         raise ValueError('a simulated cell needs a truth file, and only a simulated one has one')
     files = {}
     for kind, path in (('plan', plan_file), ('sensor_spec', sensor_spec_file), ('params', params_file),
-                       ('truth', truth_file)):
+                       ('truth', truth_file), ('site', site_file)):
         if path is None:
             continue
         resolved = Path(path).resolve()

@@ -30,6 +30,7 @@ from calib_rig.core.kinematics import (
     specific_force_table_frame_mps2,
     wrapped_count_difference,
 )
+from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
 from calib_rig.core.plan import Plan
 from calib_rig.core.plan_runner import RunState
 
@@ -118,9 +119,11 @@ class EncoderHistory:
                            omega_rad_s=float(c1), alpha_rad_s2=float(2.0 * c2))
 
 
-def reference_accel_sensor_mps2(motion: TableMotion, *, transform: np.ndarray, radius_m: float) -> np.ndarray:
+def reference_accel_sensor_mps2(motion: TableMotion, *, transform: np.ndarray, radius_m: float,
+                                gravity_mps2: float = STANDARD_GRAVITY_MPS2) -> np.ndarray:
     """a = T (α r, ω² r, g): the reference specific force in the sensor frame (kinematics module)."""
-    table = specific_force_table_frame_mps2(motion.omega_rad_s, motion.alpha_rad_s2, radius_m=radius_m)
+    table = specific_force_table_frame_mps2(motion.omega_rad_s, motion.alpha_rad_s2, radius_m=radius_m,
+                                            gravity_mps2=gravity_mps2)
     return sensor_frame_input_mps2(transform, table)
 
 
@@ -159,8 +162,10 @@ class ReferenceModel:
     """
 
     def __init__(self, plan: Plan, *, half_window_s: float, encoder_sample_period_s: float,
-                 pending_timeout_s: float, counts_per_rev: int = ENCODER_COUNTS_PER_REV):
+                 pending_timeout_s: float, counts_per_rev: int = ENCODER_COUNTS_PER_REV,
+                 gravity_mps2: float = STANDARD_GRAVITY_MPS2):
         self.plan = plan
+        self.gravity_mps2 = gravity_mps2     # the site's (core.site), not the standard value
         self.transforms = [leg.transform() for leg in plan.legs]
         self.history = EncoderHistory(half_window_s=half_window_s, sample_period_s=encoder_sample_period_s)
         self.pending_timeout_ns = int(round(pending_timeout_s * 1e9))
@@ -243,7 +248,8 @@ class ReferenceModel:
                 continue
             pending.popleft()
             transform = self.transforms[leg_index]
-            accel = reference_accel_sensor_mps2(motion, transform=transform, radius_m=self.plan.radius_m)
+            accel = reference_accel_sensor_mps2(motion, transform=transform, radius_m=self.plan.radius_m,
+                                                gravity_mps2=self.gravity_mps2)
             rate = transform @ np.array([0.0, 0.0, motion.omega_rad_s])
             out.append(Reference(stamp_ns=stamp_ns, token=token, accel_mps2=accel, rate_rad_s=rate,
                                  leg_index=leg_index))

@@ -46,7 +46,8 @@ class ReferenceModelNode(Node):
         self.plan = config.plan
         self.model = ReferenceModel(config.plan, half_window_s=params['half_window_s'],
                                     encoder_sample_period_s=sampling.encoder_sample_period_s,
-                                    pending_timeout_s=params['pending_timeout_s'])
+                                    pending_timeout_s=params['pending_timeout_s'],
+                                    gravity_mps2=config.site.gravity_mps2)
         self.publisher = self.create_publisher(Imu, TOPIC_REFERENCE, SENSOR_QOS)
         create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
         create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS)

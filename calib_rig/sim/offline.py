@@ -48,7 +48,7 @@ import numpy.typing as npt
 from calib_rig.core.calibration import PairedSamples, RunOutcome, calibrate
 from calib_rig.core.estimator import PriorSigma
 from calib_rig.core.node_params import load_node_params
-from calib_rig.core.parameters import SensorTruth
+from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, SensorTruth
 from calib_rig.core.plan import Plan
 from calib_rig.core.plan_runner import TICK_S, Mount, PlanRunner, RampTo, RunState, SetSpeed, Stop
 from calib_rig.core.reference import ReferenceModel
@@ -243,12 +243,13 @@ class ReferenceCache:
 
 def _reference_stream(*, key: tuple[Any, ...], encoder_counts: np.ndarray, encoder_counter: np.ndarray,
                       imu_counter: np.ndarray, plan: Plan, motor_states: tuple[MotorStateEvent, ...],
-                      config: RigConfig, reference_params: Mapping[str, Any]) -> _ReferenceStream:
+                      config: RigConfig, reference_params: Mapping[str, Any],
+                      gravity_mps2: float) -> _ReferenceStream:
     """Step 4 of the module doc: core.reference.ReferenceModel fed in time order."""
     period_s = config.encoder.sample_period_s
     half_window_s = reference_params['half_window_s']
     model = ReferenceModel(plan, half_window_s=half_window_s, encoder_sample_period_s=period_s,
-                           pending_timeout_s=reference_params['pending_timeout_s'],
+                           gravity_mps2=gravity_mps2, pending_timeout_s=reference_params['pending_timeout_s'],
                            counts_per_rev=config.encoder.counts_per_rev)
     for stamp_s, state, leg_index in motor_states:
         model.add_motor_state(stamp_ns=int(round(stamp_s * 1e9)), state=state, leg_index=leg_index)
@@ -294,19 +295,19 @@ def _unwrapped_counter(counters: list[int]) -> np.ndarray:
 
 
 def pair_output(output: RigOutput, *, plan: Plan, motor_states: tuple[MotorStateEvent, ...], config: RigConfig,
-                reference_params: Mapping[str, Any],
+                reference_params: Mapping[str, Any], gravity_mps2: float = STANDARD_GRAVITY_MPS2,
                 cache: ReferenceCache | None = None) -> tuple[PairedSamples, np.ndarray, dict[str, int]]:
     """Steps 3–5 of the module doc: the pairs, the true input at each, and the skip counts."""
     encoder_counts = np.array([f.position_counts for f in output.encoder_frames], dtype=np.int64)
     encoder_counter = _unwrapped_counter([f.sample_counter for f in output.encoder_frames])
     imu_counter = _unwrapped_counter([b.sample_counter for b in output.imu_bursts])
-    key = (plan.radius_m, tuple(leg.mounting for leg in plan.legs), motor_states,
+    key = (plan.radius_m, gravity_mps2, tuple(leg.mounting for leg in plan.legs), motor_states,
            tuple(sorted(reference_params.items())), config.encoder, config.imu.sample_rate_hz)
     stream = cache.lookup(key, encoder_counts, imu_counter) if cache is not None else None
     if stream is None:
         stream = _reference_stream(key=key, encoder_counts=encoder_counts, encoder_counter=encoder_counter,
                                    imu_counter=imu_counter, plan=plan, motor_states=motor_states, config=config,
-                                   reference_params=reference_params)
+                                   reference_params=reference_params, gravity_mps2=gravity_mps2)
         if cache is not None:
             cache.store(stream)
     keep = stream.keep
@@ -320,15 +321,18 @@ def pair_output(output: RigOutput, *, plan: Plan, motor_states: tuple[MotorState
 
 def run_offline(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
                 node_params: Mapping[str, Mapping[str, Any]] | None = None,
+                gravity_mps2: float = STANDARD_GRAVITY_MPS2,
                 keep_output: bool = False, cache: ReferenceCache | None = None) -> OfflineRun:
     """Steps 1–5 of the module doc; ``OfflineRun.calibrate`` is step 6. ``cache``: see ReferenceCache.
 
-    ``node_params``: the nodes' settings (core.node_params), by default the cell's config/cell.yaml.
+    ``node_params``: the nodes' settings (core.node_params), by default the cell's config/cell.yaml;
+    ``gravity_mps2``: the g the cell's reference uses (its site's, core.site).
     """
     nodes = node_params if node_params is not None else load_node_params()
     output, states = simulate_plan(plan, config=config, truth=truth, seed=seed, motor_params=nodes['motor_command'])
     samples, true_input, skipped = pair_output(output, plan=plan, motor_states=states, config=config,
-                                               reference_params=nodes['reference_model'], cache=cache)
+                                               reference_params=nodes['reference_model'], gravity_mps2=gravity_mps2,
+                                               cache=cache)
     if len(samples) == 0:
         raise SimError(f'plan {plan.name}: no IMU sample could be paired with a reference')
     windows = leg_windows(states)

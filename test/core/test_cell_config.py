@@ -116,3 +116,41 @@ def test_bad_documents_and_files(tmp_path):
         bad = tmp_path / 'truth.yaml'
         bad.write_text('parameters: {scale_x: .nan}\n')
         _build(truth_file=bad)
+
+
+def test_the_site_gives_local_gravity_measured_or_from_latitude_and_height(tmp_path):
+    from calib_rig.core.site import normal_gravity_mps2
+    # WGS 84 normal gravity: 9.7803 m/s² on the equator, 9.8322 at the pole, 9.80620 at 45° (sea level).
+    assert normal_gravity_mps2(latitude_deg=0.0, height_m=0.0) == pytest.approx(9.7803253, abs=1e-7)
+    assert normal_gravity_mps2(latitude_deg=90.0, height_m=0.0) == pytest.approx(9.8321849, abs=1e-7)
+    assert normal_gravity_mps2(latitude_deg=45.0, height_m=1000.0) == pytest.approx(9.806199 - 0.003086, abs=1e-5)
+    located = tmp_path / 'located.yaml'
+    located.write_text('latitude_deg: 0.0\nheight_m: 0.0\n')
+    config = _build(site_file=located)
+    assert config.site.gravity_mps2 == pytest.approx(9.7803253) and config.site.gravity_uncertainty_mps2 == 5e-4
+    # Less g leaves a little more of the range for the centripetal term: a higher speed limit.
+    assert config.omega_limit_rad_s > _build().omega_limit_rad_s
+    again = parse_cell_config(config.with_devices(
+        sampling=Sampling(imu_rate_hz=200.0, encoder_sample_period_s=0.002),
+        ports=Ports(motor='/a', encoder='/b', imu='/c')).to_yaml(), source='x')
+    assert again.site == config.site
+    shipped = _build().site
+    assert shipped.gravity_mps2 == 9.80665 and shipped.gravity_uncertainty_mps2 == 0.026 and shipped.how == 'measured'
+
+
+@pytest.mark.parametrize('text, words', [
+    ('description: nowhere\n', ['no local gravity', 'gravity_mps2', 'latitude_deg']),
+    ('gravity_mps2: 9.81\n', ['missing key gravity_uncertainty_mps2']),
+    ('latitude_deg: 48.0\n', ['missing key height_m']),
+    ('gravity_mps2: 9.81\ngravity_uncertainty_mps2: -1\n', ['negative']),
+    ('gravity_mps2: 1.62\ngravity_uncertainty_mps2: 0.01\n', ['not a value on the Earth']),
+    ('latitude_deg: 91\nheight_m: 0\n', ['outside']),
+    ('gravity: 9.81\n', ['unknown key gravity']),
+])
+def test_a_bad_site_is_one_line_naming_file_and_key(tmp_path, text, words):
+    path = tmp_path / 'site.yaml'
+    path.write_text(text)
+    with pytest.raises(ParameterFileError) as info:
+        _build(site_file=path)
+    for word in [str(path), *words]:
+        assert word in str(info.value)

@@ -111,7 +111,8 @@ def _offline_reference_equals_live(bag: BagReader, run_dir: Path) -> None:
     config = load_cell_config(run_dir / 'cell_config.yaml')
     model = ReferenceModel(config.plan, half_window_s=config.nodes['reference_model']['half_window_s'],
                            encoder_sample_period_s=config.sampling.encoder_sample_period_s,
-                           pending_timeout_s=config.nodes['reference_model']['pending_timeout_s'])
+                           pending_timeout_s=config.nodes['reference_model']['pending_timeout_s'],
+                           gravity_mps2=config.site.gravity_mps2)
     offline = []
     topics = {bag.resolve(t): t for t in ('imu/data_raw', 'table/state', 'motor/state')}
     for message in bag.messages(list(topics)):

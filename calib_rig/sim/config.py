@@ -7,6 +7,12 @@ Defaults come from the thesis where it gives a number (§3.1 turntable, Table
 Every section is a frozen dataclass; the YAML file has one mapping per
 section, keyed like the dataclass fields. Unknown keys are refused with the
 file and the dotted key named, so a typo never silently falls back to a default.
+
+The rig's imperfections (``geometry.radius_error_m``, ``geometry.lever_arms_m``,
+``geometry.block_angle_error_rad``, ``geometry.tilt_rad``/``tilt_azimuth_rad``,
+``imu.time_offset_s``, ``imu.clock_error_ppm``, ``site.gravity_mps2``) are true
+values the simulated physics uses; each defaults to the perfect rig. Their exact
+semantics and frames: docs/rig_imperfections.md.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV, rad_s_from_rpm
+from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
 from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
 from calib_rig.devices.motor_protocol import WATCHDOG_TIMEOUT_S
@@ -31,6 +38,9 @@ if TYPE_CHECKING:
 NEWTON_METRE_PER_INCH_POUND_FORCE = 0.1129848290276167  # 1 in·lbf = 0.0254 m × 4.4482216 N
 IMU_MAX_SAMPLE_RATE_HZ = IMU_INTERNAL_SAMPLE_RATE_HZ  # ADIS16400's internal clock; slower rates decimate it
 IMU_MIN_SAMPLE_RATE_HZ = 1.0
+
+Vector3 = tuple[float, float, float]
+_ZERO_3: Vector3 = (0.0, 0.0, 0.0)
 
 
 def _require(condition: bool, message: str) -> None:
@@ -152,6 +162,11 @@ class ImuConfig:
     gyro_noise_rad_s: float = 0.02
     temperature_c: float = 25.0
     temperature_noise_c: float = 0.05
+    # The IMU's timing against the rig's true time (the encoder's time base). Sample k is
+    # taken at t_k = k / (f_s (1 + clock_error_ppm·1e-6)) + time_offset_s while its counter
+    # says k, so a host stamping it k / f_s is off by t_k − k / f_s.
+    time_offset_s: float = 0.0  # true time of sample 0 minus the time its stamp claims (0)
+    clock_error_ppm: float = 0.0  # > 0: the crystal runs fast, samples come more often than f_s
 
     def __post_init__(self) -> None:
         _require(IMU_MIN_SAMPLE_RATE_HZ <= self.sample_rate_hz <= IMU_MAX_SAMPLE_RATE_HZ,
@@ -159,6 +174,14 @@ class ImuConfig:
                  f'{IMU_MIN_SAMPLE_RATE_HZ}..{IMU_MAX_SAMPLE_RATE_HZ} Hz')
         _require(self.gyro_noise_rad_s >= 0 and self.temperature_noise_c >= 0,
                  'imu: noise values must be >= 0')
+        _require(math.isfinite(self.time_offset_s), 'imu.time_offset_s must be finite')
+        _require(math.isfinite(self.clock_error_ppm) and self.clock_error_ppm > -1e6,
+                 'imu.clock_error_ppm must be finite and > -1e6 (the crystal must run)')
+
+    @property
+    def true_sample_rate_hz(self) -> float:
+        """The rate the IMU really samples at, f_s (1 + clock_error_ppm·1e-6)."""
+        return self.sample_rate_hz * (1.0 + self.clock_error_ppm * 1e-6)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -171,23 +194,69 @@ class MountConfig:
     theta_rad: float = 0.0
 
 
+def _require_vector(value: object, name: str) -> None:
+    _require(isinstance(value, tuple) and len(value) == 3
+             and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value),
+             f'{name} must be 3 finite numbers, got {value!r}')
+
+
+@dataclass(frozen=True, kw_only=True)
+class LeverArmsConfig:
+    """Where each axis's proof mass sits relative to the nominal point (the size effect), in m.
+
+    Each is a 3-vector in the sensor frame (the sensor's x, y, z axes). Axis i measures
+    the specific force at its own position: the nominal point (on the inward normal at the
+    true radius) displaced by Tᵀ l_i in table coordinates, T the sensor's true orientation.
+    """
+
+    x: Vector3 = _ZERO_3
+    y: Vector3 = _ZERO_3
+    z: Vector3 = _ZERO_3
+
+    def __post_init__(self) -> None:
+        for axis in ('x', 'y', 'z'):
+            _require_vector(getattr(self, axis), f'geometry.lever_arms_m.{axis}')
+
+    def as_rows(self) -> tuple[Vector3, Vector3, Vector3]:
+        """(l_x, l_y, l_z): row i is axis i's lever arm."""
+        return self.x, self.y, self.z
+
+
 @dataclass(frozen=True, kw_only=True)
 class GeometryConfig:
     """Where the sensor really is. The errors here are the rig's, not the sensor's."""
 
     radius_m: float = 0.45  # the thesis's R (§2, Fig. 2.9)
     radius_error_m: float = 0.0  # true radius = radius_m + radius_error_m
-    tilt_rad: float = 0.0  # spin axis tilt from vertical (§3.5.2 measured up to 0.0015 rad)
-    tilt_azimuth_rad: float = 0.0  # table angle at which the tilt lowers axis 1
+    # Spin-axis tilt from vertical (§3.5.2 measured up to 0.0015 rad). Gravity in the table
+    # frame is g (sin λ cos(θ − θ_az), −sin λ sin(θ − θ_az), cos λ) (core.kinematics):
+    # at table angle θ = tilt_azimuth_rad axis 1 reads +g sin λ, i.e. axis 1 points up by λ.
+    tilt_rad: float = 0.0
+    tilt_azimuth_rad: float = 0.0  # table angle at which the tilt raises axis 1 most
+    lever_arms_m: LeverArmsConfig = field(default_factory=LeverArmsConfig)
+    # Rotations (δx, δy, δz) of the block about its own x, then y, then z axes (the sensor
+    # axes): T_true = R3(δz) R2(δy) R1(δx) T_nominal, on every mounting (docs/rig_imperfections.md).
+    block_angle_error_rad: Vector3 = _ZERO_3
     mount: MountConfig = field(default_factory=MountConfig)
 
     def __post_init__(self) -> None:
         _require(self.radius_m + self.radius_error_m > 0, 'geometry: the true radius must be > 0')
         _require(abs(self.tilt_rad) < math.pi / 2, 'geometry.tilt_rad must be within ±π/2')
+        _require_vector(self.block_angle_error_rad, 'geometry.block_angle_error_rad')
 
     @property
     def true_radius_m(self) -> float:
         return self.radius_m + self.radius_error_m
+
+
+@dataclass(frozen=True, kw_only=True)
+class SiteConfig:
+    """Where the rig stands."""
+
+    gravity_mps2: float = STANDARD_GRAVITY_MPS2  # the true local g the simulated physics uses
+
+    def __post_init__(self) -> None:
+        _require(math.isfinite(self.gravity_mps2) and self.gravity_mps2 > 0, 'site.gravity_mps2 must be > 0')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -200,6 +269,7 @@ class RigConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    site: SiteConfig = field(default_factory=SiteConfig)
 
     @property
     def max_alpha_rad_s2(self) -> float:
@@ -230,6 +300,9 @@ def _build(cls: type[_Config], mapping: object, *, source: str, prefix: str) -> 
         if isinstance(kind, type) and dataclasses.is_dataclass(kind):
             values[name] = _build(kind, raw, source=source, prefix=f'{prefix}{name}.')
             continue
+        if typing.get_origin(kind) is tuple:
+            values[name] = _vector(raw, len(typing.get_args(kind)), source=source, key=f'{prefix}{name}')
+            continue
         if isinstance(raw, bool) or not isinstance(raw, (int, float)):
             raise SimConfigError(f'{source}: {prefix}{name} is {raw!r}, not a number')
         if not math.isfinite(raw):
@@ -241,6 +314,16 @@ def _build(cls: type[_Config], mapping: object, *, source: str, prefix: str) -> 
         return cls(**values)
     except SimConfigError as exc:
         raise SimConfigError(f'{source}: {exc}') from None
+
+
+def _vector(raw: object, size: int, *, source: str, key: str) -> tuple[float, ...]:
+    """A YAML list of ``size`` finite numbers as a tuple of floats."""
+    if not isinstance(raw, (list, tuple)) or len(raw) != size:
+        raise SimConfigError(f'{source}: {key} is {raw!r}; expected a list of {size} numbers')
+    for item in raw:
+        if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
+            raise SimConfigError(f'{source}: {key} is {raw!r}; expected {size} finite numbers')
+    return tuple(float(item) for item in raw)
 
 
 def config_from_mapping(mapping: Mapping[str, Any] | None, *, source: str = '<mapping>') -> RigConfig:

@@ -1,12 +1,25 @@
 """The simulated rig: one clock drives the table, the encoder and the IMU.
 
 ``SimulatedRig.advance(until_time_s)`` integrates the table up to that time and
-returns every encoder frame (taken at k·T_s) and IMU burst (at k/f_s) that
-fell due, as the protocol dataclasses the devices would send, with the truth
-behind each sample alongside (for tests and plots; never sent on a port).
-Motor commands act at the rig's present time. Nothing here waits on a wall
-clock: a 30 s profile runs in well under a second (``run``), and the pty
-server paces the same object to real time.
+returns every encoder frame (taken at k·T_s) and IMU burst that fell due, as
+the protocol dataclasses the devices would send, with the truth behind each
+sample alongside (for tests and plots; never sent on a port). Motor commands
+act at the rig's present time. Nothing here waits on a wall clock: a 30 s
+profile runs in well under a second (``run``), and the pty server paces the
+same object to real time.
+
+The rig's clock is the true time, and the encoder's time base. The IMU's timing
+errors (``imu.clock_error_ppm`` δ, ``imu.time_offset_s`` τ; docs/rig_imperfections.md):
+IMU sample k is taken at t_k = k / (f_s (1 + δ)) + τ while its counter says k;
+before the rig starts (t_k < 0, a negative τ) the table is at rest at angle 0,
+as it is at 0. When each frame is sent (returned by ``advance``, written by the
+pty server) keeps the offset visible to a host that stamps from arrival times:
+both streams are sent on their counter's schedule, encoder frame j at
+j·T_s + d and IMU burst k at k / (f_s (1 + δ)) + d, d = max(τ, 0), so a burst
+goes out −τ after it was taken when τ < 0 and the encoder frames d late when
+τ > 0 (nothing is sent before it is taken). A driver then measures the rate
+f_s (1 + δ), and sees the burst's content τ away from its arrival-based stamp
+relative to the encoder. All zero (the default), every sample is sent as it is taken.
 
 Injected faults (for the interlock's tests; the control port's ``FAULT``
 commands), each acting from the present time on, until ``clear_faults``:
@@ -22,11 +35,12 @@ commands), each acting from the present time on, until ``clear_faults``:
   sample counter runs on, so frames resume after the clear at the present k.
 
 The truth in ``RigOutput`` (``encoder_motion``) stays the true motion of the
-frames that were sent.
+frames that were sent; ``imu_motion.time_s`` is each burst's true sampling time t_k.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, fields
@@ -53,7 +67,7 @@ from calib_rig.devices.motor_protocol import (
 from calib_rig.sim.config import RigConfig
 from calib_rig.sim.dynamics import AxisState, DriveStatus, TableDynamics
 from calib_rig.sim.errors import SimError
-from calib_rig.sim.sensors import EncoderModel, ImuModel
+from calib_rig.sim.sensors import EncoderModel, ImuModel, block_error_rotation
 
 # The STATUS current field is int16 in 10 mA units (±327.67 A), well above the 39 A the
 # Table 3.1 motor draws; the clip only guards the int16 field (see the devices protocol).
@@ -80,7 +94,8 @@ class RigOutput:
     encoder_motion: MotionTruth
     imu_bursts: list[ImuBurst]
     imu_motion: MotionTruth
-    imu_specific_force_sensor_mps2: npt.NDArray[np.float64]  # (N, 3) true input a = T f
+    # (N, 3) true input a = T f: per axis a_i = e_iᵀ T f(p + Tᵀ l_i) with the true T and lever arms
+    imu_specific_force_sensor_mps2: npt.NDArray[np.float64]
     imu_expected_output_mps2: npt.NDArray[np.float64]  # (N, 3) z = M a − β, before noise and quantisation
     imu_accel_saturated: npt.NDArray[np.bool_]  # (N, 3)
 
@@ -111,8 +126,28 @@ class RigOutput:
         )
 
 
+def _split_output(output: RigOutput, n_encoder: int, n_imu: int) -> tuple[RigOutput, RigOutput]:
+    """The first ``n_encoder`` frames and ``n_imu`` bursts (with their truth), and the rest."""
+    def motion(truth: MotionTruth, part: slice) -> MotionTruth:
+        return MotionTruth(**{f.name: getattr(truth, f.name)[part] for f in fields(MotionTruth)})
+
+    def part(enc: slice, imu: slice) -> RigOutput:
+        return RigOutput(
+            start_time_s=output.start_time_s, end_time_s=output.end_time_s,
+            encoder_frames=output.encoder_frames[enc], encoder_motion=motion(output.encoder_motion, enc),
+            imu_bursts=output.imu_bursts[imu], imu_motion=motion(output.imu_motion, imu),
+            imu_specific_force_sensor_mps2=output.imu_specific_force_sensor_mps2[imu],
+            imu_expected_output_mps2=output.imu_expected_output_mps2[imu],
+            imu_accel_saturated=output.imu_accel_saturated[imu])
+
+    return part(slice(None, n_encoder), slice(None, n_imu)), part(slice(n_encoder, None), slice(n_imu, None))
+
+
 _NO_MOTION = MotionTruth(time_s=np.empty(0), angle_rad=np.empty(0), omega_rad_s=np.empty(0),
                          alpha_rad_s2=np.empty(0))
+
+
+_NO_INDICES: npt.NDArray[np.int64] = np.empty(0, dtype=np.int64)
 
 
 def _empty_output(start_s: float, end_s: float) -> RigOutput:
@@ -135,7 +170,14 @@ class SimulatedRig:
         accel_seq, gyro_seq, temp_seq = np.random.SeedSequence(seed).spawn(3)
         self._imu = ImuModel(config=config.imu, geometry=config.geometry, truth=truth,
                              rng_streams=(np.random.default_rng(accel_seq), np.random.default_rng(gyro_seq),
-                                          np.random.default_rng(temp_seq)))
+                                          np.random.default_rng(temp_seq)),
+                             gravity_mps2=config.site.gravity_mps2)
+        self._block_error = block_error_rotation(config.geometry.block_angle_error_rad)
+        # Sent on the counters' schedule, d = max(τ, 0) late (module doc); samples taken, not yet sent,
+        # wait here with their indices.
+        self._send_delay_s = max(config.imu.time_offset_s, 0.0)
+        self._holds_samples = config.imu.time_offset_s != 0.0
+        self._held: tuple[RigOutput, npt.NDArray[np.int64], npt.NDArray[np.int64]] | None = None
         self._decoder = MotorCommandDecoder()
         self._time_s = 0.0
         self._next_encoder_index = 0
@@ -154,8 +196,13 @@ class SimulatedRig:
 
     @property
     def transform(self) -> npt.NDArray[np.float64]:
-        """The present mounting, T = R3(φ) R1(ψ) R2(θ) (a copy)."""
+        """The present mounting as the operator set it, T = R3(φ) R1(ψ) R2(θ) (a copy)."""
         return self._transform.copy()
+
+    @property
+    def true_transform(self) -> npt.NDArray[np.float64]:
+        """The sensor's true orientation, R_err T with the block's angle error (a copy; T without one)."""
+        return self._true_transform.copy()
 
     @property
     def mount_angles_rad(self) -> tuple[float, float, float]:
@@ -225,6 +272,9 @@ class SimulatedRig:
             raise SimError(f'mount angles must be finite, got {angles}')
         self._mount_angles_rad = angles
         self._transform = mounting_transform(phi_rad=angles[0], psi_rad=angles[1], theta_rad=angles[2])
+        # The block's own error turns the sensor about the block's (= sensor) axes: on the left of T.
+        self._true_transform = (self._transform if self._block_error is None
+                                else self._block_error @ self._transform)
 
     # --- the speed controller ------------------------------------------------------------------------
 
@@ -259,28 +309,61 @@ class SimulatedRig:
     # --- the clock ----------------------------------------------------------------------------------
 
     def advance(self, until_time_s: float) -> RigOutput:
-        """Run the rig to ``until_time_s``; the samples taken in (previous time, until_time_s]."""
+        """Run the rig to ``until_time_s``; the samples sent in (previous time, until_time_s].
+
+        Without an IMU time offset those are the samples taken in that interval (module doc).
+        """
         start_s = self._time_s
         until_s = max(float(until_time_s), start_s)
-        period_s, rate_hz = self._encoder.sample_period_s, self._imu.sample_rate_hz
-        # Sample k is due at k·T_s (encoder) and k/f_s (IMU); 1e-9 absorbs rounding at the boundary.
+        taken, encoder_idx, imu_idx = self._take_samples(start_s, until_s)
+        if not self._holds_samples:
+            return taken
+        return self._send_due(taken, encoder_idx, imu_idx, until_s)
+
+    def _send_due(self, taken: RigOutput, encoder_idx: npt.NDArray[np.int64], imu_idx: npt.NDArray[np.int64],
+                  until_s: float) -> RigOutput:
+        """The held and newly taken samples whose send time has come; the rest stay held."""
+        if self._held is not None:
+            held, held_encoder_idx, held_imu_idx = self._held
+            taken = dataclasses.replace(RigOutput.concatenate([held, taken]), start_time_s=taken.start_time_s)
+            encoder_idx = np.concatenate([held_encoder_idx, encoder_idx])
+            imu_idx = np.concatenate([held_imu_idx, imu_idx])
+        # Frame j is sent at j·T_s + d, burst k at k/(f_s (1 + δ)) + d; 1e-9 as for the sampling.
+        sent_s = until_s - self._send_delay_s
+        last_encoder = math.floor(sent_s / self._encoder.sample_period_s + 1e-9)
+        last_imu = math.floor(sent_s * self._imu.true_sample_rate_hz + 1e-9)
+        n_encoder, n_imu = int(np.sum(encoder_idx <= last_encoder)), int(np.sum(imu_idx <= last_imu))
+        sent, rest = _split_output(taken, n_encoder, n_imu)
+        self._held = ((rest, encoder_idx[n_encoder:], imu_idx[n_imu:])
+                      if rest.encoder_frames or rest.imu_bursts else None)
+        return sent
+
+    def _take_samples(self, start_s: float, until_s: float) -> tuple[RigOutput, npt.NDArray[np.int64],
+                                                                    npt.NDArray[np.int64]]:
+        """Integrate to ``until_s``; the samples taken in (start_s, until_s] and their encoder and IMU indices."""
+        period_s, rate_hz = self._encoder.sample_period_s, self._imu.true_sample_rate_hz
+        offset_s = self._imu.time_offset_s
+        # Sample k is due at k·T_s (encoder) and k/(f_s (1 + δ)) + τ (IMU); 1e-9 absorbs rounding at the boundary.
         encoder_end = math.floor(until_s / period_s + 1e-9) + 1
-        imu_end = math.floor(until_s * rate_hz + 1e-9) + 1
+        imu_end = math.floor((until_s - offset_s) * rate_hz + 1e-9) + 1
         dynamics = self._dynamics
         if encoder_end <= self._next_encoder_index and imu_end <= self._next_imu_index:
             # Nothing fell due (most ticks of the pty server): skip the array work.
             dynamics.advance_to(until_s)
             self._time_s = until_s
-            return _empty_output(start_s, until_s)
+            return _empty_output(start_s, until_s), _NO_INDICES, _NO_INDICES
         encoder_idx = np.arange(self._next_encoder_index, encoder_end)
         if self._encoder_frozen:
             encoder_idx = encoder_idx[:0]  # the card is hung: the samples fall due, nothing is sent
         imu_idx = np.arange(self._next_imu_index, imu_end)
         self._next_encoder_index = max(encoder_end, self._next_encoder_index)
         self._next_imu_index = max(imu_end, self._next_imu_index)
-        times_s = np.concatenate([encoder_idx * period_s, imu_idx / rate_hz])
+        times_s = np.concatenate([encoder_idx * period_s, imu_idx / rate_hz + offset_s])
         angle, omega, alpha = (np.empty(len(times_s)) for _ in range(3))
         for i in np.argsort(times_s, kind='stable'):
+            if times_s[i] < 0.0:  # taken before the rig started (τ < 0): at rest at angle 0, as at t = 0
+                angle[i] = omega[i] = alpha[i] = 0.0
+                continue
             dynamics.advance_to(times_s[i])
             state = dynamics.state_at(times_s[i])
             angle[i], omega[i], alpha[i] = state.angle_rad, state.omega_rad_s, state.alpha_rad_s2
@@ -292,8 +375,9 @@ class SimulatedRig:
                                  alpha_rad_s2=alpha[:n_enc])
         imu_motion = MotionTruth(time_s=times_s[n_enc:], angle_rad=angle[n_enc:], omega_rad_s=omega[n_enc:],
                                  alpha_rad_s2=alpha[n_enc:])
-        imu = self._imu.sample(sample_indices=imu_idx, transform=self._transform, angle_rad=imu_motion.angle_rad,
-                               omega_rad_s=imu_motion.omega_rad_s, alpha_rad_s2=imu_motion.alpha_rad_s2)
+        imu = self._imu.sample(sample_indices=imu_idx, transform=self._true_transform,
+                               angle_rad=imu_motion.angle_rad, omega_rad_s=imu_motion.omega_rad_s,
+                               alpha_rad_s2=imu_motion.alpha_rad_s2)
         encoder_angle_rad = enc_motion.angle_rad
         if self._encoder_gain is not None:
             gain, anchor_true_rad, anchor_reported_rad = self._encoder_gain
@@ -304,7 +388,7 @@ class SimulatedRig:
             imu_bursts=imu.bursts, imu_motion=imu_motion,
             imu_specific_force_sensor_mps2=imu.specific_force_sensor_mps2,
             imu_expected_output_mps2=imu.expected_output_mps2, imu_accel_saturated=imu.accel_saturated,
-        )
+        ), encoder_idx, imu_idx
 
     def run(self, schedule: Iterable[tuple[float, MotorCommand]], *, until_time_s: float,
             keepalive_period_s: float = 0.25) -> tuple[RigOutput, list[MotorReply]]:

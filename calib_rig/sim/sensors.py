@@ -4,9 +4,20 @@ Encoder (Table 4.1): sample k is taken at k·T_s and reports
 
     position_k = floor(θ(k T_s) / 2π · P) mod P,    P = 524 288 (19 bit)
 
-IMU: burst k is taken at k / f_s. The true input is the specific force of
-``core.kinematics`` at the true radius (nominal + radius error), with the
-table's tilt, turned into the sensor frame by the present mounting T; the
+IMU: burst k is taken at t_k = k / (f_s (1 + δ)) + τ (``imu.clock_error_ppm`` δ,
+``imu.time_offset_s`` τ; the rig schedules it). The true input is the specific
+force of ``core.kinematics`` at the true radius (nominal + radius error), with
+the table's tilt and the site's g, turned into the sensor frame by the sensor's
+true orientation T (the mounting with the block's angle error,
+``block_error_rotation``). With lever arms l_i (sensor frame) axis i measures
+the specific force at its own proof mass, the nominal point moved by Tᵀ l_i in
+table coordinates:
+
+    a_i = e_iᵀ T f(p + Tᵀ l_i),   p = (0, −r, 0) (axis 2 is the inward normal),
+    f(q) = α × q + ω × (ω × q) + g_up,   ω = (0, 0, ω), α = (0, 0, α)
+
+Rigid-body acceleration is linear in the position, so this is the kinematics'
+f at p plus, per axis, (−α d₂ − ω² d₁, α d₁ − ω² d₂, 0) for d = Tᵀ l_i. The
 sensor adds its errors (``core.error_model.apply_errors``, z = M a − β) and
 white noise of per-sample standard deviation (Appendix C)
 
@@ -14,7 +25,8 @@ white noise of per-sample standard deviation (Appendix C)
 
 then quantises to 14 bits (``accel_counts_from_mps2``). Samples are
 instantaneous (the sensor's own filter is not modelled). The z gyro sees the
-table rate, T (0, 0, ω), plus small noise; the ±409.6 °/s (7.1 rad/s) 14-bit
+table rate, T (0, 0, ω) (the same all over the block: no lever arm),
+plus small noise; the ±409.6 °/s (7.1 rad/s) 14-bit
 gyro range is easily exceeded on this table, and is flagged like any
 over-range: DIAG_STAT OVERRANGE and the EA bit.
 """
@@ -28,8 +40,14 @@ import numpy as np
 import numpy.typing as npt
 
 from calib_rig.core.error_model import apply_errors
-from calib_rig.core.kinematics import sensor_frame_input_mps2, specific_force_table_frame_mps2
-from calib_rig.core.parameters import SensorTruth
+from calib_rig.core.kinematics import (
+    rotation_1,
+    rotation_2,
+    rotation_3,
+    sensor_frame_input_mps2,
+    specific_force_table_frame_mps2,
+)
+from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, SensorTruth
 from calib_rig.devices.encoder_protocol import EncoderFrame, EncoderStatus
 from calib_rig.devices.framing import COUNTER_MODULUS
 from calib_rig.devices.imu_protocol import (
@@ -55,6 +73,18 @@ def encoder_position_counts(angle_rad: npt.ArrayLike, *, counts_per_rev: int) ->
 def imu_noise_sigma_mps2(truth: SensorTruth) -> float:
     """Per-sample σ = noise_density · √(1.6 · bandwidth), Appendix C."""
     return truth.noise_density_mps2_per_sqrt_hz * math.sqrt(1.6 * truth.bandwidth_hz)
+
+
+def block_error_rotation(angles_rad: tuple[float, float, float]) -> npt.NDArray[np.float64] | None:
+    """R_err = R3(δz) R2(δy) R1(δx): the block turned about its x, then y, then z axis; None if all 0.
+
+    Frame rotations as in core.kinematics, applied on the sensor side, T_true = R_err T:
+    to first order R_err = I − [δ]×.
+    """
+    dx, dy, dz = (float(a) for a in angles_rad)
+    if dx == 0.0 and dy == 0.0 and dz == 0.0:
+        return None
+    return rotation_3(dz) @ rotation_2(dy) @ rotation_1(dx)
 
 
 def _axes(counts: npt.NDArray[np.int64]) -> tuple[int, int, int]:
@@ -94,10 +124,16 @@ class ImuModel:
     """The ADIS16400 with injected errors. Each noise source has its own seeded stream."""
 
     def __init__(self, *, config: ImuConfig, geometry: GeometryConfig, truth: SensorTruth,
-                 rng_streams: tuple[np.random.Generator, np.random.Generator, np.random.Generator]):
-        self.sample_rate_hz = config.sample_rate_hz
+                 rng_streams: tuple[np.random.Generator, np.random.Generator, np.random.Generator],
+                 gravity_mps2: float = STANDARD_GRAVITY_MPS2):
+        self.sample_rate_hz = config.sample_rate_hz  # what the counter claims: k / f_s
+        self.true_sample_rate_hz = config.true_sample_rate_hz  # f_s (1 + δ)
+        self.time_offset_s = config.time_offset_s  # τ
         self._config = config
         self._geometry = geometry
+        self._gravity_mps2 = gravity_mps2
+        arms = np.array(geometry.lever_arms_m.as_rows(), dtype=float)  # row i: l_i, sensor frame
+        self._lever_arms_m = arms if np.any(arms != 0.0) else None
         self._truth = truth
         self.accel_sigma_mps2 = imu_noise_sigma_mps2(truth)
         self._accel_rng, self._gyro_rng, self._temp_rng = rng_streams
@@ -105,16 +141,33 @@ class ImuModel:
 
     def true_input_mps2(self, *, transform: npt.NDArray[np.float64], angle_rad: npt.ArrayLike,
                         omega_rad_s: npt.ArrayLike, alpha_rad_s2: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """a = T f(ω, α, θ) at the true radius and tilt, shape (N, 3)."""
+        """a_i = e_iᵀ T f(p + Tᵀ l_i) at the true radius, tilt and g, shape (N, 3) (module doc).
+
+        ``transform``: the sensor's true orientation T (table frame → sensor frame).
+        """
         geometry = self._geometry
         specific_force = specific_force_table_frame_mps2(
             omega_rad_s, alpha_rad_s2, radius_m=geometry.true_radius_m, table_angle_rad=angle_rad,
-            tilt_rad=geometry.tilt_rad, tilt_azimuth_rad=geometry.tilt_azimuth_rad)
-        return np.atleast_2d(sensor_frame_input_mps2(transform, specific_force))
+            tilt_rad=geometry.tilt_rad, tilt_azimuth_rad=geometry.tilt_azimuth_rad,
+            gravity_mps2=self._gravity_mps2)
+        accel = np.atleast_2d(sensor_frame_input_mps2(transform, specific_force))
+        if self._lever_arms_m is None:
+            return accel
+        # d_i = Tᵀ l_i in table coordinates: row i of L T. Per axis, the change of α × q + ω × (ω × q).
+        t = np.asarray(transform, dtype=float)
+        displacement = self._lever_arms_m @ t
+        d1, d2 = displacement[:, 0], displacement[:, 1]  # (3,): one per sensor axis
+        alpha = np.asarray(alpha_rad_s2, dtype=float).reshape(-1, 1)
+        omega_sq = np.asarray(omega_rad_s, dtype=float).reshape(-1, 1) ** 2
+        tangential = -alpha * d2 - omega_sq * d1  # (N, 3): table axis 1 of axis i's extra force
+        normal = alpha * d1 - omega_sq * d2  # table axis 2
+        result: npt.NDArray[np.float64] = accel + t[:, 0] * tangential + t[:, 1] * normal
+        return result
 
     def sample(self, *, sample_indices: npt.NDArray[np.int64], transform: npt.NDArray[np.float64],
                angle_rad: npt.NDArray[np.float64], omega_rad_s: npt.NDArray[np.float64],
                alpha_rad_s2: npt.NDArray[np.float64]) -> ImuSignals:
+        """The bursts of samples ``sample_indices`` from the motion at their true times; ``transform``: true T."""
         n = len(sample_indices)
         if n == 0:  # cheap when a tick holds no IMU sample
             empty = np.empty((0, 3))

@@ -1,6 +1,11 @@
 # The simulated rig (calib_rig.sim). Every key is optional; absent keys keep the
 # built-in default, unknown keys are refused. These values ARE the defaults
 # (a test checks that), with where each comes from. SI units throughout.
+#
+# The rig's imperfections (geometry.radius_error_m, lever_arms_m, block_angle_error_rad,
+# tilt_rad, tilt_azimuth_rad; imu.time_offset_s, clock_error_ppm; site.gravity_mps2)
+# are TRUE values the simulated physics uses, not tolerances: any sign is allowed.
+# All default to the perfect rig. Exact semantics and frames: docs/rig_imperfections.md.
 
 motor:                         # Table 3.1: 12 V, 1750 RPM, 1/2 HP, 18 in.lbf, 39 A
   rated_torque_n_m: 2.0337     # 18 in.lbf; the speed controller's current limit
@@ -36,13 +41,28 @@ imu:                           # ADIS16400; accelerometer errors and noise come 
   gyro_noise_rad_s: 0.02       # per sample: 0.05 deg/s/sqrt(Hz) * sqrt(1.6 * 330 Hz)
   temperature_c: 25.0
   temperature_noise_c: 0.05
+  # IMU timing against the true time (the encoder's time base): sample k is taken at
+  #   t_k = k / (sample_rate_hz * (1 + clock_error_ppm * 1e-6)) + time_offset_s
+  # while its counter says k (a host stamping it k / sample_rate_hz is off by t_k - k / f_s).
+  time_offset_s: 0.0           # true time of a sample minus the time its stamp claims (at k = 0)
+  clock_error_ppm: 0.0         # > 0: the IMU crystal runs fast; live, frames are also sent at that rate
 
 geometry:                      # where the sensor really is
   radius_m: 0.45               # the thesis's R
   radius_error_m: 0.0          # true radius = radius_m + radius_error_m
-  tilt_rad: 0.0                # spin-axis tilt (Section 3.5.2 found up to 0.0015 rad)
-  tilt_azimuth_rad: 0.0
+  tilt_rad: 0.0                # spin-axis tilt (Section 3.5.2 found up to 0.0015 rad): table-frame
+                               # gravity g (sin t cos(a - az), -sin t sin(a - az), cos t), a = table angle
+  tilt_azimuth_rad: 0.0        # the table angle az at which axis 1 (tangential) points up by tilt_rad
+  lever_arms_m:                # per sensor axis, where its proof mass sits relative to the nominal
+    x: [0.0, 0.0, 0.0]         # point, as [x, y, z] in the SENSOR frame (the size effect); axis i
+    y: [0.0, 0.0, 0.0]         # measures the specific force at the nominal point + T^T l_i
+    z: [0.0, 0.0, 0.0]         # (table coordinates, T the true orientation)
+  block_angle_error_rad: [0.0, 0.0, 0.0]   # the block turned about its own x, then y, then z axis:
+                               # T_true = R3(dz) R2(dy) R1(dx) T(phi, psi, theta), on every mounting
   mount:                       # the first leg; remount with MOUNT on the control pty
     phi_rad: 0.7853981633974483  # 45 deg
     psi_rad: 0.7853981633974483  # 45 deg
     theta_rad: 0.0
+
+site:                          # where the rig stands
+  gravity_mps2: 9.80665        # the true local g of the simulated physics (standard gravity)

@@ -19,6 +19,9 @@ def _leaves(obj, prefix=''):
         value = getattr(obj, f.name)
         if dataclasses.is_dataclass(value):
             yield from _leaves(value, f'{prefix}{f.name}.')
+        elif isinstance(value, tuple):   # a 3-vector: one leaf per component
+            for i, component in enumerate(value):
+                yield f'{prefix}{f.name}[{i}]', component
         else:
             yield f'{prefix}{f.name}', value
 

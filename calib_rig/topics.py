@@ -39,3 +39,19 @@ CELL_TOPIC_TYPES = {
 # The calibrated stream (nodes.correction): imu/data_raw with a = M⁻¹ (z + β) applied to
 # linear_acceleration and its propagated covariance; not part of a cell run's bag.
 TOPIC_IMU_CORRECTED = 'imu/data'
+
+# What the gateway (nodes.gateway) republishes, read-only, from the cell's private domain onto the
+# factory domain: (topic, type, QoS kind). The QoS kinds are nodes.common's profiles:
+# 'sensor' = SENSOR_QOS (best effort), 'reliable' = RELIABLE_QOS, 'latched' = LATCHED_QOS
+# (reliable, transient local: a late subscriber still gets the last result). calibration/config is
+# left out on purpose: it names the run's files and ports, which the factory network does not need.
+GATEWAY_TOPICS: tuple[tuple[str, str, str], ...] = (
+    (TOPIC_IMU, IMU_TYPE, 'sensor'),
+    (TOPIC_IMU_CORRECTED, IMU_TYPE, 'sensor'),   # nodes.correction's stream, when the cell runs it
+    (TOPIC_REFERENCE, IMU_TYPE, 'sensor'),
+    (TOPIC_TABLE, TABLE_TYPE, 'sensor'),
+    (TOPIC_MOTOR, MOTOR_TYPE, 'reliable'),
+    (TOPIC_ERROR_STATE, ERROR_STATE_TYPE, 'reliable'),
+    (TOPIC_RESULT, RESULT_TYPE, 'latched'),
+    (TOPIC_DIAGNOSTICS, DIAGNOSTICS_TYPE, 'reliable'),
+)

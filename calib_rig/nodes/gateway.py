@@ -1,0 +1,333 @@
+"""The cell's only door to the factory network: a read-only republisher between two DDS domains.
+
+Two domains
+-----------
+* The private domain (the process's ``ROS_DOMAIN_ID``, or ``--private-domain``) carries the cell:
+  drivers, motor interlock, estimator, recorder and the runner's monitor. Every rclpy node on it
+  serves parameter services (``set_parameters`` on ``use_sim_time`` and the rest) and some take
+  commands, none asks who is calling, and the wheels have no SROS2 (no DDS Security plugins in
+  this Fast DDS build) to ask for them. So nothing off this host may even discover it.
+* The factory domain (``--factory-domain``, default 0: ROS's default, so an integrator's
+  untouched setup hears the cell) is where other hosts subscribe. Discovery there is SUBNET, over
+  Fast DDS's default transports (``--factory-transports``; ``ROS_STATIC_PEERS`` as the process has it).
+
+The gateway is one process with one rclpy Context per domain. On the private one it subscribes
+(raw CDR bytes, no deserialization) to the fixed list ``calib_rig.topics.GATEWAY_TOPICS`` under
+the cell's namespace; on the factory one it publishes the same bytes under the same names, types
+and QoS (sensor data best effort for the streams, reliable for states and diagnostics, reliable
+and transient local for ``calibration/result`` so a late integrator still gets the last result).
+
+What the factory side exposes, and what it does not
+---------------------------------------------------
+Exposed: one node, ``<namespace>/gateway``, with exactly the publishers of ``GATEWAY_TOPICS``
+(``/diagnostics`` stays global, REP-107; its statuses carry the cell's namespace, and one of them
+is the gateway's own with a count per forwarded topic). Anyone on the factory network can read
+them: that is the point, and there is no confidentiality.
+
+Not exposed: no subscription (nothing published on the factory domain can reach the cell), no
+service and no client: the node is made with ``start_parameter_services=False`` (no
+``~/set_parameters`` and friends), ``start_type_description_service=False`` (no
+``~/get_type_description``), ``enable_rosout=False`` (no ``/rosout`` publisher), and its
+``/parameter_events`` publisher, which rclpy always makes, is destroyed. The one reader the factory
+participant keeps is rmw's own hidden ``ros_discovery_info`` (every ROS participant has it); what
+arrives there only feeds that context's graph cache, which the gateway never reads. The test
+``test/graph/test_gateway.py`` checks this surface from a third participant with the graph API.
+
+Giving each context its own domain and discovery range (rclpy 7.1 / rcl 9.2 / rmw_fastrtps 8.4 /
+Fast DDS 2.14, as installed from the wheels; each point below was checked on this machine)
+------------------------------------------------------------------------------------------
+* Domain: ``rclpy.init(context=ctx, domain_id=N)``; ``ctx.get_domain_id()`` reports it.
+* Discovery range: rclpy exposes no InitOptions / discovery options to Python. rcl reads
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (and ``ROS_STATIC_PEERS``) from the environment in rcl_init,
+  i.e. at each ``rclpy.init(context=...)``; changing the variable afterwards does not change that
+  context (seen with ``ss -ulpn``: a LOCALHOST context opens no socket on its domain's multicast
+  port 7400+250*d, a SUBNET one in the same process does).
+* Transports: Fast DDS reads ``FASTDDS_BUILTIN_TRANSPORTS`` when the participant is made, which
+  is at the first Node of a context (rmw_create_node), not at rclpy.init.
+So the gateway sets those variables around each context's init and first node and restores the
+process's environment afterwards (``_environment``).
+
+Why shared memory, not only LOCALHOST, on the private side
+----------------------------------------------------------
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` in rmw_fastrtps only stops a participant listening on
+multicast and sends its announcements to 127.0.0.1. Its sockets stay bound to every interface and
+its announced locators carry the host's addresses, so a participant on another host told the cell
+host's address (``ROS_STATIC_PEERS=<address>``) and the domain id discovers the private nodes, calls
+their services and publishes into them, and the gateway forwards the forgeries. test_gateway.py
+shows it across two network namespaces (``test_across_hosts_localhost_discovery_alone_lets_...``).
+Hence the default ``--private-transport shm``: the private participant uses Fast DDS's
+shared-memory transport only (``FASTDDS_BUILTIN_TRANSPORTS=SHM``), has no UDP socket at all
+(verified: ``ss`` lists none for it) and discovers over shared memory, which does not leave the
+host. Its range is SYSTEM_DEFAULT, because rmw's LOCALHOST setting adds a UDP locator and a
+127.0.0.1 peer that bring the UDP transport back (verified), and SYSTEM_DEFAULT also ignores
+``ROS_STATIC_PEERS``. Such a participant does not discover one started with only
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (verified), so every process of the cell on the private
+domain (nodes, recorder, the runner's monitor) needs the same environment,
+``private_environment('shm')``. ``--private-transport localhost`` (LOCALHOST, default transports)
+works with such LOCALHOST-only nodes, with the weakness above.
+
+How a hostile participant is kept out (no SROS2 here: no authentication, no encryption)
+---------------------------------------------------------------------------------------
+1. Domain: the cell is on a domain of its own, never the factory domain (the gateway refuses to
+   start with both the same).
+2. Transport: the private domain exists only in this host's shared memory; no packet from the
+   network reaches a private participant, whatever domain id or address an attacker tries.
+3. One-way process: the gateway is the only participant on both domains, and on the factory one
+   it only publishes; it takes no input there at all.
+What remains: anyone on the factory network can read the forwarded topics, can publish look-alike
+messages on the same names on the factory domain (integrators cannot authenticate the gateway),
+and can load the gateway's factory participant with discovery traffic. Anyone who can run a
+process on the cell host can join the private domain: the host's own access control is that line.
+
+The private domain id
+---------------------
+The runner should claim a free one on this host with ``calib_rig.process.claim_ros_domain()``
+(1..100, an exclusive lock per id, never 0, so never the default factory domain), hold it for
+the run, and give it as ``ROS_DOMAIN_ID`` to every cell process and to the gateway. With the
+shared-memory transport the id only has to be unique on this host, which is exactly the scope of
+that claim.
+
+Usage: ``calib_rig_gateway --namespace /cell --factory-domain 0`` (private domain from
+ROS_DOMAIN_ID). Exit status: 0 after a clean stop (Ctrl-C, SIGINT or SIGTERM), 2 on a startup error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from contextlib import contextmanager
+
+import rclpy
+from rclpy.context import Context
+from rclpy.exceptions import InvalidNamespaceException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from calib_rig.nodes.common import (
+    LATCHED_QOS,
+    OK,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    WARN,
+    Diagnostics,
+    StartupError,
+    create_batched_subscription,
+    key_values,
+    message_class,
+)
+from calib_rig.topics import GATEWAY_TOPICS
+
+NODE_NAME = 'gateway'
+DEFAULT_NAMESPACE = '/cell'
+DEFAULT_FACTORY_DOMAIN = 0
+MAX_DOMAIN_ID = 232     # the largest id Fast DDS's default port mapping allows (ports < 65536)
+
+QOS_BY_KIND = {'sensor': SENSOR_QOS, 'reliable': RELIABLE_QOS, 'latched': LATCHED_QOS}
+
+_RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+_PEERS = 'ROS_STATIC_PEERS'
+_TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
+
+# The private side's environment per --private-transport; None removes the variable.
+_PRIVATE_ENVIRONMENTS: dict[str, dict[str, str | None]] = {
+    'shm': {_RANGE: 'SYSTEM_DEFAULT', _TRANSPORTS: 'SHM', _PEERS: None},
+    'localhost': {_RANGE: 'LOCALHOST', _TRANSPORTS: 'DEFAULT', _PEERS: None},
+}
+PRIVATE_TRANSPORTS = tuple(_PRIVATE_ENVIRONMENTS)
+# The factory side: discovery across the subnet, over --factory-transports; static peers as the process has them.
+FACTORY_TRANSPORTS = ('DEFAULT', 'UDPv4', 'SHM', 'LARGE_DATA')   # Fast DDS's names (SHM: a test on one host)
+
+
+def private_environment(transport: str = 'shm') -> dict[str, str | None]:
+    """The variables every process on the private domain needs to meet the gateway (None: unset it)."""
+    return dict(_PRIVATE_ENVIRONMENTS[transport])
+
+
+def apply_environment(env: dict[str, str], overrides: Mapping[str, str | None]) -> dict[str, str]:
+    """``env`` with ``overrides`` applied (None removes a variable): for a child process's environment."""
+    out = dict(env)
+    for key, value in overrides.items():
+        if value is None:
+            out.pop(key, None)
+        else:
+            out[key] = value
+    return out
+
+
+@contextmanager
+def _environment(overrides: Mapping[str, str | None]) -> Iterator[None]:
+    """The process's environment with ``overrides`` while rcl and Fast DDS read it; restored after."""
+    saved = {key: os.environ.get(key) for key in overrides}
+    try:
+        for key, value in overrides.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+def _check_domain(domain: int, what: str) -> int:
+    if not 0 <= domain <= MAX_DOMAIN_ID:
+        raise StartupError(f'gateway: {what} domain {domain} is outside 0..{MAX_DOMAIN_ID}')
+    return domain
+
+
+class Gateway:
+    """One private context that subscribes, one factory context that publishes, the bytes passed on unchanged."""
+
+    def __init__(self, *, namespace: str = DEFAULT_NAMESPACE, private_domain: int,
+                 factory_domain: int = DEFAULT_FACTORY_DOMAIN, private_transport: str = 'shm',
+                 factory_transports: str = 'DEFAULT', topics: Iterable[tuple[str, str, str]] = GATEWAY_TOPICS):
+        _check_domain(private_domain, 'private')
+        _check_domain(factory_domain, 'factory')
+        if private_domain == factory_domain:
+            raise StartupError(f'gateway: the private domain and the factory domain are both {factory_domain}: '
+                               'the cell must be on a domain of its own (ROS_DOMAIN_ID or --private-domain)')
+        if private_transport not in _PRIVATE_ENVIRONMENTS:
+            raise StartupError(f'gateway: private transport {private_transport!r} is not one of {PRIVATE_TRANSPORTS}')
+        if factory_transports not in FACTORY_TRANSPORTS:
+            raise StartupError(f'gateway: factory transports {factory_transports!r} are not one of '
+                               f'{FACTORY_TRANSPORTS}')
+        self.namespace = '/' + namespace.strip('/')
+        self.private_domain = private_domain
+        self.factory_domain = factory_domain
+        self.private_transport = private_transport
+        topics = tuple(topics)
+        classes = {}
+        for topic, msgtype, kind in topics:
+            if kind not in QOS_BY_KIND:
+                raise StartupError(f'gateway: {topic}: QoS kind {kind!r} is not one of {sorted(QOS_BY_KIND)}')
+            try:
+                classes[topic] = message_class(msgtype)
+            except (ImportError, AttributeError, ValueError) as exc:
+                raise StartupError(f'gateway: {topic}: message type {msgtype} is not importable here: {exc}') from None
+        self.forwarded = {topic: 0 for topic, _, _ in topics}
+        self.private_context = Context()
+        self.factory_context = Context()
+        self.private_node: Node | None = None
+        self.factory_node: Node | None = None
+        no_type_description = [Parameter('start_type_description_service', value=False)]
+        try:
+            with _environment(_PRIVATE_ENVIRONMENTS[private_transport]):
+                rclpy.init(args=[], context=self.private_context, domain_id=private_domain)
+                self.private_node = Node(NODE_NAME, namespace=self.namespace, context=self.private_context,
+                                         start_parameter_services=False, parameter_overrides=no_type_description)
+            with _environment({_RANGE: 'SUBNET', _TRANSPORTS: factory_transports}):
+                rclpy.init(args=[], context=self.factory_context, domain_id=factory_domain)
+                self.factory_node = Node(NODE_NAME, namespace=self.namespace, context=self.factory_context,
+                                         start_parameter_services=False, enable_rosout=False,
+                                         parameter_overrides=no_type_description)
+        except InvalidNamespaceException as exc:
+            self.close()
+            raise StartupError(f'gateway: namespace {namespace!r} is not valid: {exc}') from None
+        except BaseException:
+            self.close()
+            raise
+        # rclpy makes a /parameter_events publisher for every node; the factory side publishes only the list.
+        self.factory_node.destroy_publisher(self.factory_node._parameter_event_publisher)
+        for topic, _msgtype, kind in topics:
+            qos = QOS_BY_KIND[kind]
+            publisher = self.factory_node.create_publisher(classes[topic], topic, qos)
+            create_batched_subscription(self.private_node, classes[topic], topic,
+                                        self._forwarder(topic, publisher.publish), qos, raw=True)
+        self.diagnostics = Diagnostics(self.private_node, hardware_id='gateway', collect=self._status)
+        self.executor = SingleThreadedExecutor(context=self.private_context)
+        self.executor.add_node(self.private_node)
+
+    def _forwarder(self, topic: str, publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        def forward(data: bytes) -> None:
+            publish(data)
+            self.forwarded[topic] += 1
+        return forward
+
+    def _status(self):
+        idle = [topic for topic, count in self.forwarded.items() if count == 0]
+        level, message = (OK, 'forwarding') if not idle else (WARN, f'nothing yet on {len(idle)} topic(s)')
+        counts = {f'forwarded {topic}': count for topic, count in self.forwarded.items()}
+        return level, message, key_values(private_domain=self.private_domain, factory_domain=self.factory_domain,
+                                          private_transport=self.private_transport, **counts)
+
+    def spin(self) -> None:
+        """Forward until the private context shuts down (or KeyboardInterrupt)."""
+        while self.private_context.ok():
+            self.executor.spin_once(timeout_sec=0.2)
+
+    def close(self) -> None:
+        executor = getattr(self, 'executor', None)
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        for node in (self.factory_node, self.private_node):
+            if node is not None:
+                node.destroy_node()
+        self.factory_node = self.private_node = None
+        for context in (self.factory_context, self.private_context):
+            context.try_shutdown()
+
+
+def _parse_args(argv):
+    parser = argparse.ArgumentParser(
+        prog='calib_rig_gateway',
+        description='Republish the cell\'s read-only topics from its private domain onto the factory domain.')
+    parser.add_argument('--namespace', default=DEFAULT_NAMESPACE, help='the cell\'s namespace (default: /cell)')
+    parser.add_argument('--factory-domain', type=int, default=DEFAULT_FACTORY_DOMAIN,
+                        help='ROS domain id of the factory network (default: 0)')
+    parser.add_argument('--private-domain', type=int, default=None,
+                        help='ROS domain id of the cell (default: ROS_DOMAIN_ID)')
+    parser.add_argument('--private-transport', choices=PRIVATE_TRANSPORTS, default='shm',
+                        help='shm (default): shared memory only, unreachable from the network; '
+                             'localhost: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST over the default transports')
+    parser.add_argument('--factory-transports', choices=FACTORY_TRANSPORTS, default='DEFAULT',
+                        help='Fast DDS builtin transports of the factory side (default: DEFAULT, UDP and shared '
+                             'memory); whatever FASTDDS_BUILTIN_TRANSPORTS the process has is not used')
+    return parser.parse_args(argv)
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv=None) -> int:
+    args = _parse_args(sys.argv[1:] if argv is None else argv)
+    gateway = None
+    try:
+        private_domain = args.private_domain
+        if private_domain is None:
+            value = os.environ.get('ROS_DOMAIN_ID', '')
+            if not value.strip().isdigit():
+                raise StartupError('gateway: no private domain: set ROS_DOMAIN_ID (the runner claims a free one) '
+                                   'or give --private-domain')
+            private_domain = int(value)
+        # A custom context gets no rclpy signal handler: SIGINT and SIGTERM are Python's KeyboardInterrupt
+        # (SIGINT set explicitly: a shell starts a background job with it ignored).
+        signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+        signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+        gateway = Gateway(namespace=args.namespace, private_domain=private_domain,
+                          factory_domain=args.factory_domain, private_transport=args.private_transport,
+                          factory_transports=args.factory_transports)
+        print(f'gateway: {gateway.namespace} private domain {private_domain} ({args.private_transport}) '
+              f'-> factory domain {args.factory_domain}: {len(gateway.forwarded)} topics', flush=True)
+        gateway.spin()
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except StartupError as exc:
+        print(f'error: {exc}', file=sys.stderr, flush=True)
+        return 2
+    finally:
+        if gateway is not None:
+            gateway.close()
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

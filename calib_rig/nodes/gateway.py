@@ -28,9 +28,10 @@ Not exposed: no subscription (nothing published on the factory domain can reach 
 service and no client: the node is made with ``start_parameter_services=False`` (no
 ``~/set_parameters`` and friends), ``start_type_description_service=False`` (no
 ``~/get_type_description``), ``enable_rosout=False`` (no ``/rosout`` publisher), and its
-``/parameter_events`` publisher, which rclpy always makes, is destroyed. The one reader the factory
-participant keeps is rmw's own hidden ``ros_discovery_info`` (every ROS participant has it); what
-arrives there only feeds that context's graph cache, which the gateway never reads. The test
+``/parameter_events`` publisher, which rclpy always makes, is destroyed. Besides DDS's own discovery
+endpoints, the one reader the factory participant has is rmw's hidden ``ros_discovery_info`` (every
+ROS participant has it); what arrives there only feeds that context's graph cache, which the gateway
+never reads and which no path links to the private context. The test
 ``test/graph/test_gateway.py`` checks this surface from a third participant with the graph API.
 
 Giving each context its own domain and discovery range (rclpy 7.1 / rcl 9.2 / rmw_fastrtps 8.4 /

@@ -98,4 +98,7 @@ class CellMonitor(Node):
             undetermined = '' if est.information_rank == 12 else f' ({12 - est.information_rank} not observable)'
             text += (f'  n={est.samples_used:<7d} rank {est.information_rank:2d}{undetermined}  '
                      f'largest σ {relative[worst]:.2g}×tol ({PARAMETER_NAMES[worst]})')
+        if motor.state == MotorState.STATE_DONE and self.result is None:
+            # The estimator waits its finish grace for the last pairs, then solves and writes the report.
+            text = 'plan complete, table at rest: waiting for the estimator\'s final result and report  ' + text
         return text

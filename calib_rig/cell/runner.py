@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -35,9 +36,11 @@ import rclpy
 import yaml
 from rclpy.node import Node
 
+from calib_rig.bag.evidence import add_evidence
 from calib_rig.cell.monitor import CellMonitor
 from calib_rig.cell.outcomes import VERDICT_OUTCOMES, Outcome
 from calib_rig.core.cell_config import CellConfig, Ports, Sampling, build_cell_config, parse_devices
+from calib_rig.core.certificate import certificate_markdown
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
 from calib_rig.core.yaml_files import load_yaml_file
@@ -103,6 +106,7 @@ def parse_args(argv):
     parser.add_argument('--bag-version', type=int, choices=(8, 9), default=None,
                         help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the params file\'s) '
                              'or 8 (for consumers on older ROS 2)')
+    parser.add_argument('--operator', default='', help='who runs the calibration (on the certificate)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     return parser.parse_args(argv)
 
@@ -296,6 +300,7 @@ def run(args) -> Outcome:
         deadline = time.monotonic() + timeout_s
         last_print = 0.0
         prompted: set[int] = set()
+        tty = sys.stderr.isatty()
         while True:
             rclpy.spin_once(monitor, timeout_sec=0.05)
             if interrupted:
@@ -316,15 +321,15 @@ def run(args) -> Outcome:
             if time.monotonic() > deadline:
                 raise RunFailed(f'no calibration result within {timeout_s:.0f} s', outcome=Outcome.ABORTED)
             now = time.monotonic()
-            if not args.quiet and now - last_print > 0.25:
+            if not args.quiet and now - last_print > (0.25 if tty else PLAIN_PROGRESS_PERIOD_S):
                 last_print = now
-                line = monitor.progress_line(len(plan.legs))[:160].ljust(160)
-                print('\r' + line, end='', file=sys.stderr, flush=True)
-        if not args.quiet:
+                _progress(monitor.progress_line(len(plan.legs)), tty=tty)
+        if not args.quiet and tty:
             print(file=sys.stderr)
         result = monitor.result
         _bring_to_rest(monitor, quiet=args.quiet)
         _stop_all(group)
+        _seal_run_folder(run_dir, config, operator=args.operator)
         outcome = VERDICT_OUTCOMES.get(result.overall_verdict, Outcome.INTERNAL_ERROR)
         verdict = {0: 'PASS', 1: 'FAIL', 2: 'INCONCLUSIVE', 3: 'NOT OBSERVABLE'}.get(result.overall_verdict, '?')
         print(f'calibration complete: {verdict}; rank {result.information_rank}/12; run folder {run_dir}')
@@ -332,7 +337,7 @@ def run(args) -> Outcome:
             print(result.summary)
         return outcome
     except (RunFailed, CalibRigError) as exc:
-        if not args.quiet:
+        if not args.quiet and sys.stderr.isatty():
             print(file=sys.stderr)
         if monitor is not None:
             monitor.request_stop()
@@ -409,6 +414,48 @@ def _bring_to_rest(monitor: CellMonitor, *, quiet: bool) -> bool:
             print('run_cell: no speed channel shows the table at rest; ending the cell anyway '
                   '(the controller\'s watchdog brakes a table without commands)', file=sys.stderr, flush=True)
             return False
+
+
+# Not a terminal (a log file, a pipe): a plain line this often instead of the updating one.
+PLAIN_PROGRESS_PERIOD_S = 10.0
+
+
+def _progress(line: str, *, tty: bool) -> None:
+    """One updating line that fits the terminal (no wrapping), or a plain line when the output is not one."""
+    if tty:
+        width = max(20, shutil.get_terminal_size((100, 24)).columns - 1)
+        print('\r' + line[:width].ljust(width), end='', file=sys.stderr, flush=True)
+    else:
+        print(line, file=sys.stderr, flush=True)
+
+
+def _software_version() -> str:
+    try:
+        done = subprocess.run(['git', '-C', str(REPO), 'describe', '--always', '--dirty'], capture_output=True,
+                              text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return 'version unknown (no git)'
+    return done.stdout.strip() if done.returncode == 0 else 'version unknown (not a git checkout)'
+
+
+def _seal_run_folder(run_dir: Path, config: CellConfig, *, operator: str) -> None:
+    """Once the recorder has closed the bag: its evidence into calibration.yaml, the certificate into report.md."""
+    calibration_path = run_dir / 'calibration.yaml'
+    if not calibration_path.is_file():
+        return
+    try:
+        add_evidence(calibration_path, run_dir / 'bag')
+    except CalibRigError as exc:
+        print(f'run_cell: the bag\'s evidence could not be added: {exc}', file=sys.stderr)
+    report = run_dir / 'report.md'
+    if report.is_file():
+        # The ADIS16400 burst carries no serial number: the identity is the spec's part name.
+        section = certificate_markdown(calibration=yaml.safe_load(calibration_path.read_text()), config=config,
+                                       operator=operator, software_version=_software_version(),
+                                       sensor_identity=f'{config.spec.name} (no serial number in the device\'s '
+                                                       'data stream)')
+        with report.open('a') as stream:
+            stream.write(section)
 
 
 # Who must listen to what before the table moves (node → relative topics it subscribes to).

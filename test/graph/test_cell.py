@@ -54,11 +54,19 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     run_dir = tmp_path / 'run'
     cell = processes.start('cell', CELL + ['--plan', str(SHORT_PLAN), '--seed', '3', '--namespace', namespace,
-                                           '--out', str(run_dir), '--quiet'],
+                                           '--out', str(run_dir), '--operator', 'A. Tester'],
                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = cell.popen.communicate(timeout=240)
     assert cell.popen.returncode == 0, err.decode()[-3000:]
     assert 'calibration complete' in out.decode()
+    # Not a terminal: plain progress lines every 10 s, no carriage-return frames.
+    progress = [line for line in err.decode().splitlines() if line.startswith('leg ') or 'plan complete' in line]
+    assert len(progress) >= 2 and '\r' not in err.decode(), err.decode()[-2000:]
+    # The certificate and the bag's evidence, added once the recorder had closed the bag.
+    report = (run_dir / 'report.md').read_text()
+    assert '## Certificate' in report and 'A. Tester' in report and 'U (k = 2)' in report
+    document = yaml.safe_load((run_dir / 'calibration.yaml').read_text())
+    assert len(document['evidence']['content_sha256']) == 64 and document['run'] == {'complete': True}
 
     heard, listener_err = listener.popen.communicate(timeout=30)
     assert listener.popen.returncode == 0, listener_err.decode()

@@ -44,7 +44,8 @@ from calib_rig.core.certificate import certificate_markdown
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
 from calib_rig.core.yaml_files import load_yaml_file
-from calib_rig.process import ProcessGroup, stop_process
+from calib_rig.nodes.gateway import apply_environment, private_environment
+from calib_rig.process import ProcessGroup, claim_ros_domain, stop_process
 from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
 from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE
 from calib_rig_msgs.msg import MotorState
@@ -62,6 +63,7 @@ DEFAULTS = {
 # Start order: recorder first (it must hear everything), the motor node last (it moves the table).
 NODE_MODULES = (
     ('recorder', 'calib_rig.nodes.recorder'),
+    ('gateway', 'calib_rig.nodes.gateway'),     # the read-only topics onto the factory domain
     ('estimator', 'calib_rig.nodes.estimator'),
     ('reference_model', 'calib_rig.nodes.reference_model'),
     ('imu_driver', 'calib_rig.nodes.imu_driver'),
@@ -107,6 +109,12 @@ def parse_args(argv):
                         help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the params file\'s) '
                              'or 8 (for consumers on older ROS 2)')
     parser.add_argument('--operator', default='', help='who runs the calibration (on the certificate)')
+    parser.add_argument('--factory-domain', type=int, default=None,
+                        help='the factory ROS domain the gateway publishes the read-only topics on (default: '
+                             '$ROS_DOMAIN_ID, else 0, ROS\'s default, where an integrator\'s default setup listens)')
+    parser.add_argument('--private-domain', type=int, default=None,
+                        help='the cell\'s own DDS domain, shared memory on this host only (default: a free one, '
+                             'claimed for the run)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     return parser.parse_args(argv)
 
@@ -169,7 +177,10 @@ def _wait_for_ports(ports_file: Path, sim, timeout_s: float = 20.0) -> tuple[Sam
     raise RunFailed(f'the simulator did not write {ports_file} within {timeout_s} s')
 
 
-def _node_argv(name: str, module: str, *, namespace: str, config_file: Path, run_dir: Path) -> list[str]:
+def _node_argv(name: str, module: str, *, namespace: str, config_file: Path, run_dir: Path,
+               factory_domain: int) -> list[str]:
+    if name == 'gateway':   # not a cell node: it bridges the private domain to the factory's
+        return [sys.executable, '-m', module, '--namespace', namespace, '--factory-domain', str(factory_domain)]
     argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
             '-p', f'cell_config_file:={config_file}']
     # Where to write: the only per-node fact that is not in the cell configuration.
@@ -252,8 +263,18 @@ def run(args) -> Outcome:
     logs = run_dir / 'logs'
     namespace = '/' + args.namespace.strip('/')
     group = ProcessGroup()
-    env = dict(os.environ)
-    env['PYTHONUNBUFFERED'] = '1'
+    # Two domains: the cell's private one (shared memory, this host only) and the factory's, where the
+    # gateway publishes the read-only set. This process's own participant (the monitor) is a private one.
+    factory_domain = args.factory_domain if args.factory_domain is not None else int(os.environ.get('ROS_DOMAIN_ID', 0))
+    private_domain, domain_claim = (args.private_domain, None) if args.private_domain is not None \
+        else claim_ros_domain()
+    if private_domain == factory_domain:
+        raise RunFailed(f'the private domain {private_domain} is the factory domain: the cell would be on the '
+                        'factory network; choose another --private-domain', outcome=Outcome.BAD_INPUT)
+    env = apply_environment(dict(os.environ, ROS_DOMAIN_ID=str(private_domain), PYTHONUNBUFFERED='1'),
+                            private_environment('shm'))
+    os.environ.clear()
+    os.environ.update(env)
     monitor = None
     interrupted = []
     console = None if simulated else OperatorConsole(sys.stdin)
@@ -276,6 +297,7 @@ def run(args) -> Outcome:
             assert hardware is not None
             sampling, ports = hardware
         config = config.with_devices(sampling=sampling, ports=ports)
+        (run_dir / 'domains.yaml').write_text(yaml.safe_dump({'private': private_domain, 'factory': factory_domain}))
         config_file = run_dir / CELL_CONFIG_NAME
         config_file.write_text(config.to_yaml())
         rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -286,7 +308,8 @@ def run(args) -> Outcome:
                 # The table moves only once the estimator and the recorder listen to the streams:
                 # an estimator still starting when the plan starts would miss its first pairs.
                 _wait_for_listeners(monitor, group, namespace, interrupted)
-            argv = _node_argv(name, module, namespace=namespace, config_file=config_file, run_dir=run_dir)
+            argv = _node_argv(name, module, namespace=namespace, config_file=config_file, run_dir=run_dir,
+                              factory_domain=factory_domain)
             # The motor node's standard input is the operator's channel (OperatorConsole).
             started = group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'),
                                   stdin=subprocess.PIPE if name == 'motor_command' else None)
@@ -354,6 +377,8 @@ def run(args) -> Outcome:
         if monitor is not None:
             monitor.destroy_node()
         rclpy.try_shutdown()
+        if domain_claim is not None:
+            domain_claim.close()
 
 
 # The interlock's process runs at a higher scheduling priority than the rest of the cell: under a

@@ -57,7 +57,9 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
                                            '--out', str(run_dir), '--operator', 'A. Tester'],
                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = cell.popen.communicate(timeout=240)
-    assert cell.popen.returncode == 0, err.decode()[-3000:]
+    # The default truth has misalign_zy at 3/4 of its limit: the short plan's 2σ interval may straddle it.
+    verdict = read_calibration(run_dir / 'calibration.yaml').verdict if (run_dir / 'calibration.yaml').is_file() else ''
+    assert (cell.popen.returncode, verdict) in ((0, 'pass'), (11, 'inconclusive')), err.decode()[-3000:]
     assert 'calibration complete' in out.decode()
     # Not a terminal: plain progress lines every 10 s, no carriage-return frames.
     progress = [line for line in err.decode().splitlines() if line.startswith('leg ') or 'plan complete' in line]

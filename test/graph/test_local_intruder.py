@@ -1,5 +1,8 @@
 """Defence in depth inside the private domain: a local process gone wrong changes nothing unseen.
 
+The intruder is local: it joins the cell's private domain (domains.yaml in the run folder) the way the
+cell's own nodes do. From another host it could not (test_gateway.py).
+
 A second writer on a control topic stops the run and is named; the nodes' parameters, use_sim_time
 included, cannot be changed while the cell runs.
 """
@@ -16,10 +19,17 @@ import yaml
 
 from calib_rig.bag.reader import BagReader
 from calib_rig.cell.outcomes import Outcome
+from calib_rig.nodes.gateway import apply_environment, private_environment
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'
 INTRUDER = [sys.executable, str(REPO / 'test' / 'scripts' / 'local_intruder.py')]
+
+
+def _private_env(env: dict, run_dir: Path) -> dict:
+    """A local process on the cell's private domain (domains.yaml), as the cell's own nodes are started."""
+    private = yaml.safe_load((run_dir / 'domains.yaml').read_text())['private']
+    return apply_environment(dict(env, ROS_DOMAIN_ID=str(private)), private_environment('shm'))
 
 
 def _start_cell(processes, env, tmp_path: Path, namespace: str):
@@ -39,7 +49,7 @@ def test_a_second_imu_publisher_stops_the_run_and_is_named(tmp_path, ros_env, ro
     namespace = f'/intrude_{ros_domain_id}'
     cell, run_dir = _start_cell(processes, ros_env, tmp_path, namespace)
     intruder = processes.start('intruder', INTRUDER + ['publish', f'{namespace}/imu/data_raw', '10'],
-                               env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                               env=_private_env(ros_env, run_dir), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = cell.popen.communicate(timeout=120)
     assert cell.popen.returncode == int(Outcome.ABORTED), err.decode()[-3000:]
     failure = [line for line in err.decode().splitlines() if line.startswith('run_cell: FAILED')]
@@ -59,7 +69,7 @@ def test_parameters_cannot_be_changed_while_the_cell_runs(tmp_path, ros_env, ros
     cell, run_dir = _start_cell(processes, ros_env, tmp_path, namespace)
     for node in ('motor_command', 'imu_driver', 'encoder'):
         probe = processes.start(f'probe_{node}', INTRUDER + ['parameters', f'{namespace}/{node}'],
-                                env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                                env=_private_env(ros_env, run_dir), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         out, err = probe.popen.communicate(timeout=60)
         answer = json.loads(out.decode().strip().splitlines()[-1])
         assert answer['results'] and not any(r['successful'] for r in answer['results']), (node, answer)

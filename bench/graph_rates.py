@@ -48,6 +48,7 @@ from pathlib import Path
 
 import yaml
 
+from calib_rig.nodes.gateway import apply_environment, private_environment  # noqa: E402
 from calib_rig.process import claim_ros_domain
 
 REPO = Path(__file__).resolve().parents[1]
@@ -255,8 +256,11 @@ def run_once(*, rate_hz: float, half_window_s: float, rep: int, out_dir: Path, p
     cell_pid_file = out_dir / f'{tag}.cell.pid'
     params = params_copy(base_params, out_dir / f'{tag}.params.yaml', half_window_s=half_window_s)
     domain, lock = claim_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1', MPLBACKEND='Agg')
+    factory_domain, factory_lock = claim_domain()   # the gateway's side: a domain of the run's own too
+    # The probe measures inside the cell: it joins the cell's private domain (this run's claim) as a local
+    # process, with the environment every cell node gets (shared memory; calib_rig.nodes.gateway).
+    env = apply_environment(dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1', MPLBACKEND='Agg'),
+                            private_environment('shm'))
     started: list[int] = []
     t0 = time.monotonic()
     record = {'tag': tag, 'rate_hz': rate_hz, 'half_window_s': half_window_s, 'rep': rep, 'domain': domain,
@@ -275,7 +279,8 @@ def run_once(*, rate_hz: float, half_window_s: float, rep: int, out_dir: Path, p
             time.sleep(0.05)
         argv = [PYTHON, '-m', 'calib_rig.cell', '--plan', str(plan), '--out', str(run_dir), '--quiet',
                 '--imu-rate-hz', f'{rate_hz:g}', '--params', str(params), '--seed', str(seed),
-                '--namespace', NAMESPACE]
+                '--namespace', NAMESPACE, '--private-domain', str(domain),
+                '--factory-domain', str(factory_domain)]
         record['command'] = ' '.join(argv)
         with open(out_dir / f'{tag}.cell.log', 'wb') as log:
             cell = subprocess.Popen(argv, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
@@ -296,6 +301,7 @@ def run_once(*, rate_hz: float, half_window_s: float, rep: int, out_dir: Path, p
             for pid in (yaml.safe_load(pid_yaml.read_text()) or {}).values():
                 end_pid(int(pid), domain)
         lock.close()
+        factory_lock.close()
     record['cell_log_tail'] = (out_dir / f'{tag}.cell.log').read_text(errors='replace').strip().splitlines()[-3:]
     record.update(analyse(run_dir, probe_out, rate_hz=rate_hz, half_window_s=half_window_s))
     (out_dir / f'{tag}.json').write_text(json.dumps(record, indent=1))

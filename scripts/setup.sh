@@ -7,6 +7,7 @@
 #   1. .venv/            CPython 3.11 venv with the pinned wheels of requirements.txt
 #   2. (venv cmake)      the wheels' exported CMake targets point at the include
 #                        dirs of the machine that built them; re-point them here
+#                        (scripts/fix_ros_wheel_cmake.sh)
 #   3. .install/         msg_defs/ (calib_rig_msgs) built with CMake and installed
 #   4. (venv)            calib_rig installed editable, with its console scripts
 #   5. .install/env.sh   the one environment file every other script sources
@@ -68,17 +69,14 @@ if [ "$(cat "$requirements_stamp" 2>/dev/null)" != "$requirements_hash" ]; then
 fi
 
 # --- 2. foreign include paths in the wheels' CMake exports -------------------
-py_include=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
-np_include=$("$venv/bin/python" -c 'import numpy; print(numpy.get_include())')
-[ -f "$py_include/Python.h" ] || die "Python headers not found at $py_include (install the python3.11 dev headers)"
-foreign_files=$(grep -rlF '/opt/python/cp311-cp311' "$venv/share" --include='*.cmake' 2>/dev/null || true)
-if [ -n "$foreign_files" ]; then
-  say "re-pointing $(echo "$foreign_files" | wc -l) CMake export files at this interpreter's include dirs"
-  # numpy's path first: it contains the interpreter prefix as a substring.
-  echo "$foreign_files" | xargs sed -i \
-    -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$np_include#g" \
-    -e "s#/opt/python/cp311-cp311/include/python3.11#$py_include#g"
-fi
+# One implementation, shared with integrators: scripts/fix_ros_wheel_cmake.sh (a no-op once done;
+# its errors are one line on stderr).
+fix_out=$("$repo/scripts/fix_ros_wheel_cmake.sh" "$venv") || exit 1
+printf '%s\n' "$fix_out" >>"$log"
+fix_summary=${fix_out##*$'\n'}
+case $fix_summary in
+  *' re-pointed '*' CMake files '*) say "${fix_summary#fix_ros_wheel_cmake: }" ;;
+esac
 
 # --- 3. msg_defs/ -> .install/ ----------------------------------------------
 msg_hash=$( (cd "$repo" && find msg_defs -type f | sort | xargs cat; echo "$requirements_hash") | sha256sum | cut -d' ' -f1)

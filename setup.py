@@ -26,6 +26,12 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'calib_rig_cell = calib_rig.cell.runner:main',
+            'calib_rig_imu_driver = calib_rig.nodes.imu_driver:main',
+            'calib_rig_encoder = calib_rig.nodes.encoder:main',
+            'calib_rig_reference_model = calib_rig.nodes.reference_model:main',
+            'calib_rig_motor_command = calib_rig.nodes.motor_command:main',
+            'calib_rig_estimator = calib_rig.nodes.estimator:main',
             'calib_rig_recorder = calib_rig.nodes.recorder:main',
             'calib_rig_player = calib_rig.nodes.player:main',
             'calib_rig_correction = calib_rig.nodes.correction:main',

@@ -4,6 +4,15 @@ REP-145: linear acceleration in m/s² (specific force: +g on an axis pointing
 up at rest), angular velocity in rad/s, both in ``frame_id``'s axes, with
 covariance from the sensor spec's noise; orientation is not measured, so
 ``orientation_covariance[0] = -1``. No filtering: the estimator wants raw data.
+
+Saturated samples are published as read, and flagged within REP-145: a saturated axis's
+diagonal covariance entry is the square of that sensor's range (σ = the whole range: the
+reading says nothing at the sample's noise level), the rest of the matrix as usual. An
+accelerometer axis is saturated beyond the spec's range (the 14 bits reach further), a gyro
+axis at its 14-bit full scale, ±409.55 °/s = ±7.148 rad/s. The gyro's is a property of this
+table, which spins faster than that (its z gyro sees T (0, 0, ω)), and it is not what the cell
+calibrates: counted, OK. An accelerometer beyond its range is a warning; the estimator rejects
+such readings by value.
 """
 
 from __future__ import annotations
@@ -13,6 +22,7 @@ from sensor_msgs.msg import Imu
 
 from calib_rig.devices.errors import DeviceError
 from calib_rig.devices.imu_driver import ImuDriver
+from calib_rig.devices.imu_protocol import GYRO_RAD_S_PER_LSB, INT14_MAX, DiagStat
 from calib_rig.nodes.common import (
     ERROR,
     OK,
@@ -29,6 +39,24 @@ from calib_rig.nodes.common import (
     stats_key_values,
 )
 from calib_rig.topics import TOPIC_IMU
+
+GYRO_RANGE_RAD_S = INT14_MAX * GYRO_RAD_S_PER_LSB      # 14-bit full scale, 7.148 rad/s
+_GYRO_SATURATED_RAD_S = (INT14_MAX - 0.5) * GYRO_RAD_S_PER_LSB
+
+
+def saturated_axes(values, limit: float) -> tuple[bool, bool, bool]:
+    """Which of three readings are at or beyond ``limit`` in magnitude."""
+    x, y, z = (abs(v) >= limit for v in values)
+    return x, y, z
+
+
+def flagged_covariance(nominal: list[float], saturated: tuple[bool, bool, bool], range_: float) -> list[float]:
+    """The 3×3 row-major covariance with each saturated axis's diagonal entry set to range²."""
+    out = list(nominal)
+    for axis, flag in enumerate(saturated):
+        if flag:
+            out[4 * axis] = range_ * range_
+    return out
 
 
 class ImuDriverNode(Node):
@@ -53,8 +81,11 @@ class ImuDriverNode(Node):
             raise StartupError(f'imu_driver: {exc}') from None
         self.publisher = self.create_publisher(Imu, TOPIC_IMU, SENSOR_QOS)
         self.published = 0
-        self.saturated = 0
-        self.alarms = 0
+        self.saturated = 0          # accelerometer beyond the spec's range (ImuSample.saturated)
+        self.gyro_saturated = 0     # a gyro axis at its 14-bit full scale: expected above 7.1 rad/s
+        self.alarms = 0             # EA bit set
+        self.unexplained_alarms = 0  # EA bit with DIAG_STAT other than an over-range seen in the sample
+        self.alarm_flags = 0        # the DIAG_STAT bits of those, or-ed
         self.diagnostics = Diagnostics(self, hardware_id=f'{self.spec.name} bridge on {ports.imu}',
                                        collect=self._diagnose)
         self.reader = StreamReader(read=self.driver.read_samples, on_samples=self._publish, name='imu-reader')
@@ -69,13 +100,28 @@ class ImuDriverNode(Node):
             msg.header.frame_id = self.frame_id
             msg.orientation_covariance[0] = -1.0  # REP-145: orientation not measured
             msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = sample.gyro_rad_s
-            msg.angular_velocity_covariance = self._gyro_cov
             msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = sample.accel_mps2
-            msg.linear_acceleration_covariance = self._accel_cov
+            gyro_flags = saturated_axes(sample.gyro_rad_s, _GYRO_SATURATED_RAD_S)
+            gyro_saturated = any(gyro_flags)
+            msg.angular_velocity_covariance = (flagged_covariance(self._gyro_cov, gyro_flags, GYRO_RANGE_RAD_S)
+                                               if gyro_saturated else self._gyro_cov)
+            if sample.saturated:
+                accel_flags = saturated_axes(sample.accel_mps2, self.spec.range_mps2 * (1.0 + 1e-12))
+                msg.linear_acceleration_covariance = flagged_covariance(self._accel_cov, accel_flags,
+                                                                        self.spec.range_mps2)
+            else:
+                msg.linear_acceleration_covariance = self._accel_cov
             self.publisher.publish(msg)
             self.published += 1
             self.saturated += sample.saturated
-            self.alarms += sample.error_alarm
+            self.gyro_saturated += gyro_saturated
+            if sample.error_alarm:
+                self.alarms += 1
+                over_range_seen = sample.saturated or gyro_saturated
+                other = sample.diag_stat & ~int(DiagStat.OVERRANGE)
+                if other or not over_range_seen:
+                    self.unexplained_alarms += 1
+                    self.alarm_flags |= other or sample.diag_stat
 
     def _diagnose(self):
         stats = self.driver.stats
@@ -83,19 +129,38 @@ class ImuDriverNode(Node):
                             sample_rate_hz=self.sample_rate_hz,
                             measured_rate_hz=(1.0 / self.driver.measured_period_s
                                               if self.driver.measured_period_s else 'not yet'),
-                            published=self.published, saturated_samples=self.saturated, error_alarms=self.alarms,
-                            accel_range_mps2=self.spec.range_mps2) + stats_key_values(stats)
+                            published=self.published, accel_saturated_samples=self.saturated,
+                            gyro_saturated_samples=self.gyro_saturated, error_alarms=self.alarms,
+                            unexplained_alarms=self.unexplained_alarms,
+                            alarm_diag_stat=f'0x{self.alarm_flags:04x}',
+                            accel_range_mps2=self.spec.range_mps2,
+                            gyro_range_rad_s=GYRO_RANGE_RAD_S) + stats_key_values(stats)
         if self.reader.error is not None:
             return ERROR, f'device error: {self.reader.error}', values
         bad = stats.bad_checksum + stats.bad_header + stats.bad_payload + stats.truncated
-        if self.saturated or self.alarms or bad or stats.lost_frames:
-            return WARN, (f'{self.saturated} saturated, {self.alarms} alarms, {bad} bad frames, '
-                          f'{stats.lost_frames} lost'), values
+        problems = []
+        if self.saturated:
+            problems.append(f'{self.saturated} accelerometer samples beyond ±{self.spec.range_mps2:.4g} m/s²')
+        if self.unexplained_alarms:
+            problems.append(f'{self.unexplained_alarms} sensor alarms (DIAG_STAT '
+                            f'{_flag_names(self.alarm_flags)})')
+        if bad or stats.lost_frames:
+            problems.append(f'{bad} bad frames, {stats.lost_frames} lost')
+        if problems:
+            return WARN, '; '.join(problems), values
+        if self.gyro_saturated:
+            return OK, (f'streaming; {self.gyro_saturated} samples with a gyro at its ±{GYRO_RANGE_RAD_S:.3g} rad/s '
+                        'range (the table spins faster; the gyro is not calibrated)'), values
         return OK, 'streaming', values
 
     def close(self) -> None:
         self.reader.stop()
         self.driver.close()
+
+
+def _flag_names(flags: int) -> str:
+    names = [f.name for f in DiagStat if f.value and flags & f.value and f.name]
+    return ', '.join(names) if names else f'0x{flags:04x}'
 
 
 def main(args=None) -> int:

@@ -9,17 +9,26 @@ remounted, or where the encoder stream has a gap, get no reference: they are
 counted, and so the estimator never pairs them. The rules are
 core.reference.ReferenceModel's, which the offline pipeline runs too; this
 node only converts messages.
+
+It also says where the sensor is: a tf2 static transform ``table`` (the encoder's frame_id) →
+``imu_link`` (the IMU driver's) on ``/tf_static`` (reliable, transient local, depth 1: tf2's
+static convention), the nominal pose of core.frames for the first leg at start and for each new
+leg once the motor state shows it RUNNING. Where ``tf2_msgs`` is not installed (the pip wheels of
+this venv do not ship it) nothing is published and the diagnostics say so.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from geometry_msgs.msg import TransformStamped  # type: ignore[import-untyped, import-not-found]
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from calib_rig.core.reference import Reference, ReferenceModel
+from calib_rig.core.frames import sensor_pose_in_table
+from calib_rig.core.reference import STATE_RUNNING, Reference, ReferenceModel
 from calib_rig.nodes.common import (
     ERROR,
+    LATCHED_QOS,
     OK,
     RELIABLE_QOS,
     SENSOR_QOS,
@@ -35,6 +44,14 @@ from calib_rig.nodes.common import (
 )
 from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_TABLE
 from calib_rig_msgs.msg import MotorState, TableState
+
+try:
+    from tf2_msgs.msg import TFMessage  # type: ignore[import-not-found, import-untyped]
+    HAVE_TF2_MSGS = True
+except ImportError:   # not among the pinned wheels; a colcon workspace on a ROS install has it
+    HAVE_TF2_MSGS = False
+
+TOPIC_TF_STATIC = '/tf_static'   # global, like tf2's own; the frame names are the cell's parameters
 
 
 class ReferenceModelNode(Node):
@@ -52,15 +69,52 @@ class ReferenceModelNode(Node):
         create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
         create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS)
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
-        self.create_timer(0.1, self.model.expire)
+        self.create_timer(0.1, self._expire)
+        # Samples that waited too long while a leg ran are lost to the calibration; those dropped
+        # before the first motor state or after the plan ended (nothing runs) are not.
+        self._running_leg: int | None = None
+        self.dropped_while_running = 0
         self.guard = PublisherGuard(self, (TOPIC_TABLE, TOPIC_IMU, TOPIC_MOTOR), on_foreign=self._on_foreign_publisher)
+        self.table_frame = str(config.nodes['encoder']['frame_id'])
+        self.imu_frame = str(config.nodes['imu_driver']['frame_id'])
+        self.tf_leg: int | None = None
+        self.tf_publisher = self.create_publisher(TFMessage, TOPIC_TF_STATIC, LATCHED_QOS) if HAVE_TF2_MSGS else None
+        if self.tf_publisher is None:
+            self.get_logger().info(f'tf2_msgs is not installed: no {self.table_frame} -> {self.imu_frame} '
+                                   f'transform on {TOPIC_TF_STATIC}')
+        self._publish_leg_transform(0, stamp=self.get_clock().now().to_msg())
         self.diagnostics = Diagnostics(self, hardware_id='input-acceleration model', collect=self._diagnose)
+
+    def _publish_leg_transform(self, leg_index: int, *, stamp) -> None:
+        """The leg's nominal table → imu_link pose (core.frames) on /tf_static, latched."""
+        if not 0 <= leg_index < len(self.plan.legs) or leg_index == self.tf_leg:
+            return
+        self.tf_leg = leg_index
+        if self.tf_publisher is None:
+            return
+        pose = sensor_pose_in_table(self.model.transforms[leg_index], radius_m=self.plan.radius_m)
+        transform = TransformStamped()
+        transform.header.stamp = stamp
+        transform.header.frame_id = self.table_frame
+        transform.child_frame_id = self.imu_frame
+        t, q = transform.transform.translation, transform.transform.rotation
+        t.x, t.y, t.z = pose.translation_m
+        q.x, q.y, q.z, q.w = pose.rotation_xyzw
+        self.tf_publisher.publish(TFMessage(transforms=[transform]))
+
+    def _expire(self) -> None:
+        dropped = self.model.expire()
+        if dropped and self._running_leg is not None:
+            self.dropped_while_running += dropped
 
     def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
         self.get_logger().error(f'a second publisher on {topic}: {", ".join(names)}; its samples may be in the '
                                 'reference from now on')
 
     def _on_motor(self, msg: MotorState) -> None:
+        self._running_leg = int(msg.leg_index) if msg.state == STATE_RUNNING else None
+        if self._running_leg is not None:
+            self._publish_leg_transform(self._running_leg, stamp=msg.header.stamp)
         self._publish(self.model.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state,
                                                  leg_index=msg.leg_index))
 
@@ -82,13 +136,20 @@ class ReferenceModelNode(Node):
 
     def _diagnose(self):
         skipped = self.model.skipped
+        tf_static = (f'{self.table_frame} -> {self.imu_frame}, leg {self.tf_leg}' if self.tf_publisher is not None
+                     else 'not published (tf2_msgs not installed)')
+        # skipped_not_running (remounts, before and after the plan) and waits outside a running
+        # leg are expected: only a sample lost while a leg ran is a warning.
         values = key_values(plan=self.plan.name, published=self.model.published, pending=self.model.pending,
                             half_window_s=self.model.history.half_window_s,
-                            **{f'skipped_{k}': v for k, v in skipped.items()})
+                            **{f'skipped_{k}': v for k, v in skipped.items()},
+                            waited_too_long_while_running=self.dropped_while_running, tf_static=tf_static)
         if self.guard.foreign:
             return ERROR, self.guard.summary, values
-        if skipped['encoder_gap'] or skipped['waited_too_long']:
-            return WARN, 'IMU samples without encoder coverage', values
+        if skipped['encoder_gap'] or self.dropped_while_running:
+            return WARN, (f'{skipped["encoder_gap"] + self.dropped_while_running} IMU samples of a running leg got '
+                          f'no reference ({skipped["encoder_gap"]} in encoder gaps, {self.dropped_while_running} '
+                          'waited too long)'), values
         return OK, 'running', values
 
 

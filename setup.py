@@ -35,6 +35,7 @@ setup(
             'calib_rig_recorder = calib_rig.nodes.recorder:main',
             'calib_rig_player = calib_rig.nodes.player:main',
             'calib_rig_correction = calib_rig.nodes.correction:main',
+            'calib_rig_gateway = calib_rig.nodes.gateway:main',
         ],
     },
 )

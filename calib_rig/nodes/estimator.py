@@ -233,6 +233,11 @@ class EstimatorNode(Node):
             return ERROR, self.failure, values
         if self.guard.foreign:
             return ERROR, self.guard.summary, values
+        if stats.expired_reference:
+            # A reference whose measured sample never came (or came too late): a pair lost, not a pause.
+            # (Expired measured samples are the IMU's samples outside a running leg: expected.)
+            return WARN, (f'{stats.expired_reference} references lost their measured sample (expired after '
+                          'the pairing timeout): the machine or the transport is too slow'), values
         if self.saturated or stats.out_of_order or stats.duplicate:
             return WARN, (f'{self.saturated} saturated, {stats.out_of_order} out of order, '
                           f'{stats.duplicate} duplicate'), values

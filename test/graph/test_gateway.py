@@ -12,6 +12,11 @@ b. Two hosts: two network namespaces joined by a veth pair, addresses from TEST-
    Processes in the factory namespace use UDP only
    (FASTDDS_BUILTIN_TRANSPORTS=UDPv4): /dev/shm is shared by the namespaces of this machine, and a
    host across a network has no way into another's shared memory.
+c. The real cell across the two hosts: ``python -m calib_rig.cell`` (simulator on ptys, every node, the
+   gateway onto the factory domain) in the cell namespace; the integrator and the hostile sweep in the
+   other. The factory gets every read-only topic and the result; the hostile finds the gateway only;
+   the run's bag holds the cell's messages only (its replay is the live result, its IMU stream is the
+   driver's grid).
 
 Needs root and `ip` (iproute2); without them the test fails saying so, it does not skip.
 """
@@ -19,20 +24,36 @@ Needs root and `ip` (iproute2); without them the test fails saying so, it does n
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+import yaml
+from rclpy.serialization import serialize_message
 
+from calib_rig.bag.reader import BagReader
+from calib_rig.cell.outcomes import Outcome
+from calib_rig.core.results import read_calibration
+from calib_rig.nodes.common import message_class
 from calib_rig.nodes.gateway import apply_environment, private_environment
 from calib_rig.process import claim_ros_domain
-from calib_rig.topics import GATEWAY_TOPICS
+from calib_rig.replay import replay
+from calib_rig.topics import (
+    CELL_TOPIC_TYPES,
+    GATEWAY_TOPICS,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_IMU,
+    TOPIC_IMU_CORRECTED,
+    TOPIC_RESULT,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPTS = REPO / 'test' / 'scripts'
@@ -274,3 +295,244 @@ def test_across_hosts_localhost_discovery_alone_lets_a_static_peer_into_the_priv
     assert str(ros_domain_id) in attack['found'], attack['found']
     assert f'{NAMESPACE}/cell_topics_source' in attack['found'][str(ros_domain_id)]['nodes'], attack['found']
     assert sum(seen['foreign'].values()) > 0 and '/hostile' in seen['nodes'], seen
+
+
+# c. The real cell. The fixture plan: two legs of 22.5 s and a 2 s remount, 47 s of plan at 50 Hz.
+CELL_NET = '/cell_net'
+CELL_PLAN = REPO / 'test' / 'data' / 'plans' / 'fixture_two_legs.yaml'
+CELL_IMU_RATE_HZ = 50.0
+CELL_INTEGRATOR = [PYTHON, str(SCRIPTS / 'cell_integrator_listener.py'), CELL_NET]
+HOSTILE_SWEEP_S = 25.0
+# The run took 78-83 s here with a CI run alongside (47 s of plan, the start, the estimator's report
+# before it publishes the result); the bound is for a machine far more loaded.
+CELL_TIMEOUT_S = 240.0
+
+
+def _in(namespace: str, argv: list[str]) -> list[str]:
+    return ['ip', 'netns', 'exec', namespace, *argv]
+
+
+def _cell_name(topic: str) -> str:
+    return topic if topic.startswith('/') else f'{CELL_NET}/{topic}'
+
+
+# What the gateway's factory node publishes, and what the cell really sends of it: imu/data is the
+# correction node's, which a cell run does not start.
+CELL_FORWARDED = sorted(_cell_name(topic) for topic, _, _ in GATEWAY_TOPICS)
+CELL_READ_ONLY = sorted(_cell_name(topic) for topic, _, _ in GATEWAY_TOPICS if topic != TOPIC_IMU_CORRECTED)
+
+
+def _end_the_cell(cell, run_dir: Path) -> None:
+    """The runner asked to stop (it stops its nodes, table first); then whatever of its run is left, by pid.
+
+    Its nodes are sessions of their own (calib_rig.process), so a runner ended hard leaves them running:
+    each pid of its pids.yaml still alive and still this run's process (its command line names the run
+    folder or this cell's namespace) is ended too.
+    """
+    if cell.alive():
+        cell.popen.send_signal(signal.SIGINT)
+        try:
+            cell.popen.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            pass
+    pids_file = run_dir / 'pids.yaml'
+    pids = yaml.safe_load(pids_file.read_text()) if pids_file.is_file() else {}
+    ports_file = run_dir / 'sim_ports.yaml'
+    if ports_file.is_file():   # the simulator is in pids.yaml only once every node was started
+        pids.setdefault('simulator', yaml.safe_load(ports_file.read_text()).get('pid'))
+    for pid in pids.values():
+        try:
+            cmdline = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+        except (OSError, TypeError):
+            continue
+        if str(run_dir) not in cmdline and f'--namespace {CELL_NET}' not in cmdline:
+            continue   # gone, and the pid is someone else's now
+        for sig in (signal.SIGINT, signal.SIGKILL):
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                break
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and Path(f'/proc/{pid}').exists() and not _zombie(pid):
+                time.sleep(0.1)
+            if not Path(f'/proc/{pid}').exists() or _zombie(pid):
+                break
+
+
+def _zombie(pid: int) -> bool:
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] == 'Z'
+    except (OSError, IndexError):
+        return True
+
+
+def _last_status(bag: BagReader, name: str) -> dict[str, str]:
+    """The key values of the last /diagnostics status called ``name`` in the bag."""
+    values: dict[str, str] = {}
+    for message in bag.messages([TOPIC_DIAGNOSTICS]):
+        for status in message.msg.status:
+            if status.name == name:
+                values = {kv.key: kv.value for kv in status.values}
+    return values
+
+
+def _lost_pairs_live(comparison, estimator_status: dict[str, str]) -> bool:
+    """Whether the live estimator only MISSED pairs of the bag (fewer, never more at any ErrorState), as its
+    diagnostics report (references that expired waiting, or samples best-effort delivery dropped)."""
+    if comparison is None or comparison.live_samples_used >= comparison.replay_samples_used:
+        return False
+    if any('beyond the bag' in line or 'more than the bag holds' in line for line in comparison.explanation):
+        return False
+    return int(estimator_status.get('expired_reference', 0)) + int(estimator_status.get('expired_measured', 0)) > 0
+
+
+def _floats(values) -> list[float | None]:
+    return [None if math.isnan(float(v)) else float(v) for v in values]
+
+
+def _close(a: float | None, b: float | None, rtol: float = 1e-9) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return abs(a - b) <= rtol * abs(b)
+
+
+def _assert_bag_is_the_cells_alone(bag: BagReader, imu_rate_hz: float) -> int:
+    """One writer per stream, no forgery anywhere, and the IMU stream on the driver's grid; returns its gaps.
+
+    The driver stamps sample k at offset + k/f (devices.framing.SampleClock): consecutive stamps are a
+    period apart to within the offset's slew, which may pull a stamp in by at most MAX_SLEW (a quarter) of
+    a period per frame while the clock acquires and moves it by 200 ppm after; a frame never sent (lost)
+    is a whole number of periods. A duplicate, a stamp out of order or one off that grid (a default
+    message has stamp 0) is not the driver's.
+    """
+    for relative in CELL_TOPIC_TYPES:
+        info = bag.topics[bag.resolve(relative)]
+        assert len(info.offered_qos) == 1, (relative, info.offered_qos)   # one publisher's worth
+    forgeries = {}
+    for name, info in bag.topics.items():
+        forgery = serialize_message(message_class(info.msgtype)())   # what the hostile publishes
+        forgeries[name] = sum(1 for _, _, data in bag.records([name]) if data == forgery)
+    assert sum(forgeries.values()) == 0, forgeries
+    period = 1.0 / imu_rate_hz
+    stamps_ns = [m.msg.header.stamp.sec * 10**9 + m.msg.header.stamp.nanosec
+                 for m in bag.messages([bag.resolve(TOPIC_IMU)])]
+    assert len(stamps_ns) == bag.topics[bag.resolve(TOPIC_IMU)].count and len(stamps_ns) > 1000
+    assert len(set(stamps_ns)) == len(stamps_ns), 'duplicate imu/data_raw stamps'
+    gaps, off_grid = 0, []
+    for k, (a, b) in enumerate(zip(stamps_ns, stamps_ns[1:])):
+        step_s = (b - a) * 1e-9
+        periods = round(step_s / period)
+        if periods < 1 or not (0.75 * periods * period - 1e-6 <= step_s <= 1.0002 * periods * period + 1e-6):
+            off_grid.append((k, a, b))
+        gaps += max(periods - 1, 0)
+    assert not off_grid, off_grid[:10]
+    return gaps
+
+
+def test_across_hosts_the_real_cell_serves_the_factory_and_a_hostile_sweep_gets_nothing_into_its_bag(
+        tmp_path, two_hosts, processes, ros_domain_id):
+    """The operator's runner in the cell namespace, its gateway onto this test's domain F; the factory's side.
+
+    For the first HOSTILE_SWEEP_S of the run the hostile participant sweeps domains 0..101 from the
+    factory host (multicast and unicast to the cell host), publishes on every name it sees and calls
+    every service it finds. The cell (on a private domain of the runner's own claim, shared memory
+    only) must not notice: the run ends with its verdict, its monitor saw no foreign writer (else it
+    aborts, 20), and the bag, replayed offline, gives the live result to 1e-9 from the cell's own samples.
+    Only when the live estimator itself lost pairs (a machine too loaded: its diagnostics count expired
+    pairs, the replay's comparison shows fewer, never more, pairs than the bag's) is that last equality
+    not checked, with a warning.
+    """
+    hosts, factory = two_hosts, ros_domain_id
+    run_dir = tmp_path / 'run'
+    factory_host = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+                    'ROS_STATIC_PEERS': None}
+    integrator = processes.start('integrator', _in(hosts.factory, CELL_INTEGRATOR + ['300']),
+                                 env=_env(factory, factory_host), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    started = time.monotonic()
+    cell = processes.start('cell', _in(hosts.cell, [
+        PYTHON, '-m', 'calib_rig.cell', '--plan', str(CELL_PLAN), '--imu-rate-hz', f'{CELL_IMU_RATE_HZ:g}',
+        '--seed', '21', '--namespace', CELL_NET, '--factory-domain', str(factory), '--out', str(run_dir),
+        '--quiet']), env=_env(factory, {}), log_path=str(tmp_path / 'cell.log'))
+    try:
+        # The sweep starts once the gateway's factory side exists (the cell's first seconds), so the
+        # hostile's 102 participants are not all made while the cell's first nodes start on the same cores.
+        _wait_for_line(run_dir / 'logs' / 'gateway.log', 'gateway:', cell, timeout_s=60.0)
+        hostile_from_s = time.monotonic() - started
+        # At a lower priority: on a real factory floor it has a CPU of its own, not the cell's.
+        hostile = processes.start('hostile', _in(hosts.factory, ['nice', '-n', '10', *HOSTILE,
+            '--domains', '0-101', '--peers', hosts.cell_address, '--duration', f'{HOSTILE_SWEEP_S:g}',
+            '--discover', '6']), env=_env(0, factory_host), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        attack = _report(hostile, HOSTILE_SWEEP_S + 20)
+        hostile_s = time.monotonic() - started
+        try:
+            cell.popen.wait(timeout=CELL_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f'the cell did not end within {CELL_TIMEOUT_S:g} s: '
+                        f'{(tmp_path / "cell.log").read_text(errors="replace")[-3000:]}')
+        cell_s = time.monotonic() - started
+    finally:
+        _end_the_cell(cell, run_dir)
+    heard = _stop_and_report(integrator)
+    log = (tmp_path / 'cell.log').read_text(errors='replace')
+
+    # The run: a verdict, its calibration.yaml, the domains it used.
+    calibration_file = run_dir / 'calibration.yaml'
+    verdict = read_calibration(calibration_file).verdict if calibration_file.is_file() else ''
+    assert (cell.popen.returncode, verdict) in ((Outcome.PASS, 'pass'), (Outcome.INCONCLUSIVE, 'inconclusive')), \
+        (cell.popen.returncode, log[-3000:])
+    domains = yaml.safe_load((run_dir / 'domains.yaml').read_text())
+    assert domains['factory'] == factory and domains['private'] != factory, domains
+    print(f'cell {cell_s:.1f} s ({cell.popen.returncode}), hostile {hostile_from_s:.1f}..{hostile_s:.1f} s; '
+          f'domains {domains}; '
+          f'hostile found {json.dumps(attack["found"])}, calls {attack["calls"]}; integrator foreign '
+          f'{sum(heard["foreign"].values())}')
+
+    # The hostile: 102 domains within its time; something on F only, and there the gateway, no service.
+    assert attack['domains'] == 102 and attack['elapsed_s'] <= HOSTILE_SWEEP_S + 4, attack['elapsed_s']
+    assert set(attack['found']) == {str(factory)}, attack['found']   # the private domain not among them
+    on_f = attack['found'][str(factory)]
+    assert on_f['services'] == {} and attack['calls'] == {}, (on_f['services'], attack['calls'])
+    assert [node for node in on_f['nodes'] if node.startswith(CELL_NET)] == [f'{CELL_NET}/gateway'], on_f['nodes']
+    assert set(CELL_FORWARDED) <= set(on_f['topics']), on_f['topics']
+    assert set(attack['published']) == {str(factory)}, attack['published']
+    assert all(attack['published'][str(factory)].get(topic, 0) > 0 for topic in CELL_FORWARDED), attack['published']
+    assert sum(heard['foreign'].values()) > 0, heard['foreign']    # its forgeries went out on F
+
+    # The integrator: every read-only topic of the cell, the result once, and it is the run's.
+    missing = [topic for topic in CELL_READ_ONLY if heard['cell'][topic] < 1]
+    assert not missing, (missing, heard['cell'])
+    assert heard['cell'][_cell_name(TOPIC_RESULT)] == 1, heard['cell']
+    ns = CELL_NET.strip('/')
+    for node in ('imu_driver', 'encoder', 'reference_model', 'motor_command', 'estimator'):
+        assert f'{ns}/{node}' in heard['statuses'], heard['statuses']
+
+    with BagReader(run_dir / 'bag') as bag:
+        (recorded,) = [m.msg for m in bag.messages([bag.resolve(TOPIC_RESULT)])]
+        imu_count = bag.topics[bag.resolve(TOPIC_IMU)].count
+        gaps = _assert_bag_is_the_cells_alone(bag, CELL_IMU_RATE_HZ)
+        estimator_status = _last_status(bag, f'{ns}/estimator')
+    got = heard['result']
+    assert got['run_id'] == run_dir.name and got['samples_used'] == int(recorded.samples_used), got
+    assert (got['value'], got['sigma']) == (_floats(recorded.value), _floats(recorded.sigma))  # the bytes, unchanged
+    assert heard['cell'][_cell_name(TOPIC_IMU)] >= 0.9 * imu_count, (heard['cell'], imu_count)
+    assert gaps <= 0.01 * imu_count, gaps   # lost, not foreign; but the cell on one host loses (next to) none
+
+    # The bag replayed offline: the run's result, pair for pair (nothing in the pairs that is not the bag's).
+    offline = replay(run_dir / 'bag', out_dir=tmp_path / 'replay', report=False)
+    live = read_calibration(calibration_file)
+    mine = offline.outcome.calibration
+    comparison = getattr(offline, 'live', None)
+    if live.estimator['n_pairs'] != mine.estimator['n_pairs'] and _lost_pairs_live(comparison, estimator_status):
+        # A machine too loaded for the live estimator: it missed pairs the recorder kept (its own diagnostics
+        # say so), so the replay cannot equal it. Still none beyond the bag's at any of its ErrorStates.
+        warnings.warn(f'the live estimator missed pairs under load, the replay cannot equal it: '
+                      f'{comparison.line()}; {comparison.explanation}; estimator: {estimator_status}', stacklevel=1)
+        return
+    assert live.estimator['n_pairs'] == mine.estimator['n_pairs'] and live.verdict == mine.verdict, \
+        (comparison.line() if comparison else None, comparison.explanation if comparison else None)
+    by_name = mine.by_name()
+    for p in live.parameters:
+        assert p.observable == by_name[p.name].observable, p.name
+        assert _close(p.value, by_name[p.name].value) and _close(p.sigma, by_name[p.name].sigma), p.name
+    if comparison is not None:
+        assert comparison.agrees, (comparison.line(), comparison.explanation)

@@ -20,7 +20,7 @@
 /**/reference_model:
   ros__parameters:
     half_window_s: 0.02                   # encoder fit window: +/-20 ms (also its latency)
-    pending_timeout_s: 1.0
+    pending_timeout_s: 5.0                # an IMU sample waits this long for encoder data (a loaded machine lags)
 
 /**/motor_command:
   ros__parameters:
@@ -38,7 +38,7 @@
   ros__parameters:
     noise_model: static                   # static: sigma measured from the run's rest holds; appendix_c: from the spec
     error_state_every_n: 10               # publish ErrorState every n-th update
-    pair_timeout_s: 1.0
+    pair_timeout_s: 5.0                   # a sample waits this long for its partner: rides out a loaded machine
     finish_grace_s: 1.0
 
 /**/recorder:

@@ -93,7 +93,7 @@ NODE_PARAMETERS: dict[str, tuple[NodeParameter, ...]] = {
     'reference_model': (
         _p('half_window_s', float, 0.02, 'half width of the encoder fit window, s (also the latency floor)',
            low=0.002, high=0.5),
-        _p('pending_timeout_s', float, 1.0, 'an IMU sample waiting longer for encoder data is dropped, s',
+        _p('pending_timeout_s', float, 5.0, 'an IMU sample waiting longer for encoder data is dropped, s',
            low=0.05, high=10.0),
     ),
     'motor_command': (
@@ -115,7 +115,7 @@ NODE_PARAMETERS: dict[str, tuple[NodeParameter, ...]] = {
         _p('noise_model', str, 'static', 'R from the rest holds (static) or from the spec (appendix_c)',
            choices=NOISE_MODELS),
         _p('error_state_every_n', int, 10, 'publish ErrorState after every n-th update', low=1, high=100_000),
-        _p('pair_timeout_s', float, 1.0, 'a sample whose partner has not come this long after is dropped, s',
+        _p('pair_timeout_s', float, 5.0, 'a sample whose partner has not come this long after is dropped, s',
            low=0.01, high=60.0),
         _p('finish_grace_s', float, 1.0, 'wait for the last pairs after the plan completes, s', low=0.0, high=60.0),
     ),

@@ -1,4 +1,3 @@
-import time
 
 import numpy as np
 import pytest
@@ -206,10 +205,14 @@ def test_noise_from_static_pools_holds():
         noise_sigma_from_static_mps2(hold_a[:5])
 
 
-def test_batch_throughput(default_plan):
+def test_batch_in_pieces_equals_batch_at_once(default_plan):
+    """The batch path's result does not depend on how the run is cut (its speed is bench/replay_speed.py's)."""
     run = synthetic_run(default_plan, rate_hz=819.2, seed=3)
-    est = ErrorStateEstimator(noise_sigma_mps2=run.noise_sigma_mps2)
-    start = time.perf_counter()
-    est.update_batch(measured_mps2=run.measured_mps2, reference_mps2=run.reference_mps2)
-    rate = len(run.measured_mps2) / (time.perf_counter() - start)
-    assert rate > 80_000, f'batch path ran at {rate:.0f} samples/s'
+    whole = ErrorStateEstimator(noise_sigma_mps2=run.noise_sigma_mps2)
+    whole.update_batch(measured_mps2=run.measured_mps2, reference_mps2=run.reference_mps2)
+    pieces = ErrorStateEstimator(noise_sigma_mps2=run.noise_sigma_mps2)
+    cut = len(run.measured_mps2) // 3
+    for part in (slice(0, cut), slice(cut, None)):
+        pieces.update_batch(measured_mps2=run.measured_mps2[part], reference_mps2=run.reference_mps2[part])
+    assert np.allclose(pieces.result().state, whole.result().state, rtol=0, atol=1e-10)
+    assert np.allclose(pieces.result().sigma, whole.result().sigma, rtol=1e-9)

@@ -35,7 +35,7 @@ BAG = FIXTURE / 'bag'
 CALIBRATION = FIXTURE / 'live_calibration.yaml'
 LISTENER = REPO / 'test' / 'scripts' / 'imu_stream_listener.py'
 RATE = 4.0
-PLAY = (10.0, 46.5)          # start offset, duration (s of the bag): the whole plan, both legs
+PLAY = (7.0, 47.0)           # start offset, duration (s of the bag): the whole plan, both legs (7.5–53.1 s)
 G = STANDARD_GRAVITY_MPS2
 
 

@@ -54,10 +54,12 @@ def test_a_second_imu_publisher_stops_the_run_and_is_named(tmp_path, ros_env, ro
     assert cell.popen.returncode == int(Outcome.ABORTED), err.decode()[-3000:]
     failure = [line for line in err.decode().splitlines() if line.startswith('run_cell: FAILED')]
     assert len(failure) == 1 and 'imu/data_raw' in failure[0] and 'intruder' in failure[0], failure
-    # The interlock stopped the table itself, naming the intruder; no result was published.
+    # The table was stopped, by the interlock's own guard or by the runner's (whichever saw it first);
+    # no result was published.
     bag = BagReader(run_dir / 'bag')
     motor = [m.msg for m in bag.messages([bag.resolve('motor/state')])]
-    assert any(m.state == 4 and 'intruder' in m.fault_reason for m in motor), motor[-1].fault_reason
+    assert any(m.state == 4 and ('intruder' in m.fault_reason or 'stopped on request' in m.fault_reason)
+               for m in motor), motor[-1].fault_reason
     assert not (run_dir / 'calibration.yaml').exists()
     statuses = [s for m in bag.messages(['/diagnostics']) for s in m.msg.status if 'intruder' in s.message]
     assert statuses, 'no node named the intruder on /diagnostics'

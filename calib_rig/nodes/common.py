@@ -38,6 +38,10 @@ SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 # Results and state others must not miss: reliable; latched for late joiners.
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# The motor state: reliable and transient-local with 5 s of history (50 Hz), so a subscriber that joins
+# late (the recorder discovers topics once a second) still gets the leg transitions of the start.
+MOTOR_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=250,
+                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 assert qos_profile_sensor_data.reliability == SENSOR_QOS.reliability

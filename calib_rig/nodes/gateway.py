@@ -253,8 +253,12 @@ class Gateway:
         return forward
 
     def _status(self):
-        idle = [topic for topic, count in self.forwarded.items() if count == 0]
-        level, message = (OK, 'forwarding') if not idle else (WARN, f'nothing yet on {len(idle)} topic(s)')
+        # A topic nobody in the cell offers (imu/data without the correction node) is not a fault;
+        # one that is offered but never arrives is.
+        idle = [topic for topic, count in self.forwarded.items()
+                if count == 0 and self.private_node.count_publishers(topic) > 0]
+        level, message = (OK, 'forwarding') if not idle else (WARN, f'nothing yet on {len(idle)} offered topic(s): '
+                                                                     f'{", ".join(sorted(idle))}')
         counts = {f'forwarded {topic}': count for topic, count in self.forwarded.items()}
         return level, message, key_values(private_domain=self.private_domain, factory_domain=self.factory_domain,
                                           private_transport=self.private_transport, **counts)

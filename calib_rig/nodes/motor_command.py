@@ -35,8 +35,8 @@ from calib_rig.devices.motor_driver import MotorDriver
 from calib_rig.devices.serial_port import SerialLink
 from calib_rig.nodes.common import (
     ERROR,
+    MOTOR_STATE_QOS,
     OK,
-    RELIABLE_QOS,
     SENSOR_QOS,
     Diagnostics,
     PublisherGuard,
@@ -141,7 +141,7 @@ class MotorCommandNode(Node):
         self._loop_error: BaseException | None = None
         self._halt = threading.Event()
 
-        self.state_pub = self.create_publisher(MotorState, TOPIC_MOTOR, RELIABLE_QOS)
+        self.state_pub = self.create_publisher(MotorState, TOPIC_MOTOR, MOTOR_STATE_QOS)
         create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
         # Only the arrival time matters here: take the bytes, skip deserialisation.
         create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS, raw=True)

@@ -48,8 +48,7 @@ from pathlib import Path
 
 import yaml
 
-from calib_rig.nodes.gateway import apply_environment, private_environment  # noqa: E402
-from calib_rig.process import claim_ros_domain
+from calib_rig.process import apply_environment, claim_ros_domain, private_environment  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PYTHON = sys.executable

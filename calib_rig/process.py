@@ -121,3 +121,30 @@ def claim_ros_domain(*, seed: int | None = None) -> tuple[int, IO]:
         return domain, handle
     raise RuntimeError(f'no free ROS domain id in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1}: '
                        'too many concurrent test processes')
+
+
+_RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+_PEERS = 'ROS_STATIC_PEERS'
+_TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
+
+# The cell's private DDS domain, per transport (calib_rig.nodes.gateway --private-transport): the variables
+# every process on it needs; None removes the variable. Shared memory only: no socket, so no other host.
+PRIVATE_ENVIRONMENTS: dict[str, dict[str, str | None]] = {
+    'shm': {_RANGE: 'SYSTEM_DEFAULT', _TRANSPORTS: 'SHM', _PEERS: None},
+    'localhost': {_RANGE: 'LOCALHOST', _TRANSPORTS: 'DEFAULT', _PEERS: None},
+}
+
+def private_environment(transport: str = 'shm') -> dict[str, str | None]:
+    """The variables every process on the private domain needs to meet the gateway (None: unset it)."""
+    return dict(PRIVATE_ENVIRONMENTS[transport])
+
+
+def apply_environment(env: dict[str, str], overrides: Mapping[str, str | None]) -> dict[str, str]:
+    """``env`` with ``overrides`` applied (None removes a variable): for a child process's environment."""
+    out = dict(env)
+    for key, value in overrides.items():
+        if value is None:
+            out.pop(key, None)
+        else:
+            out[key] = value
+    return out

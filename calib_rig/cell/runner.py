@@ -44,8 +44,7 @@ from calib_rig.core.certificate import certificate_markdown
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
 from calib_rig.core.yaml_files import load_yaml_file
-from calib_rig.nodes.gateway import apply_environment, private_environment
-from calib_rig.process import ProcessGroup, claim_ros_domain, stop_process
+from calib_rig.process import ProcessGroup, apply_environment, claim_ros_domain, private_environment, stop_process
 from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
 from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE
 from calib_rig_msgs.msg import MotorState

@@ -64,7 +64,7 @@ host. Its range is SYSTEM_DEFAULT, because rmw's LOCALHOST setting adds a UDP lo
 ``ROS_STATIC_PEERS``. Such a participant does not discover one started with only
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (verified), so every process of the cell on the private
 domain (nodes, recorder, the runner's monitor) needs the same environment,
-``private_environment('shm')``. ``--private-transport localhost`` (LOCALHOST, default transports)
+``calib_rig.process.private_environment("shm")``. ``--private-transport localhost`` (LOCALHOST, default transports)
 works with such LOCALHOST-only nodes, with the weakness above.
 
 How a hostile participant is kept out (no SROS2 here: no authentication, no encryption)
@@ -120,6 +120,7 @@ from calib_rig.nodes.common import (
     key_values,
     message_class,
 )
+from calib_rig.process import PRIVATE_ENVIRONMENTS
 from calib_rig.topics import GATEWAY_TOPICS
 
 NODE_NAME = 'gateway'
@@ -129,34 +130,9 @@ MAX_DOMAIN_ID = 232     # the largest id Fast DDS's default port mapping allows 
 
 QOS_BY_KIND = {'sensor': SENSOR_QOS, 'reliable': RELIABLE_QOS, 'latched': LATCHED_QOS}
 
-_RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
-_PEERS = 'ROS_STATIC_PEERS'
-_TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
-
-# The private side's environment per --private-transport; None removes the variable.
-_PRIVATE_ENVIRONMENTS: dict[str, dict[str, str | None]] = {
-    'shm': {_RANGE: 'SYSTEM_DEFAULT', _TRANSPORTS: 'SHM', _PEERS: None},
-    'localhost': {_RANGE: 'LOCALHOST', _TRANSPORTS: 'DEFAULT', _PEERS: None},
-}
-PRIVATE_TRANSPORTS = tuple(_PRIVATE_ENVIRONMENTS)
+PRIVATE_TRANSPORTS = tuple(PRIVATE_ENVIRONMENTS)
 # The factory side: discovery across the subnet, over --factory-transports; static peers as the process has them.
 FACTORY_TRANSPORTS = ('DEFAULT', 'UDPv4', 'SHM', 'LARGE_DATA')   # Fast DDS's names (SHM: a test on one host)
-
-
-def private_environment(transport: str = 'shm') -> dict[str, str | None]:
-    """The variables every process on the private domain needs to meet the gateway (None: unset it)."""
-    return dict(_PRIVATE_ENVIRONMENTS[transport])
-
-
-def apply_environment(env: dict[str, str], overrides: Mapping[str, str | None]) -> dict[str, str]:
-    """``env`` with ``overrides`` applied (None removes a variable): for a child process's environment."""
-    out = dict(env)
-    for key, value in overrides.items():
-        if value is None:
-            out.pop(key, None)
-        else:
-            out[key] = value
-    return out
 
 
 @contextmanager
@@ -195,7 +171,7 @@ class Gateway:
         if private_domain == factory_domain:
             raise StartupError(f'gateway: the private domain and the factory domain are both {factory_domain}: '
                                'the cell must be on a domain of its own (ROS_DOMAIN_ID or --private-domain)')
-        if private_transport not in _PRIVATE_ENVIRONMENTS:
+        if private_transport not in PRIVATE_ENVIRONMENTS:
             raise StartupError(f'gateway: private transport {private_transport!r} is not one of {PRIVATE_TRANSPORTS}')
         if factory_transports not in FACTORY_TRANSPORTS:
             raise StartupError(f'gateway: factory transports {factory_transports!r} are not one of '
@@ -220,11 +196,12 @@ class Gateway:
         self.factory_node: Node | None = None
         no_type_description = [Parameter('start_type_description_service', value=False)]
         try:
-            with _environment(_PRIVATE_ENVIRONMENTS[private_transport]):
+            with _environment(PRIVATE_ENVIRONMENTS[private_transport]):
                 rclpy.init(args=[], context=self.private_context, domain_id=private_domain)
                 self.private_node = Node(NODE_NAME, namespace=self.namespace, context=self.private_context,
                                          start_parameter_services=False, parameter_overrides=no_type_description)
-            with _environment({_RANGE: 'SUBNET', _TRANSPORTS: factory_transports}):
+            factory_side = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'FASTDDS_BUILTIN_TRANSPORTS': factory_transports}
+            with _environment(factory_side):
                 rclpy.init(args=[], context=self.factory_context, domain_id=factory_domain)
                 self.factory_node = Node(NODE_NAME, namespace=self.namespace, context=self.factory_context,
                                          start_parameter_services=False, enable_rosout=False,

@@ -43,8 +43,7 @@ from calib_rig.bag.reader import BagReader
 from calib_rig.cell.outcomes import Outcome
 from calib_rig.core.results import read_calibration
 from calib_rig.nodes.common import message_class
-from calib_rig.nodes.gateway import apply_environment, private_environment
-from calib_rig.process import claim_ros_domain
+from calib_rig.process import apply_environment, claim_ros_domain, private_environment
 from calib_rig.replay import replay
 from calib_rig.topics import (
     CELL_TOPIC_TYPES,

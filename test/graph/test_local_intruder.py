@@ -19,7 +19,7 @@ import yaml
 
 from calib_rig.bag.reader import BagReader
 from calib_rig.cell.outcomes import Outcome
-from calib_rig.nodes.gateway import apply_environment, private_environment
+from calib_rig.process import apply_environment, private_environment
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'

@@ -76,7 +76,7 @@ class CellMonitor(Node):
     def request_stop(self, timeout_s: float = 2.0, *, emergency: bool = False) -> bool:
         """Ask the motor node to stop the table (ESTOP: brake); True when it answered."""
         client = self.estop_client if emergency else self.stop_client
-        if not client.wait_for_service(timeout_sec=min(timeout_s, 0.5)):
+        if not client.wait_for_service(timeout_sec=timeout_s):
             return False
         future = client.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(self, future, timeout_sec=timeout_s)

@@ -362,7 +362,8 @@ def run(args) -> Outcome:
         if not args.quiet and sys.stderr.isatty():
             print(file=sys.stderr)
         if monitor is not None:
-            monitor.request_stop()
+            monitor.request_stop(timeout_s=STOP_ANSWER_TIMEOUT_S)
+            _await_stop_reported(monitor)
             _bring_to_rest(monitor, quiet=args.quiet)
         _stop_all(group)
         print(f'run_cell: FAILED: {exc}', file=sys.stderr)
@@ -408,6 +409,25 @@ def _prioritise(motor, group: ProcessGroup) -> None:
 # The table stops (STOP ramps down at the controller's ramp, ≥ 1 rad/s²) well within this; then ESTOP brakes.
 REST_TIMEOUT_S = 30.0
 ESTOP_TIMEOUT_S = 10.0
+
+
+# A loaded machine answers a service late; the stop is reported on motor/state (and recorded) within this.
+STOP_ANSWER_TIMEOUT_S = 5.0
+
+
+def _await_stop_reported(monitor: CellMonitor) -> None:
+    """Until motor/state shows the table stopped (FAULT, DONE or IDLE), bounded.
+
+    The processes are ended only after the motor node has published why it stopped, so the bag
+    holds that state: ending them at once could close the bag before it arrived.
+    """
+    deadline = time.monotonic() + STOP_ANSWER_TIMEOUT_S
+    stopped = (MotorState.STATE_FAULT, MotorState.STATE_DONE, MotorState.STATE_IDLE)
+    while time.monotonic() < deadline:
+        motor = monitor.motor
+        if motor is None or motor.state in stopped:
+            return
+        rclpy.spin_once(monitor, timeout_sec=0.05)
 
 
 def _bring_to_rest(monitor: CellMonitor, *, quiet: bool) -> bool:

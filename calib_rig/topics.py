@@ -3,7 +3,8 @@
 No rclpy here, so the pure core, the bag tools and the offline replay can use
 the same names as the nodes. Names are relative, so a namespace (``/cell_07``)
 holds the whole cell; ``/diagnostics`` is global (REP-107) and the status
-name carries the namespace.
+name carries the namespace; ``/tf_static`` is global too (tf2's), its frames
+the cell's parameters.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ TOPIC_ERROR_STATE = 'calibration/error_state'
 TOPIC_RESULT = 'calibration/result'
 TOPIC_CONFIG = 'calibration/config'      # the run's configuration document, latched (core.cell_config)
 TOPIC_DIAGNOSTICS = '/diagnostics'
+TOPIC_TF_STATIC = '/tf_static'   # global, like tf2's own: table -> imu_link (nodes.reference_model)
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
 TABLE_TYPE = 'calib_rig_msgs/msg/TableState'
@@ -24,6 +26,7 @@ ERROR_STATE_TYPE = 'calib_rig_msgs/msg/ErrorState'
 RESULT_TYPE = 'calib_rig_msgs/msg/CalibrationResult'
 CONFIG_TYPE = 'std_msgs/msg/String'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+TF_TYPE = 'tf2_msgs/msg/TFMessage'
 
 # Every topic of the cell with the type it carries: what a complete bag holds.
 CELL_TOPIC_TYPES = {
@@ -43,8 +46,9 @@ TOPIC_IMU_CORRECTED = 'imu/data'
 # What the gateway (nodes.gateway) republishes, read-only, from the cell's private domain onto the
 # factory domain: (topic, type, QoS kind). The QoS kinds are nodes.common's profiles:
 # 'sensor' = SENSOR_QOS (best effort), 'reliable' = RELIABLE_QOS, 'latched' = LATCHED_QOS
-# (reliable, transient local: a late subscriber still gets the last result). calibration/config is
-# left out on purpose: it names the run's files and ports, which the factory network does not need.
+# (reliable, transient local: a late subscriber still gets the last result; for /tf_static it is tf2's
+# static QoS, depth 1). calibration/config is left out on purpose: it names the run's files and ports,
+# which the factory network does not need.
 GATEWAY_TOPICS: tuple[tuple[str, str, str], ...] = (
     (TOPIC_IMU, IMU_TYPE, 'sensor'),
     (TOPIC_IMU_CORRECTED, IMU_TYPE, 'sensor'),   # nodes.correction's stream, when the cell runs it
@@ -54,4 +58,10 @@ GATEWAY_TOPICS: tuple[tuple[str, str, str], ...] = (
     (TOPIC_ERROR_STATE, ERROR_STATE_TYPE, 'reliable'),
     (TOPIC_RESULT, RESULT_TYPE, 'latched'),
     (TOPIC_DIAGNOSTICS, DIAGNOSTICS_TYPE, 'reliable'),
+    (TOPIC_TF_STATIC, TF_TYPE, 'latched'),
 )
+
+# Forwarded only where their type is importable: tf2_msgs is not among the pip wheels (scripts/setup.sh
+# builds its TFMessage, third_party/tf2_msgs/, where no real one is importable). Without it the gateway
+# leaves the topic out and says so; every other topic's type missing is a startup error.
+GATEWAY_OPTIONAL_TOPICS: frozenset[str] = frozenset({TOPIC_TF_STATIC})

@@ -15,14 +15,18 @@ The gateway is one process with one rclpy Context per domain. On the private one
 (raw CDR bytes, no deserialization) to the fixed list ``calib_rig.topics.GATEWAY_TOPICS`` under
 the cell's namespace; on the factory one it publishes the same bytes under the same names, types
 and QoS (sensor data best effort for the streams, reliable for states and diagnostics, reliable
-and transient local for ``calibration/result`` so a late integrator still gets the last result).
+and transient local for ``calibration/result`` so a late integrator still gets the last result, and
+for ``/tf_static``, tf2's static QoS, so a late tf2 listener still gets ``table`` → ``imu_link``).
+A topic of ``GATEWAY_OPTIONAL_TOPICS`` whose type is not importable here (``/tf_static`` without
+``tf2_msgs``: scripts/setup.sh builds it where no real one is installed) is left out, said on the
+startup line and in the diagnostics; any other topic's type missing is a startup error.
 
 What the factory side exposes, and what it does not
 ---------------------------------------------------
 Exposed: one node, ``<namespace>/gateway``, with exactly the publishers of ``GATEWAY_TOPICS``
 (``/diagnostics`` stays global, REP-107; its statuses carry the cell's namespace, and one of them
-is the gateway's own with a count per forwarded topic). Anyone on the factory network can read
-them: that is the point, and there is no confidentiality.
+is the gateway's own with a count per forwarded topic; ``/tf_static`` stays global, as tf2 has it).
+Anyone on the factory network can read them: that is the point, and there is no confidentiality.
 
 Not exposed: no subscription (nothing published on the factory domain can reach the cell), no
 service and no client: the node is made with ``start_parameter_services=False`` (no
@@ -121,7 +125,7 @@ from calib_rig.nodes.common import (
     message_class,
 )
 from calib_rig.process import PRIVATE_ENVIRONMENTS
-from calib_rig.topics import GATEWAY_TOPICS
+from calib_rig.topics import GATEWAY_OPTIONAL_TOPICS, GATEWAY_TOPICS
 
 NODE_NAME = 'gateway'
 DEFAULT_NAMESPACE = '/cell'
@@ -165,7 +169,8 @@ class Gateway:
 
     def __init__(self, *, namespace: str = DEFAULT_NAMESPACE, private_domain: int,
                  factory_domain: int = DEFAULT_FACTORY_DOMAIN, private_transport: str = 'shm',
-                 factory_transports: str = 'DEFAULT', topics: Iterable[tuple[str, str, str]] = GATEWAY_TOPICS):
+                 factory_transports: str = 'DEFAULT', topics: Iterable[tuple[str, str, str]] = GATEWAY_TOPICS,
+                 optional: Iterable[str] = GATEWAY_OPTIONAL_TOPICS):
         _check_domain(private_domain, 'private')
         _check_domain(factory_domain, 'factory')
         if private_domain == factory_domain:
@@ -180,15 +185,21 @@ class Gateway:
         self.private_domain = private_domain
         self.factory_domain = factory_domain
         self.private_transport = private_transport
-        topics = tuple(topics)
+        topics, optional = tuple(topics), frozenset(optional)
         classes = {}
+        # Topic -> why it is not forwarded: an optional topic whose type is not importable here.
+        self.not_forwarded: dict[str, str] = {}
         for topic, msgtype, kind in topics:
             if kind not in QOS_BY_KIND:
                 raise StartupError(f'gateway: {topic}: QoS kind {kind!r} is not one of {sorted(QOS_BY_KIND)}')
             try:
                 classes[topic] = message_class(msgtype)
             except (ImportError, AttributeError, ValueError) as exc:
-                raise StartupError(f'gateway: {topic}: message type {msgtype} is not importable here: {exc}') from None
+                if topic not in optional:
+                    raise StartupError(f'gateway: {topic}: message type {msgtype} is not importable here: '
+                                       f'{exc}') from None
+                self.not_forwarded[topic] = f'{msgtype} is not importable here ({exc})'
+        topics = tuple(item for item in topics if item[0] in classes)
         self.forwarded = {topic: 0 for topic, _, _ in topics}
         self.private_context = Context()
         self.factory_context = Context()
@@ -237,6 +248,7 @@ class Gateway:
         level, message = (OK, 'forwarding') if not idle else (WARN, f'nothing yet on {len(idle)} offered topic(s): '
                                                                      f'{", ".join(sorted(idle))}')
         counts = {f'forwarded {topic}': count for topic, count in self.forwarded.items()}
+        counts |= {f'not forwarded {topic}': why for topic, why in self.not_forwarded.items()}
         return level, message, key_values(private_domain=self.private_domain, factory_domain=self.factory_domain,
                                           private_transport=self.private_transport, **counts)
 
@@ -297,8 +309,9 @@ def main(argv=None) -> int:
         gateway = Gateway(namespace=args.namespace, private_domain=private_domain,
                           factory_domain=args.factory_domain, private_transport=args.private_transport,
                           factory_transports=args.factory_transports)
+        left_out = ''.join(f'; not forwarded: {topic}, {why}' for topic, why in gateway.not_forwarded.items())
         print(f'gateway: {gateway.namespace} private domain {private_domain} ({args.private_transport}) '
-              f'-> factory domain {args.factory_domain}: {len(gateway.forwarded)} topics', flush=True)
+              f'-> factory domain {args.factory_domain}: {len(gateway.forwarded)} topics{left_out}', flush=True)
         gateway.spin()
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):

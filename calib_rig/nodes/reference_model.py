@@ -13,8 +13,9 @@ node only converts messages.
 It also says where the sensor is: a tf2 static transform ``table`` (the encoder's frame_id) →
 ``imu_link`` (the IMU driver's) on ``/tf_static`` (reliable, transient local, depth 1: tf2's
 static convention), the nominal pose of core.frames for the first leg at start and for each new
-leg once the motor state shows it RUNNING. Where ``tf2_msgs`` is not installed (the pip wheels of
-this venv do not ship it) nothing is published and the diagnostics say so.
+leg once the motor state shows it RUNNING. The pip wheels do not ship ``tf2_msgs``: scripts/setup.sh
+builds its TFMessage (third_party/tf2_msgs/, upstream's definition) where no real one is importable.
+Where ``tf2_msgs`` is not importable all the same, nothing is published and the diagnostics say so.
 """
 
 from __future__ import annotations
@@ -42,16 +43,14 @@ from calib_rig.nodes.common import (
     run_node,
     stamp_ns,
 )
-from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_TABLE
+from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_TABLE, TOPIC_TF_STATIC
 from calib_rig_msgs.msg import MotorState, TableState
 
 try:
     from tf2_msgs.msg import TFMessage  # type: ignore[import-not-found, import-untyped]
     HAVE_TF2_MSGS = True
-except ImportError:   # not among the pinned wheels; a colcon workspace on a ROS install has it
+except ImportError:   # not among the pinned wheels: scripts/setup.sh not run, or a process without .install/env.sh
     HAVE_TF2_MSGS = False
-
-TOPIC_TF_STATIC = '/tf_static'   # global, like tf2's own; the frame names are the cell's parameters
 
 
 class ReferenceModelNode(Node):

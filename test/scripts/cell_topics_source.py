@@ -1,9 +1,10 @@
 """A stand-in for the cell on its private domain: publishes every topic of calib_rig.topics.GATEWAY_TOPICS.
 
-Every message has ``header.frame_id == MARKER`` and a stamp, so a listener tells this source's messages
-from a default-constructed one (what test/scripts/hostile_participant.py sends). Each topic has the
-gateway's QoS; calibration/result is published once at start (latched), the streams at RATE_HZ, the
-reliable states at a tenth of it, /diagnostics at 1 Hz (a status named ``<namespace>/cell_topics_source``).
+Every message has ``header.frame_id == MARKER`` and a stamp (a TFMessage, which has no header: one
+transform with that header), so a listener tells this source's messages from a default-constructed one
+(what test/scripts/hostile_participant.py sends). Each topic has the gateway's QoS; the latched ones
+(calibration/result, /tf_static) are published once at start, the streams at RATE_HZ, the reliable
+states at a tenth of it, /diagnostics at 1 Hz (a status named ``<namespace>/cell_topics_source``).
 Prints ``ready`` once the publishers exist, then spins until ended by its pid.
 
 Usage: cell_topics_source.py NAMESPACE [RATE_HZ]   (the domain: ROS_DOMAIN_ID)
@@ -13,12 +14,13 @@ import sys
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import TransformStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from calib_rig.nodes.common import message_class
 from calib_rig.nodes.gateway import QOS_BY_KIND
-from calib_rig.topics import GATEWAY_TOPICS, TOPIC_DIAGNOSTICS, TOPIC_RESULT
+from calib_rig.topics import GATEWAY_TOPICS, TOPIC_DIAGNOSTICS
 
 MARKER = 'cell_topics_source'
 
@@ -36,8 +38,13 @@ def main():
     def message(topic):
         _, cls, _ = publishers[topic]
         msg = cls()
-        msg.header.frame_id = MARKER
-        msg.header.stamp = node.get_clock().now().to_msg()
+        if hasattr(msg, 'header'):
+            header = msg.header
+        else:   # tf2_msgs/TFMessage
+            msg.transforms = [TransformStamped(child_frame_id='imu_link')]
+            header = msg.transforms[0].header
+        header.frame_id = MARKER
+        header.stamp = node.get_clock().now().to_msg()
         if topic == TOPIC_DIAGNOSTICS:
             msg.status = [DiagnosticStatus(name=f'{namespace.strip("/")}/{MARKER}', message='ok')]
         return msg
@@ -48,7 +55,7 @@ def main():
     def on_timer():
         n = tick['n'] = tick['n'] + 1
         for topic, (_, _, kind) in publishers.items():
-            if topic == TOPIC_RESULT:
+            if kind == 'latched':
                 continue
             if topic == TOPIC_DIAGNOSTICS:
                 if n % max(1, int(rate_hz)) == 1:
@@ -56,7 +63,9 @@ def main():
             elif kind == 'sensor' or n % 10 == 1:
                 publish(topic)
 
-    publish(TOPIC_RESULT)
+    for topic, (_, _, kind) in publishers.items():
+        if kind == 'latched':
+            publish(topic)
     node.create_timer(1.0 / rate_hz, on_timer)
     print('ready', flush=True)
     try:

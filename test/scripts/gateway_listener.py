@@ -2,8 +2,8 @@
 
 The integrator on the factory domain, or the watcher on the private domain. Its node serves nothing
 (no parameter services, no type description service, no rosout), so a hostile participant that
-lists services finds none of its own. Each message is counted as ``source`` (``header.frame_id`` is
-cell_topics_source.MARKER), ``foreign`` (equal to a default-constructed message: what
+lists services finds none of its own. Each message is counted as ``source`` (``header.frame_id``, or a
+TFMessage's first transform's, is cell_topics_source.MARKER), ``foreign`` (equal to a default-constructed message: what
 hostile_participant.py publishes) or ``other`` (e.g. the gateway's own diagnostics).
 
 Listens for DURATION_S, or until SIGINT / SIGTERM (a test ends it when what it watches is over);
@@ -71,6 +71,8 @@ def main():
     def counter(topic, default):
         def on_message(msg):
             header = getattr(msg, 'header', None)
+            if header is None and getattr(msg, 'transforms', None):   # tf2_msgs/TFMessage
+                header = msg.transforms[0].header
             if msg == default:
                 counts['foreign'][topic] += 1
             elif header is not None and header.frame_id == MARKER:

@@ -11,6 +11,15 @@ bag, the final result is computed here, the same way from the same pairs:
 3. observability, the verdict against the spec, calibration.yaml, report.md
    and the plots.
 
+With a rig file (``rig=``, core.rig_model) step 2 is followed by the extended
+estimate: the 12 and the rig terms the data determine (radius error, lever
+arms, time offset, clock error, block angles), solved from the same pairs in
+information form; what the run cannot determine, and what no run can (g, the
+encoder's scale), is a type-B term of the uncertainty budget; the 12 reported
+are the extended estimate's, marginal over the rig terms, and the verdict uses
+their combined uncertainty. Without ``rig`` the result is the 12-state one,
+number for number.
+
 So the bag of a live run reproduces the live result exactly.
 
 Pieces: every step goes through the pairs ``CHUNK_PAIRS`` at a time (the
@@ -45,7 +54,9 @@ from calib_rig.core.estimator import (
 )
 from calib_rig.core.plan import Plan
 from calib_rig.core.results import CalibrationResult, conclude, write_calibration
+from calib_rig.core.rig_model import ExtendedEstimate, ExtendedSums, RigDescription, estimate_extended
 from calib_rig.core.single_axis import AXES, SingleAxisFit, fit_single_axis, hold_mask_from_speed, single_axis_document
+from calib_rig.core.site import Site
 from calib_rig.core.spec import SensorSpec
 
 if TYPE_CHECKING:
@@ -164,6 +175,7 @@ class RunOutcome:
     calibration_path: Path | None
     report_path: Path | None
     single_axis: SingleAxisFit | None = None    # a single-axis plan's straight lines (core.single_axis)
+    extended: ExtendedEstimate | None = None     # with a rig file: the extended estimate (core.rig_model)
 
 
 class _Series:
@@ -225,15 +237,21 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
               imu_rate_hz: float | None = None, truth_state: npt.ArrayLike | None = None,
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
               history_points: int = 400, rejected: Mapping[str, int] | None = None, run_complete: bool = True,
-              incomplete_reason: str = '') -> RunOutcome:
+              incomplete_reason: str = '', rig: RigDescription | None = None, site: Site | None = None,
+              turned_legs: Sequence[int] = (), rig_truth: Mapping[str, float] | None = None) -> RunOutcome:
     """Steps 1–3 of the module doc; writes calibration.yaml, report.md and plots into out_dir if given.
 
     ``run_complete``: the plan reached DONE (the live node calls this only then); the replay of an
     aborted run passes False and ``incomplete_reason``: the verdict is then never pass (core.results).
+    ``rig`` (core.rig_model.load_rig_description) with ``site`` (its g's uncertainty is a budget term)
+    and ``plan``: the extended estimate; ``turned_legs``: legs with the sensor turned 180° in the block;
+    ``rig_truth``: in simulation the true rig terms, for calibration.yaml's rig.simulation.
     """
     n = len(samples)
     if n == 0:
         raise ValueError('no paired samples: nothing to calibrate from')
+    if rig is not None and (plan is None or site is None):
+        raise ValueError('the extended estimate (rig=) needs the plan (legs, radius) and the site (g\'s uncertainty)')
     sigma = noise_sigma_mps2(samples, noise_model=noise_model, spec=spec)
     estimator = ErrorStateEstimator(noise_sigma_mps2=sigma, prior_sigma=prior_sigma,
                                     sensor_range_mps2=spec.range_mps2)
@@ -243,9 +261,15 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
     legs: set[int] = set()
     # The single-axis plans are short (a few thousand pairs): their lines are fitted from every pair.
     single_axis_chunks: list[PairedSamples] | None = [] if plan is not None and plan.single_axis else None
+    # The extended estimate's sums ride on the same pass over the pairs (a replay's spool is read once).
+    sums = (ExtendedSums(plan=plan, noise_sigma_mps2=sigma, turned_legs=turned_legs, sensor_range_mps2=spec.range_mps2)
+            if rig is not None and plan is not None else None)
     for chunk in samples.chunks(CHUNK_PAIRS):
         if single_axis_chunks is not None:
             single_axis_chunks.append(chunk)
+        if sums is not None:
+            sums.add(stamp_ns=chunk.stamp_ns, measured_mps2=chunk.measured_mps2,
+                     reference_mps2=chunk.reference_mps2, leg_index=chunk.leg_index)
         history = estimator.update_batch(measured_mps2=chunk.measured_mps2, reference_mps2=chunk.reference_mps2,
                                          history_stride=stride if series is not None else 0)
         n_rest += int(np.count_nonzero(chunk.at_rest))
@@ -254,8 +278,15 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
             series.add(offset, chunk, history)
         offset += len(chunk)
     estimate = estimator.result()
+    extended = None
+    if sums is not None and rig is not None and site is not None:
+        extended = estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=site.gravity_uncertainty_mps2,
+                                     sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)))
     calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state,
-                           run_complete=run_complete, incomplete_reason=incomplete_reason)
+                           run_complete=run_complete, incomplete_reason=incomplete_reason, extended=extended,
+                           rig_truth=rig_truth)
+    if extended is not None:
+        estimate = replace(estimate, state=extended.sensor_state, covariance=extended.sensor_covariance)
     extra = {'noise_model': noise_model, 'n_pairs': int(n), 'n_rest_pairs': n_rest, 'legs': sorted(legs)}
     if rejected:
         extra['rejected'] = {k: int(v) for k, v in rejected.items()}
@@ -279,5 +310,4 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         report_path = write_report(out_dir=out, calibration=calibration, spec=spec, plan=plan,
                                    series=series.run_series(), crb=crb)
     return RunOutcome(estimate=estimate, calibration=calibration, calibration_path=calibration_path,
-                      report_path=report_path,
-                      single_axis=single_axis)
+                      report_path=report_path, single_axis=single_axis, extended=extended)

@@ -30,7 +30,7 @@ must not be reported as a result (results.py writes null for it).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, cast
 
@@ -120,13 +120,14 @@ class ObservabilityReport:
         }
 
 
-def _direction_text(vector: npt.NDArray[np.float64]) -> str:
+def _direction_text(vector: npt.NDArray[np.float64], *, names: Sequence[str] = PARAMETER_NAMES,
+                    units: Mapping[str, str] = PARAMETER_UNITS) -> str:
     """'δ = t·(a unit name + ...)': each coefficient in its parameter's unit."""
     terms = []
-    for name, value in zip(PARAMETER_NAMES, vector):
+    for name, value in zip(names, vector):
         if abs(value) < _TERM_CUTOFF * np.max(np.abs(vector)):
             continue
-        unit = PARAMETER_UNITS[name]
+        unit = units[name]
         coefficient = f'{abs(value):.3g}' + ('' if unit == '1' else f' {unit}')
         terms.append(('-' if value < 0 else '+', f'{coefficient} {name}'))
     text = ' '.join(f'{sign} {term}' if i else ('-' if sign == '-' else '') + term
@@ -155,17 +156,23 @@ def information_rank(information_matrix: npt.ArrayLike, *, rank_rtol: float = RA
 
 def analyse_information(information_matrix: npt.ArrayLike, *, prior_covariance: npt.ArrayLike,
                         rank_rtol: float = RANK_RTOL, sigma_reduction: float = SIGMA_REDUCTION,
-                        null_component: float = NULL_COMPONENT) -> ObservabilityReport:
-    """Rank, conditioning, per-parameter verdict and unobservable directions (module docstring)."""
+                        null_component: float = NULL_COMPONENT, names: Sequence[str] = PARAMETER_NAMES,
+                        units: Mapping[str, str] = PARAMETER_UNITS) -> ObservabilityReport:
+    """Rank, conditioning, per-parameter verdict and unobservable directions (module docstring).
+
+    ``names``/``units``: the state's parameters, by default the sensor's 12; core.rig_model passes the
+    extended state (the 12 and the rig parameters) and the same rules apply to every one of them.
+    """
     lam = 0.5 * (np.asarray(information_matrix, dtype=float) + np.asarray(information_matrix, dtype=float).T)
     p0 = np.asarray(prior_covariance, dtype=float)
-    if lam.shape != (N_PARAMETERS, N_PARAMETERS) or p0.shape != lam.shape:
-        raise ValueError('information matrix and prior covariance must be 12x12')
+    n_parameters = len(names)
+    if lam.shape != (n_parameters, n_parameters) or p0.shape != lam.shape:
+        raise ValueError(f'information matrix and prior covariance must be {n_parameters}x{n_parameters}')
 
     # Rank and conditioning of the Jacobi-scaled information (unit-free, prior-free).
     eig, nonzero = _scaled_spectrum(lam, rank_rtol=rank_rtol)
     rank = int(np.count_nonzero(nonzero))
-    condition = float(eig[-1] / eig[0]) if rank == N_PARAMETERS else math.inf
+    condition = float(eig[-1] / eig[0]) if rank == n_parameters else math.inf
     condition_observable = float(eig[-1] / eig[nonzero][0]) if rank else math.inf
 
     # Data against prior: eigen-decomposition of Lᵀ Λ L (P0 = L Lᵀ).
@@ -192,23 +199,24 @@ def analyse_information(information_matrix: npt.ArrayLike, *, prior_covariance: 
             directions.append(UnobservableDirection(
                 vector=sparse[:, j] / sparse[np.argmax(np.abs(sparse[:, j])), j],
                 information_ratio=float(max(w @ (lower.T @ lam @ lower) @ w, 0.0)),
-                text=_direction_text(sparse[:, j] / sparse[np.argmax(np.abs(sparse[:, j])), j])))
+                text=_direction_text(sparse[:, j] / sparse[np.argmax(np.abs(sparse[:, j])), j], names=names,
+                                     units=units)))
     # Posterior covariance (P0⁻¹ + Λ)⁻¹ = L (I + LᵀΛL)⁻¹ Lᵀ.
     posterior = lower @ (vectors / (1.0 + np.maximum(mu, 0.0))) @ vectors.T @ lower.T
     prior_sigma = np.sqrt(np.diag(p0))
     posterior_sigma = np.sqrt(np.diag(posterior))
     # Whitened unit vector of parameter k: row k of L⁻¹ scaled; for diagonal P0 it is e_k.
-    whitened_units = np.linalg.solve(lower, np.eye(N_PARAMETERS) * prior_sigma[None, :])
+    whitened_units = np.linalg.solve(lower, np.eye(n_parameters) * prior_sigma[None, :])
     whitened_units /= np.linalg.norm(whitened_units, axis=0, keepdims=True)
     parameters = []
-    for k, name in enumerate(PARAMETER_NAMES):
+    for k, name in enumerate(names):
         ratio = float(posterior_sigma[k] / prior_sigma[k])
         component = float(np.linalg.norm(weak_basis.T @ whitened_units[:, k])) if weak_basis.size else 0.0
         parameters.append(ParameterObservability(
             name=name, determined=ratio < sigma_reduction and component <= null_component,
             prior_sigma=float(prior_sigma[k]), posterior_sigma=float(posterior_sigma[k]),
             sigma_ratio=ratio, null_component=component))
-    return ObservabilityReport(rank=rank, n_parameters=N_PARAMETERS, condition_number=condition,
+    return ObservabilityReport(rank=rank, n_parameters=n_parameters, condition_number=condition,
                                condition_number_observable=condition_observable, eigenvalues=eig,
                                rank_rtol=rank_rtol, parameters=tuple(parameters), directions=tuple(directions))
 

@@ -27,6 +27,16 @@
       error: {name: {error: e, error_over_sigma: e/σ}, ...}   # null for unobservable
     evidence:                   # the bag the result is from (calib_rig.bag.evidence), once known
       bag: path, files: [...], content_sha256: hex, messages: N
+    rig:                        # with a rig file (core.rig_model): the extended estimate
+      parameters: {radius_error_m: {value, sigma, observable}, lever_arm_xx_m: ..., time_offset_s: ...}
+      estimated: [...]; type_b: [...]; observability: {rank, n_parameters, not_determined}
+    uncertainty:                # the budget per parameter (GUM): statistical, each type-B term, combined, expanded
+      coverage_factor: 2
+      terms: {gravity_mps2: {standard_uncertainty, distribution, half_width, why}, ...}
+      parameters: {scale_x: {statistical, type_b: {...}, sensitivity: {...}, combined, expanded}, ...}
+
+With a rig file, ``parameters.*.sigma`` is the statistical σ marginal over the estimated rig terms
+and the verdict judges value ± k u_c, u_c the combined standard uncertainty of ``uncertainty:``.
 
 An incomplete run (``run_complete=False``: the plan never reached DONE, e.g.
 the recovered bag of an aborted run) is never PASS: overall is inconclusive,
@@ -38,7 +48,7 @@ from __future__ import annotations
 
 import datetime as _dt
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -50,7 +60,8 @@ from calib_rig.core.error_model import scale_misalignment_matrix
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import EstimateResult
 from calib_rig.core.observability import ObservabilityReport, analyse
-from calib_rig.core.parameters import BIAS_SLICE, PARAMETER_NAMES, SIGN_CONVENTION
+from calib_rig.core.parameters import BIAS_SLICE, N_PARAMETERS, PARAMETER_NAMES, SIGN_CONVENTION
+from calib_rig.core.rig_model import ExtendedEstimate, budget_section, rig_section
 from calib_rig.core.spec import SensorSpec, SpecVerdict, Verdict, judge
 from calib_rig.core.yaml_files import load_yaml_file
 
@@ -63,6 +74,7 @@ VERDICT_RULE = ('d = value - nominal, interval d +- {k} sigma: pass if inside [-
                 'outside, inconclusive if it straddles a limit, not_observable if the data do not determine it; '
                 'overall pass only if all 12 are observable and pass, and the run is complete (an incomplete '
                 'run is inconclusive overall whatever its parameters)')
+VERDICT_RULE_COMBINED = VERDICT_RULE.replace('d +- {k} sigma', 'd +- {k} u_c (u_c: uncertainty.parameters.*.combined)')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,6 +114,8 @@ class CalibrationResult:
     incomplete_reason: str = ''         # why not, when run_complete is False
     verdict_reasons: tuple[str, ...] = ()   # why overall differs from the parameters' verdict
     evidence: dict[str, Any] | None = None  # the bag: calib_rig.bag.evidence.bag_evidence
+    rig: dict[str, Any] | None = None          # core.rig_model.rig_section: the extended estimate's rig terms
+    uncertainty: dict[str, Any] | None = None  # core.rig_model.budget_section: the budget; the verdict used u_c
 
     def by_name(self) -> dict[str, ParameterResult]:
         return {p.name: p for p in self.parameters}
@@ -128,7 +142,8 @@ def overall_for_run(verdict: SpecVerdict, *, run_complete: bool,
 def build_calibration(*, estimate: EstimateResult, observability: ObservabilityReport, verdict: SpecVerdict,
                       sensor: str, plan: str, truth_state: npt.ArrayLike | None = None,
                       extra_estimator_info: Mapping[str, Any] | None = None, run_complete: bool = True,
-                      incomplete_reason: str = '') -> CalibrationResult:
+                      incomplete_reason: str = '', extended: ExtendedEstimate | None = None,
+                      rig_truth: Mapping[str, float] | None = None) -> CalibrationResult:
     """Assemble the result; parameters observability.py calls undetermined get value and sigma None.
 
     ``run_complete=False`` (with ``incomplete_reason``) makes overall inconclusive (:func:`overall_for_run`).
@@ -136,6 +151,11 @@ def build_calibration(*, estimate: EstimateResult, observability: ObservabilityR
     overall, reasons = overall_for_run(verdict, run_complete=run_complete, incomplete_reason=incomplete_reason)
     determined = observability.determined
     sigma = estimate.sigma
+    combined = None
+    if extended is not None:
+        # The 12 marginal over the rig terms, determined only if both analyses say so.
+        determined = {name: determined[name] and extended.determined[name] for name in PARAMETER_NAMES}
+        combined = extended.combined_sigma[:N_PARAMETERS]
     parameters = tuple(
         ParameterResult(name=name, value=float(estimate.state[k]) if determined[name] else None,
                         sigma=float(sigma[k]) if determined[name] else None, observable=bool(determined[name]))
@@ -155,6 +175,8 @@ def build_calibration(*, estimate: EstimateResult, observability: ObservabilityR
             if determined[name]:
                 error = float(estimate.state[k] - truth[k])
                 errors[name] = {'error': error, 'error_over_sigma': error / float(sigma[k])}
+                if combined is not None:
+                    errors[name]['error_over_combined'] = error / float(combined[k])
             else:
                 errors[name] = {'error': None, 'error_over_sigma': None}
     estimator = {'n_samples_used': int(estimate.n_used), 'n_saturated': int(estimate.n_saturated),
@@ -170,26 +192,38 @@ def build_calibration(*, estimate: EstimateResult, observability: ObservabilityR
         estimator=estimator, simulation=simulation,
         created=_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds'),
         confidence_sigma=float(verdict.confidence_sigma), run_complete=run_complete,
-        incomplete_reason=incomplete_reason if not run_complete else '', verdict_reasons=reasons)
+        incomplete_reason=incomplete_reason if not run_complete else '', verdict_reasons=reasons,
+        rig=rig_section(extended, truth=rig_truth) if extended is not None else None,
+        uncertainty=budget_section(extended) if extended is not None else None)
 
 
 def conclude(*, estimate: EstimateResult, spec: SensorSpec, plan: Plan | None = None, rate_hz: float | None = None,
              truth_state: npt.ArrayLike | None = None, k_sigma: float = 2.0, run_complete: bool = True,
-             incomplete_reason: str = '') -> CalibrationResult:
+             incomplete_reason: str = '', extended: ExtendedEstimate | None = None,
+             rig_truth: Mapping[str, float] | None = None) -> CalibrationResult:
     """Observability → verdict → result in one call (what the estimator node and the replay do at the end).
 
     With ``plan`` and ``rate_hz`` the observability advice proposes extra mountings when needed.
     ``run_complete``: the plan reached DONE; if not, ``incomplete_reason`` says how it ended and the
     overall verdict is inconclusive (never pass), the per-parameter verdicts kept.
+
+    ``extended`` (core.rig_model.estimate_extended): the 12 are its marginal estimate (``estimate`` is
+    replaced by it) and the verdict judges them with the combined uncertainty u_c of its budget.
     """
     observability = analyse(estimate.information_matrix, prior_covariance=estimate.prior_covariance, plan=plan,
                             rate_hz=rate_hz, noise_sigma_mps2=estimate.noise_sigma_mps2)
-    verdict = judge(state=estimate.state, sigma=estimate.sigma,
-                    observable=[observability.determined[name] for name in PARAMETER_NAMES], spec=spec,
-                    k_sigma=k_sigma)
+    determined = observability.determined
+    sigma = estimate.sigma
+    if extended is not None:
+        estimate = replace(estimate, state=extended.sensor_state, covariance=extended.sensor_covariance)
+        determined = {name: determined[name] and extended.determined[name] for name in PARAMETER_NAMES}
+        sigma = extended.combined_sigma[:N_PARAMETERS]
+    verdict = judge(state=estimate.state, sigma=sigma, observable=[determined[name] for name in PARAMETER_NAMES],
+                    spec=spec, k_sigma=k_sigma)
     return build_calibration(estimate=estimate, observability=observability, verdict=verdict, sensor=spec.name,
                              plan=plan.name if plan is not None else '', truth_state=truth_state,
-                             run_complete=run_complete, incomplete_reason=incomplete_reason)
+                             run_complete=run_complete, incomplete_reason=incomplete_reason, extended=extended,
+                             rig_truth=rig_truth)
 
 
 def _plain(value: Any) -> Any:
@@ -219,7 +253,8 @@ def calibration_to_mapping(result: CalibrationResult) -> dict[str, Any]:
                        for p in result.parameters},
         'verdict': {'overall': result.verdict, 'reasons': list(result.verdict_reasons),
                     'confidence_sigma': result.confidence_sigma,
-                    'rule': VERDICT_RULE.format(k=f'{result.confidence_sigma:g}'),
+                    'rule': (VERDICT_RULE if result.uncertainty is None
+                             else VERDICT_RULE_COMBINED).format(k=f'{result.confidence_sigma:g}'),
                     'parameters': result.parameter_verdicts},
     }
     if result.correction is not None:
@@ -234,6 +269,10 @@ def calibration_to_mapping(result: CalibrationResult) -> dict[str, Any]:
     document['estimator'] = result.estimator
     if result.simulation is not None:
         document['simulation'] = result.simulation
+    if result.rig is not None:
+        document['rig'] = result.rig
+    if result.uncertainty is not None:
+        document['uncertainty'] = result.uncertainty
     if result.evidence is not None:
         document['evidence'] = result.evidence
     plain: dict[str, Any] = _plain(document)
@@ -308,7 +347,10 @@ def read_calibration(path: str | Path) -> CalibrationResult:
                              run_complete=bool(run.get('complete', True)),
                              incomplete_reason=str(run.get('reason') or ''),
                              verdict_reasons=tuple(str(r) for r in verdict.get('reasons') or ()),
-                             evidence=dict(evidence) if isinstance(evidence, Mapping) else None)
+                             evidence=dict(evidence) if isinstance(evidence, Mapping) else None,
+                             rig=dict(document['rig']) if isinstance(document.get('rig'), Mapping) else None,
+                             uncertainty=(dict(document['uncertainty'])
+                                          if isinstance(document.get('uncertainty'), Mapping) else None))
 
 
 def state_from_calibration(result: CalibrationResult) -> npt.NDArray[np.float64]:

@@ -37,8 +37,8 @@ the encoder stream differs (see ReferenceCache).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,8 @@ from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, SensorTruth
 from calib_rig.core.plan import Plan
 from calib_rig.core.plan_runner import TICK_S, Mount, PlanRunner, RampTo, RunState, SetSpeed, Stop
 from calib_rig.core.reference import ReferenceModel
+from calib_rig.core.rig_model import AXES, RigDescription
+from calib_rig.core.site import Site
 from calib_rig.core.spec import SensorSpec
 from calib_rig.devices.framing import COUNTER_MODULUS
 from calib_rig.devices.imu_protocol import accel_mps2_from_counts
@@ -79,6 +81,7 @@ class OfflineRun:
     truth: SensorTruth
     motor_states: tuple[MotorStateEvent, ...] = ()
     output: RigOutput | None = None    # everything the rig produced (only with keep_output=True)
+    rig_truth: dict[str, float] = field(default_factory=dict)   # the rig terms' true values (rig_truth())
 
     @property
     def data_time_s(self) -> float:
@@ -98,11 +101,17 @@ class OfflineRun:
 
     def calibrate(self, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
                   prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
-                  history_points: int = 400) -> RunOutcome:
-        """core.calibration.calibrate on these pairs, with the truth attached (calibration.yaml's simulation:)."""
+                  history_points: int = 400, rig: RigDescription | None = None, site: Site | None = None,
+                  turned_legs: Sequence[int] = ()) -> RunOutcome:
+        """core.calibration.calibrate on these pairs, with the truth attached (calibration.yaml's simulation:).
+
+        ``rig``/``site``/``turned_legs``: the extended estimate (core.rig_model), its rig terms compared
+        with ``rig_truth``.
+        """
         return calibrate(self.samples, spec=spec, plan=plan, noise_model=noise_model, imu_rate_hz=self.imu_rate_hz,
                          truth_state=self.truth.state, prior_sigma=prior_sigma, out_dir=out_dir,
-                         history_points=history_points)
+                         history_points=history_points, rig=rig, site=site, turned_legs=turned_legs,
+                         rig_truth=self.rig_truth if rig is not None else None)
 
 
 class _Sequencer:
@@ -319,6 +328,24 @@ def pair_output(output: RigOutput, *, plan: Plan, motor_states: tuple[MotorState
     return samples, output.imu_specific_force_sensor_mps2[keep], dict(stream.skipped)
 
 
+def rig_truth(config: RigConfig, *, first_stamp_s: float) -> dict[str, float]:
+    """The rig terms of core.rig_model as the simulated rig has them (docs/rig_imperfections.md).
+
+    The time offset is the one at the first pair's stamp s0 (the estimate's convention): the true
+    time minus the stamp is τ − δ·1e-6·s for a host stamping k / f_s, so at s0 it is τ − δ·1e-6·s0.
+    """
+    geometry, imu = config.geometry, config.imu
+    truth = {'radius_error_m': geometry.radius_error_m}
+    for axis, row in zip(AXES, geometry.lever_arms_m.as_rows()):
+        for comp, value in zip(AXES, row):
+            truth[f'lever_arm_{axis}{comp}_m'] = float(value)
+    truth['time_offset_s'] = imu.time_offset_s - imu.clock_error_ppm * 1e-6 * first_stamp_s
+    truth['clock_error_ppm'] = imu.clock_error_ppm
+    for axis, value in zip(AXES, geometry.block_angle_error_rad):
+        truth[f'block_angle_{axis}_rad'] = float(value)
+    return truth
+
+
 def run_offline(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
                 node_params: Mapping[str, Mapping[str, Any]] | None = None,
                 gravity_mps2: float = STANDARD_GRAVITY_MPS2,
@@ -338,4 +365,5 @@ def run_offline(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
     windows = leg_windows(states)
     return OfflineRun(samples=samples, true_input_mps2=true_input, leg_windows_s=windows, end_time_s=windows[-1][1],
                       skipped=skipped, imu_rate_hz=config.imu.sample_rate_hz, truth=truth, motor_states=states,
-                      output=output if keep_output else None)
+                      output=output if keep_output else None,
+                      rig_truth=rig_truth(config, first_stamp_s=float(samples.stamp_ns[0]) * 1e-9))

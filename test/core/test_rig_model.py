@@ -1,0 +1,196 @@
+"""core.rig_model: the rig terms' Jacobians against the exact physics, the rig file, the extended solve."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+
+from calib_rig.core.error_model import measurement_matrices
+from calib_rig.core.errors import ParameterFileError
+from calib_rig.core.estimator import PriorSigma
+from calib_rig.core.kinematics import mounting_transform, rotation_1, rotation_2, rotation_3
+from calib_rig.core.parameters import N_PARAMETERS, nominal_state
+from calib_rig.core.plan import load_plan
+from calib_rig.core.rig_model import (
+    COLUMN_NAMES,
+    RIG_INDEX,
+    RIG_TERMS,
+    TURNED_180,
+    ExtendedSums,
+    estimate_extended,
+    load_rig_description,
+    parse_rig_description,
+    reference_rate_mps3,
+    rig_jacobians,
+)
+
+REPO = Path(__file__).resolve().parents[2]
+RADIUS_M = 0.45
+G_MPS2 = 9.80665
+
+
+def _exact_input(*, omega, alpha, transform, radius_m, lever_m=None, block_rad=(0.0, 0.0, 0.0),
+                 gravity_mps2=G_MPS2, encoder_rate=0.0):
+    """Each axis's specific force by the simulator's definition (docs/rig_imperfections.md), with np.cross."""
+    lever_m = np.zeros((3, 3)) if lever_m is None else lever_m
+    omega, alpha = omega * (1 + encoder_rate), alpha * (1 + encoder_rate)   # encoder reads ω/(1+ε)
+    t_true = rotation_3(block_rad[2]) @ rotation_2(block_rad[1]) @ rotation_1(block_rad[0]) @ transform
+    w, al = np.array([0.0, 0.0, omega]), np.array([0.0, 0.0, alpha])
+    out = np.empty(3)
+    for i in range(3):
+        p = np.array([0.0, -radius_m, 0.0]) + t_true.T @ lever_m[i]
+        f = np.cross(al, p) + np.cross(w, np.cross(w, p)) + np.array([0.0, 0.0, gravity_mps2])
+        out[i] = (t_true @ f)[i]
+    return out
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_each_jacobian_column_is_the_first_order_change_of_the_exact_input(seed):
+    rng = np.random.default_rng(seed)
+    transform = mounting_transform(phi_rad=rng.uniform(-3, 3), psi_rad=rng.uniform(-3, 3), theta_rad=rng.uniform(-3, 3))
+    omega, alpha = rng.uniform(-14, 14), rng.uniform(-1, 1)
+    a_ref = _exact_input(omega=omega, alpha=alpha, transform=transform, radius_m=RADIUS_M)
+    j = rig_jacobians(reference_mps2=a_ref[None], transforms=transform[None], radius_m=RADIUS_M,
+                      reference_rate_mps3=np.zeros((1, 3)), elapsed_s=np.zeros(1))[0]
+    h = 1e-6
+    cases = {'radius_error_m': dict(radius_m=RADIUS_M + h), 'gravity_mps2': dict(gravity_mps2=G_MPS2 + h),
+             'encoder_rate': dict(encoder_rate=h)}
+    for i, axis in enumerate('xyz'):
+        for c, comp in enumerate('xyz'):
+            lever = np.zeros((3, 3))
+            lever[i, c] = h
+            cases[f'lever_arm_{axis}{comp}_m'] = dict(lever_m=lever)
+        block = np.zeros(3)
+        block[i] = h
+        cases[f'block_angle_{axis}_rad'] = dict(block_rad=block)
+    for name, change in cases.items():
+        kwargs = dict(omega=omega, alpha=alpha, transform=transform, radius_m=RADIUS_M) | change
+        numeric = (_exact_input(**kwargs) - a_ref) / h
+        np.testing.assert_allclose(j[:, RIG_INDEX[name]], numeric, atol=1e-4 * max(1.0, np.abs(numeric).max()),
+                                   err_msg=name)
+
+
+def test_time_offset_and_clock_columns_follow_the_reference_rate():
+    """On a ramp a_ref(t) = T (α r, (ω0 + α t)² r, g): ȧ by the difference is the analytic 2 ω α r on the radial."""
+    transform = mounting_transform(phi_rad=0.3, psi_rad=-0.6, theta_rad=1.1)
+    t = np.arange(0.0, 2.0, 0.005)
+    omega, alpha = 3.0 + 1.0 * t, 1.0
+    force = np.stack([np.full_like(t, alpha * RADIUS_M), omega ** 2 * RADIUS_M, np.full_like(t, G_MPS2)], axis=1)
+    a = force @ transform.T
+    rate = reference_rate_mps3(t, a, np.zeros(len(t), dtype=int))
+    analytic = np.stack([np.zeros_like(t), 2 * omega * alpha * RADIUS_M, np.zeros_like(t)], axis=1) @ transform.T
+    np.testing.assert_allclose(rate[1:-1], analytic[1:-1], atol=1e-9)
+    j = rig_jacobians(reference_mps2=a, transforms=np.repeat(transform[None], len(t), 0), radius_m=RADIUS_M,
+                      reference_rate_mps3=rate, elapsed_s=t - t[0])
+    np.testing.assert_allclose(j[:, :, RIG_INDEX['time_offset_s']], rate)
+    np.testing.assert_allclose(j[:, :, RIG_INDEX['clock_error_ppm']], -1e-6 * (t - t[0])[:, None] * rate)
+    # A leg change or a gap restarts the difference: no ȧ across a remount.
+    legs = (t > 1.0).astype(int)
+    split = reference_rate_mps3(t, a, legs)
+    k = int(np.argmax(legs))
+    np.testing.assert_allclose(split[k], (a[k + 1] - a[k]) / (t[k + 1] - t[k]))
+
+
+def test_turning_the_sensor_in_the_block_flips_the_block_angle_columns_about_x_and_y():
+    transform = mounting_transform(phi_rad=0.7, psi_rad=0.2, theta_rad=-0.4)
+    a = np.array([[1.0, -2.0, 9.0]])
+    kw = dict(reference_mps2=a, transforms=transform[None], radius_m=RADIUS_M, reference_rate_mps3=np.zeros((1, 3)),
+              elapsed_s=np.zeros(1))
+    way_a, way_b = rig_jacobians(**kw)[0], rig_jacobians(**kw, turned=[True])[0]
+    for k, axis in enumerate('xyz'):
+        col = RIG_INDEX[f'block_angle_{axis}_rad']
+        np.testing.assert_allclose(way_b[:, col], TURNED_180[k, k] * way_a[:, col])
+
+
+def _write(tmp_path, text):
+    path = tmp_path / 'rig.yaml'
+    path.write_text(text)
+    return path
+
+
+GOOD = """tolerances:
+  radius_error_m: 0.001
+  lever_arm_m: 0.001
+  time_offset_s: 0.005
+  clock_error_ppm: 100.0
+  block_angle_rad: 0.0005
+  encoder_rate: 1.0e-4
+"""
+
+
+def test_the_shipped_rig_file_loads_and_gives_u_as_a_over_root_3():
+    rig = load_rig_description()
+    assert set(rig.half_width) == set(RIG_TERMS) - {'gravity_mps2'}
+    assert rig.standard_uncertainty('radius_error_m') == pytest.approx(0.001 / math.sqrt(3))
+    assert rig.half_width['lever_arm_zy_m'] == rig.half_width['lever_arm_xx_m']
+
+
+@pytest.mark.parametrize('edit, message', [
+    (('radius_error_m: 0.001', 'radius_eror_m: 0.001'), 'unknown key tolerances.radius_eror_m'),
+    (('lever_arm_m: 0.001', 'lever_arm_m: -0.001'), 'tolerances.lever_arm_m is -0.001'),
+    (('time_offset_s: 0.005', 'time_offset_s: .nan'), 'tolerances.time_offset_s is nan'),
+    (('encoder_rate: 1.0e-4', 'encoder_rate: 0'), 'tolerances.encoder_rate is 0'),
+    (('  clock_error_ppm: 100.0\n', ''), 'missing key tolerances.clock_error_ppm'),
+    (('tolerances:', 'tolerance:'), 'unknown key tolerance'),
+])
+def test_a_bad_rig_file_is_refused_in_one_line_naming_file_and_key(tmp_path, edit, message):
+    path = _write(tmp_path, GOOD.replace(*edit))
+    with pytest.raises(ParameterFileError) as caught:
+        load_rig_description(path)
+    text = str(caught.value)
+    assert '\n' not in text and str(path) in text and message in text, text
+    parse_rig_description(GOOD, source='ok.yaml')
+
+
+def _synthetic_sums(plan, *, rho, sigma_mps2=0.11, seed=5, rate_hz=100.0, turned_legs=()):
+    """Pairs of the plan's idealised trajectory with z = H x + J ρ + noise: the linear model exactly."""
+    from calib_rig.core.crb import plan_reference_mps2
+    from calib_rig.core.plan import sample_trajectory
+
+    a, legs = plan_reference_mps2(plan, rate_hz=rate_hz)
+    trajectory = sample_trajectory(plan, rate_hz=rate_hz)
+    t = trajectory.time_s[trajectory.leg_index >= 0]
+    stamps = np.rint(t * 1e9).astype(np.int64)
+    transforms = np.array([leg.transform() for leg in plan.legs])[legs]
+    turned = np.isin(legs, list(turned_legs))
+    j = rig_jacobians(reference_mps2=a, transforms=transforms, radius_m=plan.radius_m,
+                      reference_rate_mps3=reference_rate_mps3(t, a, legs), elapsed_s=t - t[0], turned=turned)
+    x = nominal_state() + np.r_[np.full(6, 1e-3), np.full(3, 2e-3), np.full(3, 0.1)]
+    rng = np.random.default_rng(seed)
+    z = measurement_matrices(a) @ x + j @ rho + rng.normal(0.0, sigma_mps2, a.shape)
+    sums = ExtendedSums(plan=plan, noise_sigma_mps2=sigma_mps2, turned_legs=turned_legs)
+    for start in range(0, len(a), 5000):       # in pieces, as calibrate feeds it
+        sl = slice(start, start + 5000)
+        sums.add(stamp_ns=stamps[sl], measured_mps2=z[sl], reference_mps2=a[sl], leg_index=legs[sl])
+    return sums, x, (a, z, j, legs)
+
+
+def test_the_batch_solution_equals_the_sequential_kalman_filter_over_the_extended_state():
+    plan = load_plan(REPO / 'config/plans/default.yaml')
+    rho = np.zeros(len(RIG_TERMS))
+    rho[RIG_INDEX['time_offset_s']], rho[RIG_INDEX['clock_error_ppm']] = 0.003, 40.0
+    sums, x_true, (a, z, j, _) = _synthetic_sums(plan, rho=rho, rate_hz=200.0)
+    rig = load_rig_description()
+    prior = np.sqrt(np.diag(PriorSigma().covariance()))
+    result = estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=1e-4, sensor_prior_sigma=prior)
+    assert result.estimated_rig_terms == ('time_offset_s', 'clock_error_ppm')
+    # filterpy, one pair at a time (Q = 0, Joseph form), over the same state and prior.
+    cols = [COLUMN_NAMES.index(n) for n in result.names]
+    kf = KalmanFilter(dim_x=len(cols), dim_z=3)
+    kf.x = np.r_[nominal_state(), np.zeros(len(cols) - N_PARAMETERS)].reshape(-1, 1)
+    kf.P = result.prior_covariance.copy()
+    kf.R = np.eye(3) * 0.11 ** 2
+    full = np.concatenate([measurement_matrices(a), j], axis=2)[:, :, cols]
+    for k in range(len(a)):
+        kf.update(z[k].reshape(3, 1), H=full[k])
+    sigma_kf = np.sqrt(np.diag(kf.P))
+    np.testing.assert_allclose(sigma_kf, result.statistical_sigma, rtol=1e-6)
+    # 26 401 sequential updates round at ~1e-5 σ; the two paths agree far inside the noise
+    assert np.all(np.abs(kf.x[:, 0] - result.state) <= 1e-4 * result.statistical_sigma)
+    # and both find the truth
+    truth = np.r_[x_true, rho[RIG_INDEX['time_offset_s']], rho[RIG_INDEX['clock_error_ppm']]]
+    assert np.all(np.abs(result.state - truth) <= 4 * result.statistical_sigma)

@@ -1,0 +1,149 @@
+"""The extended estimate (core.rig_model) on the offline pipeline: the rig's imperfections injected in the
+simulator, the cell's own reference fit and calibrate(rig=...)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from calib_rig.core.observability import candidate_mountings
+from calib_rig.core.parameters import PARAMETER_NAMES, load_truth
+from calib_rig.core.plan import Leg, load_plan, with_extra_leg
+from calib_rig.core.results import read_calibration
+from calib_rig.core.rig_model import LEVER_ARM_TERMS, load_rig_description
+from calib_rig.core.site import Site
+from calib_rig.core.spec import load_spec
+from calib_rig.sim.config import LeverArmsConfig, load_rig_config
+from calib_rig.sim.offline import run_offline
+
+REPO = Path(__file__).resolve().parents[2]
+SEED = 20261215
+# A surveyed site: g known to 2e-5 m/s², so the rig's own terms dominate the budget.
+SURVEYED = Site(gravity_mps2=9.80665, gravity_uncertainty_mps2=2e-5, how='measured')
+# Inside the rig file's ±1 mm lever-arm tolerance (config/rig/cell_rig.yaml).
+SMALL_LEVER_ARMS = LeverArmsConfig(x=(0.0008, -0.0005, 0.0003), y=(-0.0004, 0.0007, 0.0006),
+                                   z=(0.0005, 0.0002, -0.0009))
+
+
+@pytest.fixture(scope='module')
+def setting():
+    return (load_spec(REPO / 'config/sensors/adis16400.yaml'), load_rig_config(REPO / 'config/rig/sim_rig.yaml'),
+            load_truth(REPO / 'config/truth/default.yaml'), load_plan(REPO / 'config/plans/default.yaml'),
+            load_rig_description())
+
+
+def _rig(config, *, geometry=None, imu=None):
+    return dataclasses.replace(config, geometry=dataclasses.replace(config.geometry, **(geometry or {})),
+                               imu=dataclasses.replace(config.imu, **(imu or {})))
+
+
+@pytest.fixture(scope='module')
+def imperfect_default(setting):
+    """Default plan; radius 1 mm long, lever arms within tolerance, IMU 2 ms late and its clock 50 ppm fast."""
+    spec, config, truth, plan, rig = setting
+    rig_config = _rig(config, geometry=dict(radius_error_m=0.001, lever_arms_m=SMALL_LEVER_ARMS),
+                      imu=dict(time_offset_s=0.002, clock_error_ppm=50.0))
+    return run_offline(plan, config=rig_config, truth=truth, seed=SEED)
+
+
+def test_the_12_state_model_is_wrong_by_tens_of_sigma_on_an_imperfect_rig(setting, imperfect_default):
+    spec, _, truth, plan, _ = setting
+    estimate = imperfect_default.calibrate(spec=spec, plan=plan).estimate
+    assert np.max(np.abs((estimate.state - truth.state) / estimate.sigma)) > 20.0
+
+
+def test_the_extended_estimate_covers_the_truth_and_says_what_the_plan_cannot_determine(setting, imperfect_default,
+                                                                                         tmp_path):
+    spec, _, truth, plan, rig = setting
+    outcome = imperfect_default.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED, out_dir=tmp_path)
+    extended = outcome.extended
+    assert extended is not None
+    # Two mountings with gravity along one line: the radius and the lever arms look exactly like an
+    # anisotropic scale (rank-deficient); the time offset and the clock are determined by the ramps.
+    assert extended.estimated_rig_terms == ('time_offset_s', 'clock_error_ppm')
+    type_b = [t.name for t in extended.type_b]
+    assert {'radius_error_m', *LEVER_ARM_TERMS, 'gravity_mps2', 'encoder_rate'} <= set(type_b)
+    error = outcome.estimate.state - truth.state
+    combined = extended.combined_sigma[:12]
+    assert np.all(np.abs(error / combined) <= 3.0), error / combined
+    # The statistical σ alone does not cover the radius error: the type-B terms are what does.
+    assert np.max(np.abs(error / extended.statistical_sigma[:12])) > 5.0
+    document = yaml.safe_load((tmp_path / 'calibration.yaml').read_text())
+    rig_doc = document['rig']
+    for name in ('time_offset_s', 'clock_error_ppm'):
+        entry, sim = rig_doc['parameters'][name], rig_doc['simulation'][name]
+        assert entry['observable'] and abs(sim['error_over_sigma']) <= 3.0, (name, entry, sim)
+    # Undetermined rig terms are said to be so, never a number.
+    assert rig_doc['parameters']['radius_error_m'] == {'value': None, 'sigma': None, 'observable': False}
+    assert 'radius_error_m' in rig_doc['observability']['not_determined']
+    # The 12 keep their contract; σ is the statistical one, the verdict the combined one.
+    budget = document['uncertainty']['parameters']
+    for name in PARAMETER_NAMES:
+        assert document['parameters'][name]['sigma'] == pytest.approx(budget[name]['statistical'])
+        assert budget[name]['expanded'] == pytest.approx(2 * budget[name]['combined'])
+        parts = [budget[name]['statistical'], *budget[name]['type_b'].values()]
+        assert budget[name]['combined'] == pytest.approx(float(np.sqrt(np.sum(np.square(parts)))))
+    assert document['uncertainty']['terms']['radius_error_m']['standard_uncertainty'] == pytest.approx(
+        0.001 / np.sqrt(3))
+    assert document['uncertainty']['terms']['gravity_mps2']['standard_uncertainty'] == 2e-5
+    assert 'u_c' in document['verdict']['rule']
+    again = read_calibration(tmp_path / 'calibration.yaml')
+    assert again.rig == rig_doc and again.uncertainty == document['uncertainty']
+
+
+def test_the_verdict_judges_the_combined_uncertainty(setting, imperfect_default):
+    spec, _, truth, plan, rig = setting
+    outcome = imperfect_default.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED)
+    calibration, extended = outcome.calibration, outcome.extended
+    combined = extended.combined_sigma
+    limits, nominal = spec.limits(), spec.nominal()
+    for k, name in enumerate(PARAMETER_NAMES):
+        d = outcome.estimate.state[k] - nominal[k]
+        low, high = d - 2 * combined[k], d + 2 * combined[k]
+        expected = ('pass' if -limits[k] <= low and high <= limits[k] else
+                    'fail' if high < -limits[k] or low > limits[k] else 'inconclusive')
+        assert calibration.parameter_verdicts[name]['verdict'] == expected, name
+
+
+def test_a_block_angle_error_inside_its_tolerance_is_covered_by_the_type_b_budget(setting):
+    """The block turned by 0.4 mrad about each axis: indistinguishable from misalignment (docs/rig_imperfections.md)."""
+    spec, config, truth, plan, rig = setting
+    run = run_offline(plan, config=_rig(config, geometry=dict(block_angle_error_rad=(0.0004, -0.0004, 0.0004))),
+                      truth=truth, seed=SEED + 1)
+    outcome = run.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED)
+    extended = outcome.extended
+    assert not any(name.startswith('block_angle') for name in extended.estimated_rig_terms)
+    error = outcome.estimate.state - truth.state
+    misalign = slice(0, 6)
+    assert np.max(np.abs(error[misalign] / extended.statistical_sigma[misalign])) > 4.0
+    assert np.all(np.abs(error / extended.combined_sigma[:12]) <= 3.0), error / extended.combined_sigma[:12]
+
+
+def _four_legs(plan):
+    """The default plan and two more mountings (the observability advice's θ + 90° and inverted + φ + 90°):
+    gravity then visits three directions in the sensor frame."""
+    candidates = dict(candidate_mountings(plan.legs[0].mounting))
+    for name in ('theta + 90°', 'block inverted and sensor turned 90° (psi + 180°, phi + 90°)'):
+        plan = with_extra_leg(plan, leg=Leg(name=name, mounting=candidates[name], profile=plan.legs[0].profile))
+    return plan
+
+
+def test_more_gravity_directions_determine_the_radius_error_and_lever_arms(setting):
+    spec, config, truth, plan, rig = setting
+    four = _four_legs(plan)
+    rig_config = _rig(config, geometry=dict(radius_error_m=0.001, lever_arms_m=SMALL_LEVER_ARMS),
+                      imu=dict(time_offset_s=0.002))
+    run = run_offline(four, config=rig_config, truth=truth, seed=SEED + 2)
+    outcome = run.calibrate(spec=spec, plan=four, rig=rig, site=SURVEYED)
+    extended = outcome.extended
+    assert 'radius_error_m' in extended.estimated_rig_terms
+    assert any(name in extended.estimated_rig_terms for name in LEVER_ARM_TERMS)
+    error = outcome.estimate.state - truth.state
+    assert np.all(np.abs(error / extended.combined_sigma[:12]) <= 3.0), error / extended.combined_sigma[:12]
+    for name, sim in outcome.calibration.rig['simulation'].items():
+        if sim['error'] is not None:
+            assert abs(sim['error_over_combined']) <= 3.0, (name, sim)

@@ -45,8 +45,12 @@ def certificate_markdown(*, calibration: Mapping[str, Any], config: CellConfig, 
     for kind, recorded in sorted(config.files.items()):
         digest = hashlib.sha256(recorded.text.encode()).hexdigest()
         lines.append(f'| {kind} file | {recorded.path}: sha256 {digest} |')
+    # With a rig budget (calibration.yaml's uncertainty:) u is the combined standard uncertainty u_c.
+    budget = (calibration.get('uncertainty') or {}).get('parameters') or {}
+    what_u = ('u is the combined standard uncertainty u_c of the budget (statistical and type-B, GUM)' if budget
+              else 'u is the standard uncertainty the estimate reports')
     lines += ['', f'Results with their expanded uncertainty U = k·u, k = {COVERAGE_FACTOR:g} (about 95 % '
-                  'for a normal distribution); u is the standard uncertainty the estimate reports.', '',
+                  f'for a normal distribution); {what_u}.', '',
               '| parameter | value | u (1σ) | U (k = 2) | unit |', '|---|---:|---:|---:|---|']
     parameters = calibration.get('parameters') or {}
     for name in PARAMETER_NAMES:
@@ -54,7 +58,7 @@ def certificate_markdown(*, calibration: Mapping[str, Any], config: CellConfig, 
         if not entry.get('observable') or entry.get('value') is None:
             lines.append(f'| {name} | not determined | – | – | {PARAMETER_UNITS[name]} |')
             continue
-        sigma = float(entry['sigma'])
+        sigma = float(budget[name]['combined']) if name in budget else float(entry['sigma'])
         lines.append(f'| {name} | {float(entry["value"]):.6g} | {sigma:.3g} | {COVERAGE_FACTOR * sigma:.3g} | '
                      f'{PARAMETER_UNITS[name]} |')
     return '\n'.join(lines) + '\n'

@@ -21,9 +21,10 @@ no display, no global pyplot state.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -67,29 +68,42 @@ def _markdown(calibration: CalibrationResult, spec: SensorSpec, plan: Plan | Non
         lines += [f'| {leg.name} | {leg.mounting.phi_deg:.4g} | {leg.mounting.psi_deg:.4g} | '
                   f'{leg.mounting.theta_deg:.4g} | {leg.duration_s:.1f} |' for leg in plan.legs]
         lines.append('')
+    budget = calibration.uncertainty
+    rule_text = '2σ interval rule' if budget is None else 'value ± 2 u_c, u_c the combined uncertainty of the budget'
     lines += [f'**Verdict: {calibration.verdict.upper()}** against the {spec.name} specification '
-              f'(2σ interval rule; see calibration.yaml).', '',
+              f'({rule_text}; see calibration.yaml).', '',
               f'Model: `{SIGN_CONVENTION}`', '']
     sim = calibration.simulation
     header = '| parameter | unit | value | 1σ | spec | verdict |'
     rule = '|---|---|---|---|---|---|'
+    if budget is not None:
+        header, rule = header + ' u_c | U (k = 2) |', rule + '---|---|'
     if crb is not None:
         header, rule = header + ' predicted 1σ |', rule + '---|'
     if sim is not None:
         header, rule = header + ' truth | error | error/σ |', rule + '---|---|---|'
+        if budget is not None:
+            header, rule = header + ' error/u_c |', rule + '---|'
     lines += [header, rule]
     for k, p in enumerate(calibration.parameters):
         verdict = calibration.parameter_verdicts.get(p.name, {})
         nominal, limit = verdict.get('nominal', spec.nominal()[k]), verdict.get('limit', spec.limits()[k])
         row = (f'| {p.name} | {PARAMETER_UNITS[p.name]} | {_fmt(p.value)} | {_fmt(p.sigma, 3)} | '
                f'{nominal:g} ± {limit:g} | {verdict.get("verdict", "—")} |')
+        if budget is not None:
+            entry = budget['parameters'][p.name]
+            row += f' {entry["combined"]:.3g} | {entry["expanded"]:.3g} |'
         if crb is not None:
             row += f' {crb.sigma[k]:.3g} |'
         if sim is not None:
             error = sim['error'][p.name]
             row += f' {sim["truth"][p.name]:.6g} | {_fmt(error["error"], 3)} | {_fmt(error["error_over_sigma"], 3)} |'
+            if budget is not None:
+                row += f' {_fmt(error.get("error_over_combined"), 3)} |'
         lines.append(row)
     lines.append('')
+    if budget is not None:
+        lines += _budget_lines(calibration)
     obs = calibration.observability
     lines += ['## Observability', '',
               f'Rank {obs.get("rank")} of {obs.get("n_parameters", 12)} (relative tolerance {obs.get("rank_rtol")}), '
@@ -119,6 +133,56 @@ def _markdown(calibration: CalibrationResult, spec: SensorSpec, plan: Plan | Non
     if plots:
         lines += ['## Plots', ''] + [f'![{name}]({name})' for name in plots] + ['']
     return '\n'.join(lines)
+
+
+def _budget_lines(calibration: CalibrationResult) -> list[str]:
+    """The uncertainty budget as a laboratory issues it: per parameter every contribution c_j u_j, u_c and U."""
+    budget = calibration.uncertainty or {}
+    terms: Mapping[str, Any] = budget.get('terms') or {}
+    per_parameter: Mapping[str, Any] = budget.get('parameters') or {}
+    k = float(budget.get('coverage_factor', 2.0))
+    names = [n for n in PARAMETER_NAMES if n in per_parameter]
+    lines = ['## Uncertainty budget', '',
+             'GUM (JCGM 100:2008), inputs uncorrelated: u_c = √(u_A² + Σ (c_j u_j)²), U = k u_c with '
+             f'k = {k:g}. u_A is the statistical 1σ of the estimate, marginal over the rig terms it estimated; '
+             'each other row is one type-B input quantity ρ_j, its contribution |c_j| u_j with the sensitivity '
+             'c_j = ∂(estimate)/∂ρ_j of the same least squares. Each column in its parameter\'s unit '
+             f'({", ".join(f"{u}" for u in dict.fromkeys(PARAMETER_UNITS[n] for n in names))}).', '']
+    lines += ['| contribution | ' + ' | '.join(names) + ' |', '|---|' + '---:|' * len(names)]
+    lines.append('| statistical u_A | ' + ' | '.join(f'{per_parameter[n]["statistical"]:.2g}' for n in names) + ' |')
+    for term in terms:
+        lines.append(f'| {term} | ' + ' | '.join(f'{per_parameter[n]["type_b"][term]:.2g}' for n in names) + ' |')
+    lines.append('| **combined u_c** | ' + ' | '.join(f'**{per_parameter[n]["combined"]:.2g}**' for n in names) + ' |')
+    lines.append(f'| **expanded U (k = {k:g})** | '
+                 + ' | '.join(f'**{per_parameter[n]["expanded"]:.2g}**' for n in names) + ' |')
+    lines += ['', 'Type-B input quantities:', '', '| term | distribution | half-width a | u | unit | why |',
+              '|---|---|---:|---:|---|---|']
+    for term, entry in terms.items():
+        half = entry.get('half_width')
+        lines.append(f'| {term} | {entry["distribution"]} | {"—" if half is None else f"{half:.3g}"} | '
+                     f'{entry["standard_uncertainty"]:.3g} | {entry.get("unit", "")} | {entry.get("why", "")} |')
+    lines.append('')
+    rig = calibration.rig
+    if rig is not None:
+        lines += ['## Rig terms', '',
+                  f'Estimated with the 12 (rank {rig["observability"]["rank"]} of '
+                  f'{rig["observability"]["n_parameters"]}): {", ".join(rig["estimated"]) or "none"}. Not determined '
+                  'by this run, so in the budget above with their tolerance: '
+                  f'{", ".join(rig["observability"]["not_determined"]) or "none"}.', '']
+        sim = rig.get('simulation') or {}
+        header = '| rig term | unit | value | 1σ | u_c |' + (' truth | error/u_c |' if sim else '')
+        lines += [header, '|---|---|---:|---:|---:|' + ('---:|---:|' if sim else '')]
+        for name, entry in rig['parameters'].items():
+            if not entry.get('observable'):
+                continue
+            row = (f'| {name} | {rig["units"].get(name, "")} | {entry["value"]:.4g} | {entry["sigma"]:.2g} | '
+                   f'{entry["combined"]:.2g} |')
+            if sim:
+                truth = sim.get(name) or {}
+                row += (f' {_fmt(truth.get("truth"), 4)} | {_fmt(truth.get("error_over_combined"), 3)} |')
+            lines.append(row)
+        lines.append('')
+    return lines
 
 
 def _decimate(n: int) -> slice:

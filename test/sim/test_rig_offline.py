@@ -147,3 +147,38 @@ def test_more_gravity_directions_determine_the_radius_error_and_lever_arms(setti
     for name, sim in outcome.calibration.rig['simulation'].items():
         if sim['error'] is not None:
             assert abs(sim['error_over_combined']) <= 3.0, (name, sim)
+
+
+def test_report_md_carries_the_budget_per_parameter_and_the_certificate_uses_u_c(setting, imperfect_default,
+                                                                                  tmp_path):
+    from calib_rig.core.cell_config import build_cell_config
+    from calib_rig.core.certificate import certificate_markdown
+
+    spec, _, _, plan, rig = setting
+    outcome = imperfect_default.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED, out_dir=tmp_path)
+    report = (tmp_path / 'report.md').read_text()
+    document = yaml.safe_load((tmp_path / 'calibration.yaml').read_text())
+    budget = document['uncertainty']
+    assert '## Uncertainty budget' in report and '## Rig terms' in report
+    table = report.split('## Uncertainty budget')[1].split('Type-B input quantities')[0]
+    rows = {line.split('|')[1].strip(): [c.strip().strip('*') for c in line.split('|')[2:-1]]
+            for line in table.splitlines() if line.startswith('| ') and not line.startswith('| contribution')}
+    # One row per contribution: statistical, every type-B term, combined, expanded; one column per parameter.
+    assert list(rows) == ['statistical u_A', *budget['terms'], '**combined u_c**', '**expanded U (k = 2)**']
+    for k, name in enumerate(PARAMETER_NAMES):
+        assert float(rows['statistical u_A'][k]) == pytest.approx(budget['parameters'][name]['statistical'], rel=0.06)
+        assert float(rows['radius_error_m'][k]) == pytest.approx(budget['parameters'][name]['type_b']['radius_error_m'],
+                                                                 rel=0.06, abs=1e-12)
+        assert float(rows['**expanded U (k = 2)**'][k]) == pytest.approx(budget['parameters'][name]['expanded'],
+                                                                          rel=0.06)
+    assert '| time_offset_s | s |' in report
+    config = build_cell_config(plan_file=REPO / 'config/plans/default.yaml',
+                               sensor_spec_file=REPO / 'config/sensors/adis16400.yaml',
+                               params_file=REPO / 'config/cell.yaml', simulated=True,
+                               truth_file=REPO / 'config/truth/default.yaml')
+    certificate = certificate_markdown(calibration=document, config=config, operator='t', software_version='0',
+                                       sensor_identity='sim')
+    line = next(row for row in certificate.splitlines() if row.startswith('| scale_x |'))
+    expanded = float(line.split('|')[4])
+    assert expanded == pytest.approx(budget['parameters']['scale_x']['expanded'], rel=0.01)
+    assert outcome.calibration.uncertainty == budget

@@ -8,6 +8,11 @@ idealised trajectory at the IMU rate (calib_rig.core.crb), with the sensor's
 Appendix C noise σ; the target is a fraction (default a tenth) of each spec
 tolerance. ``--shortest`` scales the holds (or the speeds) to the shortest
 plan that still reaches the target.
+
+Then the extended state (core.rig_model, crb.predict_extended): which rig terms the plan's data
+determine with the 12, which it cannot separate from them at all (one line naming the plan file,
+its legs and the terms: they enter as type-B terms from the rig file's tolerances), and the
+combined uncertainty u_c each parameter will have, with the site's u(g) (``--site``).
 """
 
 from __future__ import annotations
@@ -18,14 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from calib_rig.core.cell_config import build_cell_config
-from calib_rig.core.crb import predict, ramp_time_s, shortest_plan
+from calib_rig.core.cell_config import DEFAULT_SITE_FILE, CellConfig, build_cell_config
+from calib_rig.core.crb import predict, predict_extended, ramp_time_s, shortest_plan
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.estimator import PriorSigma
 from calib_rig.core.node_params import DEFAULT_PARAMS_FILE
 from calib_rig.core.observability import analyse
 from calib_rig.core.parameters import PARAMETER_NAMES, PARAMETER_UNITS
 from calib_rig.core.plan import dump_plan
+from calib_rig.core.rig_model import ALWAYS_TYPE_B, DEFAULT_RIG_DESCRIPTION, RIG_TERMS
 from calib_rig.sim.config import load_rig_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -46,6 +52,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--shortest', choices=('holds', 'speed'), default=None,
                    help='find the shortest plan reaching the target by scaling the holds or the speeds')
     p.add_argument('--write', type=Path, default=None, help='write the --shortest plan here')
+    p.add_argument('--rig-tolerances', type=Path, default=DEFAULT_RIG_DESCRIPTION,
+                   help='the rig\'s tolerances (default: config/rig/cell_rig.yaml)')
+    p.add_argument('--site', type=Path, default=DEFAULT_SITE_FILE, help='the site: local g and its uncertainty')
     return p
 
 
@@ -54,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         # The same checks as the cell runner's: the plan against this spec's range and the table's limits.
         config = build_cell_config(plan_file=args.plan, sensor_spec_file=args.sensor, params_file=args.params,
-                                   simulated=False)
+                                   simulated=False, site_file=args.site, rig_tolerances_file=args.rig_tolerances)
         if args.rate_hz is None:
             args.rate_hz = load_rig_config(DEFAULT_RIG).imu.sample_rate_hz
     except (CalibRigError, ValueError, OSError) as exc:
@@ -94,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
         flag = flag or ('' if prediction.sigma[k] <= target[k] else '  above target')
         print(f'  {name:<12} {prediction.sigma[k]:10.3g} {target[k]:10.3g} {spec.limits()[k]:10.3g}  '
               f'{PARAMETER_UNITS[name]}{flag}')
+    if config.rig_tolerances is not None:
+        _print_extended(config, rate_hz=args.rate_hz, noise_sigma_mps2=sigma_noise, prior=prior)
     if args.shortest:
         found = shortest_plan(plan, rate_hz=args.rate_hz, noise_sigma_mps2=sigma_noise, target_sigma=target,
                               knob=args.shortest, max_speed_rad_s=limit, prior_sigma=prior)
@@ -105,6 +116,37 @@ def main(argv: list[str] | None = None) -> int:
             dump_plan(found.plan, args.write)
             print(f'  written to {args.write}')
     return 0 if report.all_observable else 1
+
+
+def _print_extended(config: CellConfig, *, rate_hz: float, noise_sigma_mps2: float, prior: PriorSigma) -> None:
+    """The extended state's observability and the predicted budget (module doc)."""
+    plan, spec, rig = config.plan, config.spec, config.rig_tolerances
+    assert rig is not None
+    extended = predict_extended(plan, rate_hz=rate_hz, noise_sigma_mps2=noise_sigma_mps2, rig=rig,
+                                gravity_uncertainty_mps2=config.site.gravity_uncertainty_mps2, prior_sigma=prior)
+    report = extended.observability
+    estimated = extended.estimated_rig_terms
+    inseparable = [t for t in RIG_TERMS if t not in ALWAYS_TYPE_B and not extended.separable[t]]
+    weak = [t.name for t in extended.type_b if t.name not in inseparable and t.name not in ALWAYS_TYPE_B]
+    turned = [leg.name for leg in plan.legs if leg.sensor_turned_180]
+    print(f'extended state (rig tolerances {rig.source}): rank {report.rank}/{report.n_parameters}; '
+          f'estimated with the 12: {", ".join(estimated) or "no rig term"}'
+          + (f'; sensor turned 180° in the block on {", ".join(turned)}' if turned else ''))
+    if inseparable:
+        # One line naming the plan's file and key: these rig terms are not observable with this plan.
+        print(f'{plan.source}: legs: {", ".join(inseparable)} cannot be separated from the sensor parameters by '
+              f'these mountings; they enter as type-B terms ({rig.source})')
+    if weak:
+        print(f'  separable but not determined 10x below their tolerance (type-B): {", ".join(weak)}')
+    print(f'  always type-B: gravity_mps2 (site u = {config.site.gravity_uncertainty_mps2:.2g} m/s^2, '
+          f'{config.site.how}), encoder_rate')
+    print(f'  {"parameter":<12} {"u_A":>10} {"u_c":>10} {"U (k=2)":>10} {"tolerance":>10}  largest type-B term')
+    contributions = extended.type_b_contributions
+    for k, name in enumerate(PARAMETER_NAMES):
+        j = int(np.argmax(contributions[k])) if contributions.shape[1] else -1
+        largest = extended.type_b[j].name if j >= 0 else '-'
+        print(f'  {name:<12} {extended.statistical_sigma[k]:10.3g} {extended.combined_sigma[k]:10.3g} '
+              f'{2 * extended.combined_sigma[k]:10.3g} {spec.limits()[k]:10.3g}  {largest}')
 
 
 if __name__ == '__main__':

@@ -238,13 +238,13 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
               history_points: int = 400, rejected: Mapping[str, int] | None = None, run_complete: bool = True,
               incomplete_reason: str = '', rig: RigDescription | None = None, site: Site | None = None,
-              turned_legs: Sequence[int] = (), rig_truth: Mapping[str, float] | None = None) -> RunOutcome:
+              rig_truth: Mapping[str, float] | None = None) -> RunOutcome:
     """Steps 1–3 of the module doc; writes calibration.yaml, report.md and plots into out_dir if given.
 
     ``run_complete``: the plan reached DONE (the live node calls this only then); the replay of an
     aborted run passes False and ``incomplete_reason``: the verdict is then never pass (core.results).
     ``rig`` (core.rig_model.load_rig_description) with ``site`` (its g's uncertainty is a budget term)
-    and ``plan``: the extended estimate; ``turned_legs``: legs with the sensor turned 180° in the block;
+    and ``plan``: the extended estimate (the plan's legs with ``sensor_turned_180`` place the sensor two ways);
     ``rig_truth``: in simulation the true rig terms, for calibration.yaml's rig.simulation.
     """
     n = len(samples)
@@ -262,7 +262,7 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
     # The single-axis plans are short (a few thousand pairs): their lines are fitted from every pair.
     single_axis_chunks: list[PairedSamples] | None = [] if plan is not None and plan.single_axis else None
     # The extended estimate's sums ride on the same pass over the pairs (a replay's spool is read once).
-    sums = (ExtendedSums(plan=plan, noise_sigma_mps2=sigma, turned_legs=turned_legs, sensor_range_mps2=spec.range_mps2)
+    sums = (ExtendedSums(plan=plan, noise_sigma_mps2=sigma, sensor_range_mps2=spec.range_mps2)
             if rig is not None and plan is not None else None)
     for chunk in samples.chunks(CHUNK_PAIRS):
         if single_axis_chunks is not None:

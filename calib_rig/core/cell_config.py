@@ -8,6 +8,8 @@ What one run depends on, each fact from one source:
 - the node parameters (``--params``, ROS params-file format): each node's own
   settings and the table's limits, checked against core.node_params;
 - the site (``--site``, core.site): local gravity, measured or from latitude and height;
+- the rig's tolerances (core.rig_model, ``config/rig/cell_rig.yaml``): what the extended estimate
+  may estimate and the type-B terms of the rest;
 - in simulation the truth file; on hardware nothing else;
 - the devices: their ports and their sample rates, announced by the simulator
   or stated in the hardware ports file, and verified by each driver against
@@ -48,6 +50,7 @@ from calib_rig.core.kinematics import max_safe_omega_rad_s
 from calib_rig.core.node_params import NODE_PARAMETERS, parse_params_document
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, SensorTruth, parse_truth
 from calib_rig.core.plan import Plan, check_plan_limits, parse_plan
+from calib_rig.core.rig_model import DEFAULT_RIG_DESCRIPTION, RigDescription, parse_rig_description
 from calib_rig.core.site import Site, site_from_mapping
 from calib_rig.core.spec import SensorSpec, parse_spec
 from calib_rig.core.yaml_files import parse_yaml_text, read_text_file
@@ -56,7 +59,7 @@ from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
 FORMAT = 'calib_rig.cell_config/1'
 REQUIRED_FILES = ('plan', 'sensor_spec', 'params')
 FILE_WHAT = {'plan': 'plan file', 'sensor_spec': 'sensor spec file', 'params': 'cell parameter file',
-             'truth': 'truth file', 'site': 'site file'}
+             'truth': 'truth file', 'site': 'site file', 'rig_tolerances': 'rig file'}
 DEFAULT_SITE_FILE = Path(__file__).resolve().parents[2] / 'config' / 'site.yaml'
 # A cell configuration recorded before sites existed: the standard value, the Earth's spread as its uncertainty.
 _UNSURVEYED_SITE = Site(gravity_mps2=STANDARD_GRAVITY_MPS2, gravity_uncertainty_mps2=0.026,
@@ -112,6 +115,8 @@ class CellConfig:
     files: Mapping[str, RecordedFile]            # kind (FILE_WHAT) → the file as read
     sampling: Sampling | None = None
     ports: Ports | None = None
+    # The rig's tolerances (core.rig_model); None in a configuration recorded before they existed.
+    rig_tolerances: RigDescription | None = None
     # Node parameters the runner's command line set over the params file (--bag-version): recorded
     # as such, so the document says where each value came from.
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
@@ -199,11 +204,14 @@ def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simula
     if 'site' in files:
         site = site_from_mapping(parse_yaml_text(files['site'].text, source=files['site'].path, what='site file'),
                                  source=files['site'].path)
+    rig_tolerances = None
+    if 'rig_tolerances' in files:
+        rig_tolerances = parse_rig_description(files['rig_tolerances'].text, source=files['rig_tolerances'].path)
     if overrides:
         nodes = _apply_overrides(nodes, overrides, source=f'{source} (overrides)')
     config = CellConfig(run_id=run_id, simulated=simulated, plan=plan, spec=spec, truth=truth, site=site, nodes=nodes,
-                        files=dict(files), sampling=sampling, ports=ports, overrides=dict(overrides or {}),
-                        source=source)
+                        files=dict(files), sampling=sampling, ports=ports, rig_tolerances=rig_tolerances,
+                        overrides=dict(overrides or {}), source=source)
     limit = config.omega_limit_rad_s
     try:
         check_plan_limits(plan, max_safe_omega_rad_s=limit, max_alpha_rad_s2=config.limits.max_alpha_rad_s2)
@@ -218,13 +226,14 @@ def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simula
 
 def build_cell_config(*, plan_file: str | Path, sensor_spec_file: str | Path, params_file: str | Path,
                       simulated: bool, truth_file: str | Path | None = None, run_id: str = '',
-                      site_file: str | Path | None = DEFAULT_SITE_FILE) -> CellConfig:
+                      site_file: str | Path | None = DEFAULT_SITE_FILE,
+                      rig_tolerances_file: str | Path | None = DEFAULT_RIG_DESCRIPTION) -> CellConfig:
     """Read each file once, validate everything, check the plan against the limits; no devices yet."""
     if simulated != (truth_file is not None):
         raise ValueError('a simulated cell needs a truth file, and only a simulated one has one')
     files = {}
     for kind, path in (('plan', plan_file), ('sensor_spec', sensor_spec_file), ('params', params_file),
-                       ('truth', truth_file), ('site', site_file)):
+                       ('truth', truth_file), ('site', site_file), ('rig_tolerances', rig_tolerances_file)):
         if path is None:
             continue
         resolved = Path(path).resolve()

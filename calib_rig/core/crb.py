@@ -26,7 +26,6 @@ from calib_rig.core.estimator import NoiseSigma, PriorSigma
 from calib_rig.core.parameters import N_PARAMETERS
 from calib_rig.core.plan import (
     Hold,
-    Leg,
     Plan,
     Ramp,
     Segment,
@@ -35,6 +34,7 @@ from calib_rig.core.plan import (
     scale_holds,
     segment_timing,
 )
+from calib_rig.core.rig_model import ExtendedEstimate, ExtendedSums, RigDescription, estimate_extended
 
 _PIECE = 16_384
 
@@ -102,6 +102,30 @@ def predict(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
                          covariance=0.5 * (covariance + covariance.T))
 
 
+def predict_extended(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma, rig: RigDescription,
+                     gravity_uncertainty_mps2: float, prior_sigma: PriorSigma = PriorSigma()) -> ExtendedEstimate:
+    """The extended estimate a plan will give (core.rig_model), before anything moves.
+
+    The same selection as a run's (which rig terms the data determine, which are type-B), its σ
+    (the CRB of the extended model: (P0⁻¹ + Σ AᵀR⁻¹A)⁻¹, A = [H | J]) and its budget, over the plan's
+    idealised trajectory. The values are the prior's (no data): only σ, u_c and the selection
+    mean anything. ȧ_ref is differenced from the idealised input, whose α steps at the ramps'
+    corners where the run's windowed fit rounds them, so the time-offset σ is slightly optimistic.
+    """
+    trajectory = sample_trajectory(plan, rate_hz=rate_hz)
+    in_leg = trajectory.leg_index >= 0
+    reference, legs = plan_reference_mps2(plan, rate_hz=rate_hz)
+    stamps = np.rint(trajectory.time_s[in_leg] * 1e9).astype(np.int64)
+    sums = ExtendedSums(plan=plan, noise_sigma_mps2=noise_sigma_mps2)
+    for start in range(0, len(reference), _PIECE):
+        piece = slice(start, start + _PIECE)
+        # z = the reference: the model's noiseless reading at nominal; the sums' values do not matter here.
+        sums.add(stamp_ns=stamps[piece], measured_mps2=reference[piece], reference_mps2=reference[piece],
+                 leg_index=legs[piece])
+    return estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
+                             sensor_prior_sigma=np.sqrt(np.diag(prior_sigma.covariance())))
+
+
 def scale_speeds(plan: Plan, *, factor: float) -> Plan:
     """The same plan with every speed ``factor`` times as high (α kept, so ramps get shorter or longer)."""
     if factor <= 0:
@@ -122,8 +146,7 @@ def _with_min_static(plan: Plan, *, min_static_hold_s: float) -> Plan:
             return replace(segment, hold_s=max(segment.hold_s, min_static_hold_s))
         return segment
 
-    return replace(plan, legs=tuple(Leg(name=leg.name, mounting=leg.mounting,
-                                        profile=tuple(fixed(s) for s in leg.profile)) for leg in plan.legs))
+    return replace(plan, legs=tuple(replace(leg, profile=tuple(fixed(s) for s in leg.profile)) for leg in plan.legs))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -9,6 +9,8 @@ A plan is a YAML file in ``config/plans/``::
     legs:
       - name: upright
         mounting: {phi_deg: 45.0, psi_deg: -35.26, theta_deg: 0.0}   # T = R3(φ) R1(ψ) R2(θ)
+        sensor_turned_180: false    # optional: this leg's sensor sits in the block turned 180° about the
+                                    # block's normal (z) (the mounting is still the sensor's own φ, ψ, θ)
         profile:                                   # starts and ends at rest
           - {hold_s: 4.0, omega_rad_s: 0.0}        # static hold: the noise estimate
           - {ramp_to_rad_s: 18.0, alpha_rad_s2: 1.0}
@@ -21,6 +23,11 @@ it: a step in speed is not something a table can do); a ramp changes speed at
 the magnitude ``alpha_rad_s2`` towards ``ramp_to_rad_s``, through zero if the
 sign changes. Every leg must hold still (ω = 0) for a while somewhere, which
 is where the noise is measured, and must start and end at rest.
+
+``sensor_turned_180`` places the sensor in the block two ways: on such a leg the block's own angle
+error appears in the sensor frame as C δ, C = diag(−1, −1, 1), instead of δ, which separates the
+block's rotation about its x and y axes from the sensor's misalignment (core.rig_model). It changes
+nothing else: φ, ψ, θ are the sensor's orientation on the table either way.
 
 The idealised trajectory assumes the table follows the ramps exactly. It is
 what the plan tool predicts the calibration quality from, and what tests
@@ -116,6 +123,7 @@ class Leg:
     name: str
     mounting: Mounting
     profile: tuple[Segment, ...]
+    sensor_turned_180: bool = False   # the sensor turned 180° about the block's normal (module doc)
 
     def transform(self) -> np.ndarray:
         return self.mounting.transform()
@@ -187,6 +195,7 @@ class Trajectory:
 _TOP_REQUIRED = {'name': str, 'description': str, 'radius_m': float, 'legs': list}
 _TOP_OPTIONAL = {'remount_s': float, 'single_axis': str}
 _LEG_KEYS = {'name': str, 'mounting': dict, 'profile': list}
+_LEG_OPTIONAL = {'sensor_turned_180': bool}
 _MOUNTING_KEYS = {'phi_deg': float, 'psi_deg': float, 'theta_deg': float}
 _HOLD_KEYS = {'hold_s': float, 'omega_rad_s': float}
 _RAMP_KEYS = {'ramp_to_rad_s': float, 'alpha_rad_s2': float}
@@ -224,12 +233,13 @@ def plan_from_mapping(document: Any, *, source: str) -> Plan:
     legs = []
     for i, raw_leg in enumerate(top['legs']):
         key = f'legs[{i}]'
-        leg = _mapping(raw_leg, _LEG_KEYS, {}, source=source, key=key)
+        leg = _mapping(raw_leg, _LEG_KEYS, _LEG_OPTIONAL, source=source, key=key)
         mounting = Mounting(**_mapping(leg['mounting'], _MOUNTING_KEYS, {}, source=source, key=f'{key}.mounting'))
         profile = tuple(_segment(raw, source=source, key=f'{key}.profile[{j}]')
                         for j, raw in enumerate(leg['profile']))
         _check_profile(profile, source=source, key=key)
-        legs.append(Leg(name=leg['name'], mounting=mounting, profile=profile))
+        legs.append(Leg(name=leg['name'], mounting=mounting, profile=profile,
+                        sensor_turned_180=leg.get('sensor_turned_180', False)))
     return Plan(name=top['name'], description=top['description'], radius_m=radius_m, remount_s=remount_s,
                 legs=tuple(legs), single_axis=single_axis, source=source)
 
@@ -478,6 +488,7 @@ def plan_to_mapping(plan: Plan) -> dict[str, Any]:
         'legs': [{'name': leg.name,
                   'mounting': {'phi_deg': leg.mounting.phi_deg, 'psi_deg': leg.mounting.psi_deg,
                                'theta_deg': leg.mounting.theta_deg},
+                  **({'sensor_turned_180': True} if leg.sensor_turned_180 else {}),
                   'profile': [segment(s) for s in leg.profile]} for leg in plan.legs],
     }
 

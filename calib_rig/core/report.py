@@ -168,7 +168,12 @@ def _budget_lines(calibration: CalibrationResult) -> list[str]:
                   f'Estimated with the 12 (rank {rig["observability"]["rank"]} of '
                   f'{rig["observability"]["n_parameters"]}): {", ".join(rig["estimated"]) or "none"}. Not determined '
                   'by this run, so in the budget above with their tolerance: '
-                  f'{", ".join(rig["observability"]["not_determined"]) or "none"}.', '']
+                  f'{", ".join(rig["observability"]["not_determined"]) or "none"}. Of these, no amount of this '
+                  'plan\'s data separates from the sensor parameters: '
+                  + (', '.join(name for name, ok in rig['observability'].get('separable_from_sensor', {}).items()
+                               if not ok) or 'none')
+                  + ' (a block angle needs the sensor placed in the block two ways, legs with sensor_turned_180).',
+                  '']
         sim = rig.get('simulation') or {}
         header = '| rig term | unit | value | 1σ | u_c |' + (' truth | error/u_c |' if sim else '')
         lines += [header, '|---|---|---:|---:|---:|' + ('---:|---:|' if sim else '')]

@@ -49,7 +49,7 @@ import scipy.linalg
 from calib_rig.core.error_model import measurement_matrices
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.estimator import saturated_readings
-from calib_rig.core.observability import ObservabilityReport, analyse_information
+from calib_rig.core.observability import ObservabilityReport, analyse_information, information_rank
 from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_INDEX, PARAMETER_NAMES, PARAMETER_UNITS, nominal_state
 from calib_rig.core.plan import Plan
 from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
@@ -157,6 +157,10 @@ TOLERANCE_TERMS: dict[str, tuple[str, ...]] = {
 # free the data fix only ratios of lengths to g (M, r, l all scale with g); the encoder's scale
 # error looks like a radius error on the centripetal and half of one on the tangential input.
 ALWAYS_TYPE_B = ('gravity_mps2', 'encoder_rate')
+# The order candidates are tried in: the terms that act on every axis first (the radius, the timing,
+# the block), then the per-axis lever arms, so a lever arm never takes the place of a common term.
+TRY_ORDER: tuple[str, ...] = ('radius_error_m', 'time_offset_s', 'clock_error_ppm', *BLOCK_ANGLE_TERMS,
+                              *LEVER_ARM_TERMS)
 DEFAULT_RIG_DESCRIPTION = Path(__file__).resolve().parents[2] / 'config' / 'rig' / 'cell_rig.yaml'
 SQRT3 = math.sqrt(3.0)
 
@@ -230,15 +234,10 @@ class ExtendedSums:
     type-B happens afterwards on these sums, so it costs no second pass over the data.
     """
 
-    def __init__(self, *, plan: Plan, noise_sigma_mps2: npt.ArrayLike, turned_legs: Sequence[int] = (),
-                 sensor_range_mps2: float | None = None) -> None:
+    def __init__(self, *, plan: Plan, noise_sigma_mps2: npt.ArrayLike, sensor_range_mps2: float | None = None) -> None:
         self.radius_m = plan.radius_m
         self.transforms = np.array([leg.transform() for leg in plan.legs])
-        self.turned = np.zeros(len(plan.legs), dtype=bool)
-        for leg in turned_legs:
-            if not 0 <= leg < len(plan.legs):
-                raise ValueError(f'turned leg {leg} is not a leg of plan {plan.name!r}')
-            self.turned[leg] = True
+        self.turned = np.array([leg.sensor_turned_180 for leg in plan.legs], dtype=bool)   # plan's two-way placement
         self.weight = 1.0 / np.broadcast_to(np.asarray(noise_sigma_mps2, dtype=float), (3,))   # R^{-1/2}
         self.sensor_range_mps2 = sensor_range_mps2
         self.gram = np.zeros((N_COLUMNS, N_COLUMNS))
@@ -307,6 +306,7 @@ class ExtendedEstimate:
     type_b: tuple[BudgetTerm, ...]
     sensitivity: npt.NDArray[np.float64]            # (len(names), len(type_b)): ∂x̂/∂ρ_j = P Aᵀ R⁻¹ J_j
     tried: tuple[tuple[str, bool], ...]             # each candidate rig term, in the order tried, and kept?
+    separable: dict[str, bool]                      # each rig term: its column independent of the 12's (rank 13)?
     n_used: int
     residual_chi2: float
 
@@ -379,8 +379,8 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
                       sensor_prior_sigma: npt.ArrayLike) -> ExtendedEstimate:
     """Which rig terms this run determines, the estimate of the extended state, and the type-B rest.
 
-    Candidates are tried one at a time in RIG_TERMS order (radius, lever arms, time offset, clock,
-    block angles): a term is kept if, with it, every parameter of the state is still determined by
+    Candidates are tried one at a time in TRY_ORDER (radius, time offset, clock, block angles, lever
+    arms): a term is kept if, with it, every parameter of the state is still determined by
     core.observability's rules (rank, σ 10× below its prior, not in an unobservable direction);
     otherwise it is a type-B term with its tolerance. So the data decide, a term the data cannot
     separate is never estimated from its prior's echo, and none is silently fixed at zero.
@@ -389,12 +389,11 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     if gravity_uncertainty_mps2 < 0 or not math.isfinite(gravity_uncertainty_mps2):
         raise ValueError(f'gravity uncertainty must be finite and >= 0, got {gravity_uncertainty_mps2!r}')
     sensor_prior = np.asarray(sensor_prior_sigma, dtype=float)
+    separable = separable_terms(sums)
     names: list[str] = list(PARAMETER_NAMES)
     tried: list[tuple[str, bool]] = []
     dropped: list[str] = []
-    for term in RIG_TERMS:
-        if term in ALWAYS_TYPE_B:
-            continue
+    for term in TRY_ORDER:
         trial = [*names, term]
         prior = [_prior_sigma(n, rig=rig, sensor_prior=sensor_prior) for n in trial]
         _, _, lam_data, p0 = _solve(sums, trial, prior_sigma=prior)
@@ -411,7 +410,10 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     x0 = np.r_[nominal_state(), np.zeros(len(names) - N_PARAMETERS)]
     type_b = tuple(
         [_type_b_term(t, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
-                      why='not determined by this run (with the sensor parameters): its tolerance')
+                      why=('separable from the sensor parameters, but this run does not determine it 10x better '
+                           'than its tolerance: its tolerance' if separable[t] else
+                           'looks exactly like the sensor parameters in this plan (no amount of its data '
+                           'separates it): its tolerance'))
          for t in dropped]
         + [_type_b_term(t, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
                         why='no data of this model separate it: ' + ('the site\'s stated uncertainty'
@@ -425,7 +427,22 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     chi2 = float(sums.residual_sq - 2.0 * dx @ eta + dx @ lam_data @ dx)
     return ExtendedEstimate(names=tuple(names), state=x0 + dx, covariance=p, prior_covariance=p0,
                             information_matrix=lam_data, observability=report, type_b=type_b,
-                            sensitivity=sensitivity, tried=tuple(tried), n_used=sums.n_used, residual_chi2=chi2)
+                            sensitivity=sensitivity, tried=tuple(tried), separable=separable, n_used=sums.n_used,
+                            residual_chi2=chi2)
+
+
+def separable_terms(sums: ExtendedSums) -> dict[str, bool]:
+    """Per rig term: does the data's information of the 12 and this term alone have rank 13?
+
+    Prior-free (core.observability's Jacobi-scaled rank): False means the term's signature is a linear
+    combination of the sensor's, so no amount of this plan's data separates it (a block angle on a
+    one-way placement, a radius error with gravity along one line in the sensor frame).
+    """
+    out = {}
+    for term in RIG_TERMS:
+        idx = [*range(N_PARAMETERS), COLUMN_NAMES.index(term)]
+        out[term] = information_rank(sums.gram[np.ix_(idx, idx)]) == N_PARAMETERS + 1
+    return out
 
 
 # --------------------------------------------------------------------------- calibration.yaml
@@ -463,6 +480,8 @@ def rig_section(extended: ExtendedEstimate, *, truth: Mapping[str, float] | None
             'condition_number': (None if math.isinf(extended.observability.condition_number)
                                  else float(extended.observability.condition_number)),
             'not_determined': [name for name in RIG_TERMS if name not in kept],
+            # False: no amount of this plan's data separates it from the 12 (core.rig_model.separable_terms)
+            'separable_from_sensor': dict(extended.separable),
         },
     }
     if truth is not None:

@@ -37,7 +37,7 @@ the encoder stream differs (see ReferenceCache).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -101,16 +101,15 @@ class OfflineRun:
 
     def calibrate(self, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
                   prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
-                  history_points: int = 400, rig: RigDescription | None = None, site: Site | None = None,
-                  turned_legs: Sequence[int] = ()) -> RunOutcome:
+                  history_points: int = 400, rig: RigDescription | None = None,
+                  site: Site | None = None) -> RunOutcome:
         """core.calibration.calibrate on these pairs, with the truth attached (calibration.yaml's simulation:).
 
-        ``rig``/``site``/``turned_legs``: the extended estimate (core.rig_model), its rig terms compared
-        with ``rig_truth``.
+        ``rig``/``site``: the extended estimate (core.rig_model), its rig terms compared with ``rig_truth``.
         """
         return calibrate(self.samples, spec=spec, plan=plan, noise_model=noise_model, imu_rate_hz=self.imu_rate_hz,
                          truth_state=self.truth.state, prior_sigma=prior_sigma, out_dir=out_dir,
-                         history_points=history_points, rig=rig, site=site, turned_legs=turned_legs,
+                         history_points=history_points, rig=rig, site=site,
                          rig_truth=self.rig_truth if rig is not None else None)
 
 

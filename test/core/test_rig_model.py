@@ -146,7 +146,7 @@ def test_a_bad_rig_file_is_refused_in_one_line_naming_file_and_key(tmp_path, edi
     parse_rig_description(GOOD, source='ok.yaml')
 
 
-def _synthetic_sums(plan, *, rho, sigma_mps2=0.11, seed=5, rate_hz=100.0, turned_legs=()):
+def _synthetic_sums(plan, *, rho, sigma_mps2=0.11, seed=5, rate_hz=100.0):
     """Pairs of the plan's idealised trajectory with z = H x + J ρ + noise: the linear model exactly."""
     from calib_rig.core.crb import plan_reference_mps2
     from calib_rig.core.plan import sample_trajectory
@@ -156,13 +156,13 @@ def _synthetic_sums(plan, *, rho, sigma_mps2=0.11, seed=5, rate_hz=100.0, turned
     t = trajectory.time_s[trajectory.leg_index >= 0]
     stamps = np.rint(t * 1e9).astype(np.int64)
     transforms = np.array([leg.transform() for leg in plan.legs])[legs]
-    turned = np.isin(legs, list(turned_legs))
+    turned = np.array([leg.sensor_turned_180 for leg in plan.legs])[legs]
     j = rig_jacobians(reference_mps2=a, transforms=transforms, radius_m=plan.radius_m,
                       reference_rate_mps3=reference_rate_mps3(t, a, legs), elapsed_s=t - t[0], turned=turned)
     x = nominal_state() + np.r_[np.full(6, 1e-3), np.full(3, 2e-3), np.full(3, 0.1)]
     rng = np.random.default_rng(seed)
     z = measurement_matrices(a) @ x + j @ rho + rng.normal(0.0, sigma_mps2, a.shape)
-    sums = ExtendedSums(plan=plan, noise_sigma_mps2=sigma_mps2, turned_legs=turned_legs)
+    sums = ExtendedSums(plan=plan, noise_sigma_mps2=sigma_mps2)
     for start in range(0, len(a), 5000):       # in pieces, as calibrate feeds it
         sl = slice(start, start + 5000)
         sums.add(stamp_ns=stamps[sl], measured_mps2=z[sl], reference_mps2=a[sl], leg_index=legs[sl])
@@ -194,3 +194,144 @@ def test_the_batch_solution_equals_the_sequential_kalman_filter_over_the_extende
     # and both find the truth
     truth = np.r_[x_true, rho[RIG_INDEX['time_offset_s']], rho[RIG_INDEX['clock_error_ppm']]]
     assert np.all(np.abs(result.state - truth) <= 4 * result.statistical_sigma)
+
+
+def _two_way(plan):
+    """The plan's legs, then each again with the sensor turned 180° about the block's normal: the sensor's
+    own orientation is then C T (C = diag(−1, −1, 1) in sensor axes)."""
+    from calib_rig.core.plan import Leg, mounting_from_transform, with_extra_leg
+
+    for leg in plan.legs:
+        plan = with_extra_leg(plan, leg=Leg(name=f'{leg.name}, sensor turned', profile=leg.profile,
+                                            mounting=mounting_from_transform(TURNED_180 @ leg.transform()),
+                                            sensor_turned_180=True))
+    return plan
+
+
+def test_only_the_two_way_placement_separates_the_block_angles_from_misalignment():
+    from calib_rig.core.crb import predict_extended
+
+    plan = load_plan(REPO / 'config/plans/default.yaml')
+    rig = load_rig_description()
+    one_way = predict_extended(plan, rate_hz=100.0, noise_sigma_mps2=0.11, rig=rig, gravity_uncertainty_mps2=2e-5)
+    two_way = predict_extended(_two_way(plan), rate_hz=100.0, noise_sigma_mps2=0.11, rig=rig,
+                               gravity_uncertainty_mps2=2e-5)
+    blocks = ('block_angle_x_rad', 'block_angle_y_rad', 'block_angle_z_rad')
+    assert [one_way.separable[b] for b in blocks] == [False, False, False]
+    # Turned about z: x and y change sign in the sensor frame, z (about the normal itself) does not.
+    assert [two_way.separable[b] for b in blocks] == [True, True, False]
+    # Two mountings with gravity along one line cannot separate the radius; the turned legs add directions.
+    assert not one_way.separable['radius_error_m'] and two_way.separable['radius_error_m']
+
+
+def _exact_two_way_data(plan, *, block_rad, rate_hz=100.0, sigma_mps2=0.11, seed=9):
+    """z from the exact physics: the block's rotation R_err on the block side, C R_err Cᵀ for a turned sensor."""
+    from calib_rig.core.crb import plan_reference_mps2
+    from calib_rig.core.plan import sample_trajectory
+
+    a, legs = plan_reference_mps2(plan, rate_hz=rate_hz)
+    trajectory = sample_trajectory(plan, rate_hz=rate_hz)
+    t = trajectory.time_s[trajectory.leg_index >= 0]
+    r_err = rotation_3(block_rad[2]) @ rotation_2(block_rad[1]) @ rotation_1(block_rad[0])
+    true_input = np.empty_like(a)
+    for k, leg in enumerate(plan.legs):
+        rotation = TURNED_180 @ r_err @ TURNED_180.T if leg.sensor_turned_180 else r_err
+        true_input[legs == k] = a[legs == k] @ rotation.T
+    x = nominal_state() + np.r_[np.array([1.2, -2.0, 0.8, 1.5, -1.0, 2.5]) * 1e-3, 4e-3, -3e-3, 6e-3, 0.2, -0.1, 0.3]
+    rng = np.random.default_rng(seed)
+    z = measurement_matrices(true_input) @ x + rng.normal(0.0, sigma_mps2, a.shape)
+    sums = ExtendedSums(plan=plan, noise_sigma_mps2=sigma_mps2)
+    sums.add(stamp_ns=np.rint(t * 1e9).astype(np.int64), measured_mps2=z, reference_mps2=a, leg_index=legs)
+    return sums, x
+
+
+def test_a_two_way_plan_estimates_the_block_angles_and_the_misalignment_apart():
+    """A poor block (±5 mrad): turned two ways its x and y errors are estimated; z stays a type-B term."""
+    plan = _two_way(load_plan(REPO / 'config/plans/default.yaml'))
+    rig = load_rig_description()
+    poor = type(rig)(half_width={**rig.half_width, 'block_angle_x_rad': 0.005, 'block_angle_y_rad': 0.005,
+                                 'block_angle_z_rad': 0.005})
+    block = np.array([0.003, -0.002, 0.001])
+    sums, x_true = _exact_two_way_data(plan, block_rad=block)
+    prior = np.sqrt(np.diag(PriorSigma().covariance()))
+    result = estimate_extended(sums, rig=poor, gravity_uncertainty_mps2=2e-5, sensor_prior_sigma=prior)
+    assert {'block_angle_x_rad', 'block_angle_y_rad'} <= set(result.estimated_rig_terms)
+    assert 'block_angle_z_rad' in [t.name for t in result.type_b]
+    for k, name in enumerate(('block_angle_x_rad', 'block_angle_y_rad')):
+        i = result.names.index(name)
+        assert abs(result.state[i] - block[k]) <= 3 * result.statistical_sigma[i], (name, result.state[i])
+    error = result.sensor_state - x_true
+    assert np.all(np.abs(error / result.combined_sigma[:N_PARAMETERS]) <= 3.0)
+    # The same block on the one-way plan: its error lands in the misalignments, covered only by the budget.
+    one_way = load_plan(REPO / 'config/plans/default.yaml')
+    sums, x_true = _exact_two_way_data(one_way, block_rad=block)
+    result = estimate_extended(sums, rig=poor, gravity_uncertainty_mps2=2e-5, sensor_prior_sigma=prior)
+    assert not any(n.startswith('block_angle') for n in result.estimated_rig_terms)
+    error = result.sensor_state - x_true
+    assert np.max(np.abs(error[:6] / result.statistical_sigma[:6])) > 10.0
+    assert np.all(np.abs(error / result.combined_sigma[:N_PARAMETERS]) <= 3.0)
+
+
+def test_a_plan_leg_can_say_the_sensor_is_turned_in_the_block(tmp_path):
+    from calib_rig.core.errors import PlanError
+    from calib_rig.core.plan import dump_plan
+
+    plan = _two_way(load_plan(REPO / 'config/plans/short.yaml'))
+    path = tmp_path / 'two_way.yaml'
+    dump_plan(plan, path)
+    again = load_plan(path)
+    assert [leg.sensor_turned_180 for leg in again.legs] == [False, False, True, True]
+    path.write_text(path.read_text().replace('sensor_turned_180: true', 'sensor_turned_180: 1', 1))
+    with pytest.raises(PlanError, match=r'legs\[2\]\.sensor_turned_180 is 1 .*expected bool'):
+        load_plan(path)
+
+
+def test_the_extended_estimate_needs_the_plan_and_the_site():
+    from calib_rig.core.calibration import PairedSamples, calibrate
+    from calib_rig.core.spec import load_spec
+
+    spec = load_spec(REPO / 'config/sensors/adis16400.yaml')
+    samples = PairedSamples.from_lists(stamp_ns=[0, 1], measured_mps2=[[0, 0, 9.8]] * 2,
+                                       reference_mps2=[[0, 0, 9.8]] * 2, table_omega_rad_s=[0, 0], leg_index=[0, 0])
+    with pytest.raises(ValueError, match='needs the plan .* and the site'):
+        calibrate(samples, spec=spec, plan=load_plan(REPO / 'config/plans/short.yaml'), rig=load_rig_description())
+
+
+def test_the_plan_tool_names_what_the_plan_cannot_separate_and_predicts_u_c(tmp_path, capsys):
+    from calib_rig.core.plan import dump_plan
+    from calib_rig.plan_tool import main
+
+    default = REPO / 'config/plans/default.yaml'
+    assert main([str(default)]) == 0
+    out = capsys.readouterr().out
+    line = next(row for row in out.splitlines() if row.startswith(f'{default}: legs: '))
+    assert 'radius_error_m, block_angle_x_rad, block_angle_y_rad, block_angle_z_rad cannot be separated' in line
+    assert 'estimated with the 12: time_offset_s, clock_error_ppm' in out
+    assert 'U (k=2)' in out
+    two_way = tmp_path / 'two_way.yaml'
+    dump_plan(_two_way(load_plan(default)), two_way)
+    assert main([str(two_way)]) == 0
+    out = capsys.readouterr().out
+    line = next(row for row in out.splitlines() if row.startswith(f'{two_way}: legs: '))
+    assert line.split(': legs: ')[1].startswith('block_angle_z_rad cannot be separated')
+    assert 'radius_error_m' in out.split('estimated with the 12: ')[1].splitlines()[0]
+    bad = tmp_path / 'rig.yaml'
+    bad.write_text(GOOD.replace('block_angle_rad: 0.0005', 'block_angle_rad: -0.0005'))
+    assert main([str(default), '--rig-tolerances', str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f'plan_tool: {bad}: tolerances.block_angle_rad is -0.0005; a half-width must be > 0 '
+                   '(nothing is known exactly)')
+
+
+def test_the_cell_configuration_reads_the_rig_file_once_and_refuses_a_bad_one(tmp_path):
+    from calib_rig.core.cell_config import build_cell_config, parse_cell_config
+
+    kwargs = dict(plan_file=REPO / 'config/plans/default.yaml', sensor_spec_file=REPO / 'config/sensors/adis16400.yaml',
+                  params_file=REPO / 'config/cell.yaml', simulated=False)
+    config = build_cell_config(**kwargs)
+    assert config.rig_tolerances == load_rig_description()
+    again = parse_cell_config(config.to_yaml(), source='cell_config.yaml')
+    assert again.rig_tolerances is not None and again.rig_tolerances.half_width == config.rig_tolerances.half_width
+    bad = _write(tmp_path, GOOD + 'extra: 1\n')
+    with pytest.raises(ParameterFileError, match=f'{bad}: unknown key extra'):
+        build_cell_config(**kwargs, rig_tolerances_file=bad)

@@ -52,8 +52,11 @@ def imperfect_default(setting):
 
 def test_the_12_state_model_is_wrong_by_tens_of_sigma_on_an_imperfect_rig(setting, imperfect_default):
     spec, _, truth, plan, _ = setting
-    estimate = imperfect_default.calibrate(spec=spec, plan=plan).estimate
+    outcome = imperfect_default.calibrate(spec=spec, plan=plan)
+    estimate = outcome.estimate
     assert np.max(np.abs((estimate.state - truth.state) / estimate.sigma)) > 20.0
+    # Without a rig file calibrate is the 12-state estimate as before: no rig terms, no budget.
+    assert outcome.extended is None and outcome.calibration.rig is None and outcome.calibration.uncertainty is None
 
 
 def test_the_extended_estimate_covers_the_truth_and_says_what_the_plan_cannot_determine(setting, imperfect_default,
@@ -182,3 +185,35 @@ def test_report_md_carries_the_budget_per_parameter_and_the_certificate_uses_u_c
     expanded = float(line.split('|')[4])
     assert expanded == pytest.approx(budget['parameters']['scale_x']['expanded'], rel=0.01)
     assert outcome.calibration.uncertainty == budget
+
+
+def test_alpha_omega_and_the_reference_rate_taken_from_the_pairs_match_the_simulated_truth(setting):
+    """The Jacobians read α = f₁/r and ω² = f₂/r off the reference (f = Tᵀ a_ref) and difference a_ref over the
+    stamps for ȧ: against the perfect rig's true input, away from the ramps' corners (the fit's window)."""
+    from calib_rig.core.rig_model import reference_rate_mps3
+
+    spec, config, truth, plan, _ = setting
+    run = run_offline(plan, config=config, truth=truth, seed=SEED + 3)
+    samples = run.samples
+    transforms = np.array([leg.transform() for leg in plan.legs])[samples.leg_index]
+    f_ref = np.einsum('nji,nj->ni', transforms, samples.reference_mps2)
+    f_true = np.einsum('nji,nj->ni', transforms, run.true_input_mps2)
+    alpha_ref, alpha_true = f_ref[:, 0] / plan.radius_m, f_true[:, 0] / plan.radius_m
+    omega_sq_ref, omega_sq_true = f_ref[:, 1] / plan.radius_m, f_true[:, 1] / plan.radius_m
+    t = samples.stamp_ns * 1e-9
+    rate_ref = reference_rate_mps3(t, samples.reference_mps2, samples.leg_index)
+    rate_true = reference_rate_mps3(t, run.true_input_mps2, samples.leg_index)
+    # Away from where the table's α changes (the speed loop rounds the ramps' corners; the fit's window
+    # lags there): |dα/dt| of the truth below 0.2 rad/s³, more than 90 % of the run.
+    clean = np.abs(np.gradient(alpha_true, t)) < 0.2
+    assert np.count_nonzero(clean) > 0.9 * len(t)
+    # α: the encoder's 19-bit steps through the fit leave noise of a few 0.01 rad/s², no bias.
+    alpha_error = (alpha_ref - alpha_true)[clean]
+    assert abs(float(np.mean(alpha_error))) < 2e-3 and np.percentile(np.abs(alpha_error), 99) < 0.05
+    assert np.max(np.abs(omega_sq_ref - omega_sq_true)[clean]) < 1e-4 * np.max(omega_sq_true)
+    # ȧ: differencing the fit adds noise (~12 % rms of the signal) but no scale error: the time offset's
+    # column is right on average, and its noise times a τ of milliseconds is far below the sensor's.
+    slope = float(np.sum(rate_ref[clean] * rate_true[clean]) / np.sum(rate_true[clean] ** 2))
+    assert abs(slope - 1.0) < 0.01, slope
+    rms = float(np.sqrt(np.mean(rate_true[clean] ** 2)))
+    assert float(np.sqrt(np.mean((rate_ref - rate_true)[clean] ** 2))) < 0.2 * rms

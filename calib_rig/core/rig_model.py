@@ -153,9 +153,9 @@ TOLERANCE_TERMS: dict[str, tuple[str, ...]] = {
     'block_angle_rad': BLOCK_ANGLE_TERMS,
     'encoder_rate': ('encoder_rate',),
 }
-# Terms no data of this model can determine: never tried as estimated states. g: with the radius
-# free the data fix only ratios of lengths to g (M, r, l all scale with g); the encoder's scale
-# error looks like a radius error on the centripetal and half of one on the tangential input.
+# Terms never tried as estimated states. g: with the radius free the data fix only ratios of lengths
+# to g (M, r, l all scale with g). The encoder's scale error ε: on the centripetal input it is a
+# radius error 2εr, on the tangential one εr, so only the weak α r excitation could tell them apart.
 ALWAYS_TYPE_B = ('gravity_mps2', 'encoder_rate')
 # The order candidates are tried in: the terms that act on every axis first (the radius, the timing,
 # the block), then the per-axis lever arms, so a lever arm never takes the place of a common term.
@@ -253,7 +253,7 @@ class ExtendedSums:
             return
         if self.first_stamp_ns is None:
             self.first_stamp_ns = int(stamp_ns[0])
-        # ȧ at a piece's first pair uses the previous piece's last one (same cut-free answer as one piece).
+        # ȧ at a piece's first pair is the central difference across the cut (with the previous piece's last).
         if self._tail is not None:
             s_all = np.r_[self._tail[0], stamp_ns]
             a_all = np.vstack([self._tail[1], reference_mps2])
@@ -265,8 +265,9 @@ class ExtendedSums:
         skip = 0 if self._tail is None else 1
         rate = rate_all[skip:]
         self._tail = (stamp_ns[-1:], reference_mps2[-1:], leg_index[-1:])
-        # The last pair of a piece is differenced one-sided; the next piece does not revisit it (≤ 1 pair
-        # in CHUNK_PAIRS, and a one-sided difference of a smooth fit is still ȧ to O(Δt)).
+        # The last pair of a piece is differenced one-sided; the next piece does not revisit it (1 pair in
+        # CHUNK_PAIRS, and a one-sided difference of a smooth fit is still ȧ to O(Δt)). The live node and
+        # the replay cut at the same places, so they still compute the same numbers.
         used = ~saturated_readings(measured_mps2, sensor_range_mps2=self.sensor_range_mps2)
         legs = np.asarray(leg_index, dtype=int)[used]
         a = reference_mps2[used]
@@ -380,10 +381,11 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     """Which rig terms this run determines, the estimate of the extended state, and the type-B rest.
 
     Candidates are tried one at a time in TRY_ORDER (radius, time offset, clock, block angles, lever
-    arms): a term is kept if, with it, every parameter of the state is still determined by
-    core.observability's rules (rank, σ 10× below its prior, not in an unobservable direction);
-    otherwise it is a type-B term with its tolerance. So the data decide, a term the data cannot
-    separate is never estimated from its prior's echo, and none is silently fixed at zero.
+    arms): a term is kept if it is determined by core.observability's rules (σ 10× below its prior,
+    not in an unobservable direction) and every parameter determined without it still is; otherwise
+    it is a type-B term with its tolerance. So the data decide, a term the data cannot separate is
+    never estimated from its prior's echo, none is silently fixed at zero, and a plan that leaves
+    some of the 12 undetermined (one mounting) still gets the rig terms it does determine.
     g and the encoder's scale are always type-B (ALWAYS_TYPE_B).
     """
     if gravity_uncertainty_mps2 < 0 or not math.isfinite(gravity_uncertainty_mps2):
@@ -393,15 +395,20 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     names: list[str] = list(PARAMETER_NAMES)
     tried: list[tuple[str, bool]] = []
     dropped: list[str] = []
+
+    def determined_of(state: list[str]) -> dict[str, bool]:
+        prior = [_prior_sigma(n, rig=rig, sensor_prior=sensor_prior) for n in state]
+        _, _, lam_data, p0 = _solve(sums, state, prior_sigma=prior)
+        return analyse_information(lam_data, prior_covariance=p0, names=state, units=COLUMN_UNITS).determined
+
+    determined = determined_of(names)
     for term in TRY_ORDER:
         trial = [*names, term]
-        prior = [_prior_sigma(n, rig=rig, sensor_prior=sensor_prior) for n in trial]
-        _, _, lam_data, p0 = _solve(sums, trial, prior_sigma=prior)
-        report = analyse_information(lam_data, prior_covariance=p0, names=trial, units=COLUMN_UNITS)
-        keep = report.all_observable
+        with_term = determined_of(trial)
+        keep = with_term[term] and all(with_term[n] for n in names if determined[n])
         tried.append((term, keep))
         if keep:
-            names = trial
+            names, determined = trial, with_term
         else:
             dropped.append(term)
     prior = [_prior_sigma(n, rig=rig, sensor_prior=sensor_prior) for n in names]
@@ -432,16 +439,18 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
 
 
 def separable_terms(sums: ExtendedSums) -> dict[str, bool]:
-    """Per rig term: does the data's information of the 12 and this term alone have rank 13?
+    """Per rig term: does adding it to the 12 raise the rank of the data's information by one?
 
     Prior-free (core.observability's Jacobi-scaled rank): False means the term's signature is a linear
     combination of the sensor's, so no amount of this plan's data separates it (a block angle on a
     one-way placement, a radius error with gravity along one line in the sensor frame).
     """
+    sensor = list(range(N_PARAMETERS))
+    base = information_rank(sums.gram[np.ix_(sensor, sensor)])
     out = {}
     for term in RIG_TERMS:
-        idx = [*range(N_PARAMETERS), COLUMN_NAMES.index(term)]
-        out[term] = information_rank(sums.gram[np.ix_(idx, idx)]) == N_PARAMETERS + 1
+        idx = [*sensor, COLUMN_NAMES.index(term)]
+        out[term] = information_rank(sums.gram[np.ix_(idx, idx)]) == base + 1
     return out
 
 

@@ -304,7 +304,10 @@ def write_calibration(result: CalibrationResult, path: str | Path) -> Path:
     header = ('# Calibration result of the accelerometer calibration cell (calib_rig).\n'
               f'# Sign convention: {SIGN_CONVENTION}\n'
               f'# Correction of a raw reading z (m/s^2): {CORRECTION_EQUATION}\n'
-              '# value/sigma are null where the run does not determine the parameter.\n')
+              '# value/sigma are null where the run does not determine the parameter.\n'
+              + ('# sigma is statistical (marginal over the estimated rig terms, rig:); the verdict judged\n'
+                 '# value +- 2 u_c, u_c the combined uncertainty of the budget (uncertainty:).\n'
+                 if result.uncertainty is not None else ''))
     path.write_text(header + yaml.dump(calibration_to_mapping(result), Dumper=_Dumper, sort_keys=False,
                                        allow_unicode=True, width=120))
     return path

@@ -152,7 +152,7 @@ def write_synthetic_bag(path: Path | str, *, duration_s: float, rate_hz: float =
     topics = {'imu': f'{NS}/imu/data_raw', 'ref': f'{NS}/imu/reference', 'motor': f'{NS}/motor/state'}
     # What the estimator node records at its start (core.run_config), so the replay reads its settings.
     spec_file = REPO / 'config' / 'sensors' / 'adis16400.yaml'
-    config = EstimatorConfig(noise_model='static', imu_rate_hz=rate_hz, pair_timeout_s=1.0, finish_grace_s=1.0,
+    config = EstimatorConfig(noise_model='static', imu_rate_hz=rate_hz, pair_memory_s=60.0, finish_grace_s=2.0,
                              run_id=f'synthetic-{duration_s:g}s', files={
                                  'plan': RecordedFile('synthetic',
                                                       yaml.safe_dump(plan_to_mapping(plan), sort_keys=False)),

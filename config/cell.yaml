@@ -38,8 +38,9 @@
   ros__parameters:
     noise_model: static                   # static: sigma measured from the run's rest holds; appendix_c: from the spec
     error_state_every_n: 10               # publish ErrorState every n-th update
-    pair_timeout_s: 5.0                   # a sample waits this long for its partner: rides out a loaded machine
-    finish_grace_s: 1.0
+    pair_memory_s: 60.0                   # a memory bound, not a timeout: a late sample is waited for, whatever the load
+    finish_grace_s: 2.0                   # after the plan: finish once the references have been quiet this long
+    finish_timeout_s: 60.0                # ... or at the latest this long after the plan completed
 
 /**/recorder:
   ros__parameters:

@@ -44,7 +44,14 @@ from calib_rig.core.certificate import certificate_markdown
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
 from calib_rig.core.yaml_files import load_yaml_file
-from calib_rig.process import ProcessGroup, apply_environment, claim_ros_domain, private_environment, stop_process
+from calib_rig.process import (
+    PRIVATE_ENVIRONMENTS,
+    ProcessGroup,
+    apply_environment,
+    claim_ros_domain,
+    private_environment,
+    stop_process,
+)
 from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
 from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE
 from calib_rig_msgs.msg import MotorState
@@ -114,6 +121,9 @@ def parse_args(argv):
     parser.add_argument('--private-domain', type=int, default=None,
                         help='the cell\'s own DDS domain, shared memory on this host only (default: a free one, '
                              'claimed for the run)')
+    parser.add_argument('--private-transport', choices=tuple(PRIVATE_ENVIRONMENTS), default='shm',
+                        help='DDS transport inside the cell: shm (default: shared memory, this host only) or '
+                             'localhost (UDP over loopback, as DDS traffic between hosts travels: for tests)')
     parser.add_argument('--quiet', action='store_true', help='no progress line')
     return parser.parse_args(argv)
 
@@ -177,9 +187,10 @@ def _wait_for_ports(ports_file: Path, sim, timeout_s: float = 20.0) -> tuple[Sam
 
 
 def _node_argv(name: str, module: str, *, namespace: str, config_file: Path, run_dir: Path,
-               factory_domain: int) -> list[str]:
+               factory_domain: int, private_transport: str) -> list[str]:
     if name == 'gateway':   # not a cell node: it bridges the private domain to the factory's
-        return [sys.executable, '-m', module, '--namespace', namespace, '--factory-domain', str(factory_domain)]
+        return [sys.executable, '-m', module, '--namespace', namespace, '--factory-domain', str(factory_domain),
+                '--private-transport', private_transport]
     argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
             '-p', f'cell_config_file:={config_file}']
     # Where to write: the only per-node fact that is not in the cell configuration.
@@ -271,7 +282,7 @@ def run(args) -> Outcome:
         raise RunFailed(f'the private domain {private_domain} is the factory domain: the cell would be on the '
                         'factory network; choose another --private-domain', outcome=Outcome.BAD_INPUT)
     env = apply_environment(dict(os.environ, ROS_DOMAIN_ID=str(private_domain), PYTHONUNBUFFERED='1'),
-                            private_environment('shm'))
+                            private_environment(args.private_transport))
     os.environ.clear()
     os.environ.update(env)
     monitor = None
@@ -296,7 +307,8 @@ def run(args) -> Outcome:
             assert hardware is not None
             sampling, ports = hardware
         config = config.with_devices(sampling=sampling, ports=ports)
-        (run_dir / 'domains.yaml').write_text(yaml.safe_dump({'private': private_domain, 'factory': factory_domain}))
+        (run_dir / 'domains.yaml').write_text(yaml.safe_dump({'private': private_domain, 'factory': factory_domain,
+                                                              'private_transport': args.private_transport}))
         config_file = run_dir / CELL_CONFIG_NAME
         config_file.write_text(config.to_yaml())
         rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -308,7 +320,7 @@ def run(args) -> Outcome:
                 # an estimator still starting when the plan starts would miss its first pairs.
                 _wait_for_listeners(monitor, group, namespace, interrupted)
             argv = _node_argv(name, module, namespace=namespace, config_file=config_file, run_dir=run_dir,
-                              factory_domain=factory_domain)
+                              factory_domain=factory_domain, private_transport=args.private_transport)
             # The motor node's standard input is the operator's channel (OperatorConsole).
             started = group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'),
                                   stdin=subprocess.PIPE if name == 'motor_command' else None)

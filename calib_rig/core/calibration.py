@@ -233,6 +233,22 @@ def _fit_single_axis(chunks: Sequence[PairedSamples], *, axis: str, noise_sigma_
                            noise_sigma_mps2=float(noise_sigma_mps2[AXES.index(axis)]))
 
 
+# The counts of core.collector.PairCollector.rejected that are data of a running leg the estimate lacks.
+LOSS_REASONS = {
+    'imu_samples_lost_in_legs': 'IMU samples of running legs were lost before the estimator',
+    'unpaired_reference': 'references lost their IMU sample on the way to the estimator',
+    'leg_samples_without_reference': 'IMU samples of running legs got no reference (an encoder gap, the reference '
+                                     'model behind, or the reference lost on the way)',
+    'evicted': 'samples were given up by the pairing\'s memory bound (a stream far behind the other)',
+}
+
+
+def loss_reasons(rejected: Mapping[str, int] | None) -> tuple[str, ...]:
+    """verdict.reasons for data a run lost: the verdict stands, on fewer pairs (its σ is theirs)."""
+    return tuple(f'{int(rejected[key])} {text}: the result rests on fewer pairs than the run made'
+                 for key, text in LOSS_REASONS.items() if rejected and int(rejected.get(key, 0)) > 0)
+
+
 def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
               imu_rate_hz: float | None = None, truth_state: npt.ArrayLike | None = None,
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
@@ -290,7 +306,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
     extra = {'noise_model': noise_model, 'n_pairs': int(n), 'n_rest_pairs': n_rest, 'legs': sorted(legs)}
     if rejected:
         extra['rejected'] = {k: int(v) for k, v in rejected.items()}
-    calibration = replace(calibration, estimator={**calibration.estimator, **extra})
+    calibration = replace(calibration, estimator={**calibration.estimator, **extra},
+                          verdict_reasons=calibration.verdict_reasons + loss_reasons(rejected))
     single_axis = None
     if single_axis_chunks and plan is not None:
         single_axis = _fit_single_axis(single_axis_chunks, axis=str(plan.single_axis), noise_sigma_mps2=sigma)

@@ -3,9 +3,21 @@
 Inputs, in arrival order: measured samples (imu/data_raw), reference samples
 (imu/reference, same stamps, with the table's spin in the sensor frame) and
 motor states (which leg is running since when). Out: the pairs the filter
-uses, each tagged with its leg, plus the count of what could not be paired.
-Because the offline replay feeds the bag's messages through this same class,
-it rebuilds exactly the pairs the live estimator used, given the same messages.
+uses, each tagged with its leg, plus the count of what could not be paired
+and of what was lost on the way.
+
+Nothing here depends on the order in which the three streams interleave
+(core.pairing merges by stamp; a pair's leg is looked up from the motor
+states when the pairs are handed out, not when the pair is made), so the
+offline replay, feeding the bag's messages through this same class, rebuilds
+exactly the pairs the live estimator used from the same messages, whatever
+the load or the transport of the live run.
+
+Losses are found from the stamps: the IMU's samples are stamped on a regular
+grid (devices.framing.SampleClock), so a step of more than 1.5 periods in the
+measured stream is that many samples lost before this subscriber, and a
+measured sample of a running leg without a reference is one the calibration
+lost (an encoder gap, the reference model behind, or the reference lost).
 """
 
 from __future__ import annotations
@@ -14,12 +26,18 @@ import bisect
 import math
 from typing import NamedTuple
 
+import numpy as np
+import numpy.typing as npt
+
 from calib_rig.core.calibration import PairedSamples
 from calib_rig.core.pairing import Pair, StampPairer
 from calib_rig.core.plan_runner import RunState
 
 STATE_RUNNING = int(RunState.RUNNING)
 STATE_DONE = int(RunState.DONE)
+
+# A step in the measured stamps longer than this many IMU periods is a gap (the clock's slew is ≤ 200 ppm).
+GAP_PERIODS = 1.5
 
 
 class ReferenceSample(NamedTuple):  # NamedTuple for speed, as core.pairing.Pair
@@ -32,28 +50,47 @@ CollectedPair = Pair[tuple[float, float, float], ReferenceSample]
 
 
 class PairCollector:
-    """Pairs by stamp (core.pairing), tags each pair with its leg, keeps what was used."""
+    """Pairs by stamp (core.pairing), tags each pair with its leg, keeps what was used.
 
-    def __init__(self, *, pair_timeout_s: float):
+    ``pair_memory_s``: the most a stream waits for the other, in seconds of samples at
+    ``imu_rate_hz`` (a bound on memory, not a timeout: within it nothing is given up).
+    """
+
+    def __init__(self, *, imu_rate_hz: float, pair_memory_s: float):
+        if not (math.isfinite(imu_rate_hz) and imu_rate_hz > 0):
+            raise ValueError(f'imu_rate_hz must be a positive number, not {imu_rate_hz!r}')
+        if not (math.isfinite(pair_memory_s) and pair_memory_s > 0):
+            raise ValueError(f'pair_memory_s must be a positive number, not {pair_memory_s!r}')
         self.pairer: StampPairer[tuple[float, float, float], ReferenceSample] = StampPairer(
-            timeout_ns=int(pair_timeout_s * 1e9))
-        self._leg_start_ns: list[int] = []
-        self._leg_index: list[int] = []
+            max_waiting=max(1, math.ceil(pair_memory_s * imu_rate_hz)))
+        self._gap_ns = GAP_PERIODS * 1e9 / imu_rate_hz
+        self._period_ns = 1e9 / imu_rate_hz
+        # Every change of (state, leg) the motor node reported, in stamp order.
+        self._state_stamps_ns: list[int] = []
+        self._states: list[tuple[int, int]] = []
         self.done_stamp_ns: int | None = None
+        self._last_measured_ns: int | None = None
+        self._gaps: list[tuple[int, int]] = []     # (stamp of the sample after the gap, samples missing)
         self.stamps_ns: list[int] = []
         self.measured_mps2: list[tuple[float, float, float]] = []
         self.reference_mps2: list[tuple[float, float, float]] = []
         self.table_omega_rad_s: list[float] = []
-        self.legs: list[int] = []
 
     def add_motor_state(self, *, stamp_ns: int, state: int, leg_index: int) -> None:
-        if state == STATE_RUNNING and (not self._leg_index or self._leg_index[-1] != leg_index):
-            self._leg_start_ns.append(stamp_ns)
-            self._leg_index.append(leg_index)
+        key = (int(state), int(leg_index))
+        if (not self._states or self._states[-1] != key) and (
+                not self._state_stamps_ns or stamp_ns >= self._state_stamps_ns[-1]):
+            self._state_stamps_ns.append(stamp_ns)
+            self._states.append(key)
         if state == STATE_DONE and self.done_stamp_ns is None:
             self.done_stamp_ns = stamp_ns
 
     def add_measured(self, stamp_ns: int, accel_mps2: tuple[float, float, float]) -> CollectedPair | None:
+        last = self._last_measured_ns
+        if last is not None and stamp_ns - last > self._gap_ns:
+            self._gaps.append((stamp_ns, int(round((stamp_ns - last) / self._period_ns)) - 1))
+        if last is None or stamp_ns > last:
+            self._last_measured_ns = stamp_ns
         return self.pairer.add_measured(stamp_ns, accel_mps2)
 
     def add_reference(self, stamp_ns: int, accel_mps2: tuple[float, float, float],
@@ -61,9 +98,32 @@ class PairCollector:
         wx, wy, wz = angular_velocity_rad_s
         return self.pairer.add_reference(stamp_ns, ReferenceSample(accel_mps2, math.sqrt(wx * wx + wy * wy + wz * wz)))
 
+    def _state_at(self, stamp_ns: int) -> tuple[int, int] | None:
+        k = bisect.bisect_right(self._state_stamps_ns, stamp_ns) - 1
+        return self._states[k] if k >= 0 else None
+
     def leg_at(self, stamp_ns: int) -> int:
-        k = bisect.bisect_right(self._leg_start_ns, stamp_ns) - 1
-        return self._leg_index[k] if k >= 0 else 0
+        """The leg mounted at this stamp: the last one that ran at or before it (0 before any)."""
+        return int(self.legs_at(np.array([stamp_ns], dtype=np.int64))[0])
+
+    def legs_at(self, stamps_ns: npt.ArrayLike) -> npt.NDArray[np.int64]:
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        starts = [(s, leg) for s, (state, leg) in zip(self._state_stamps_ns, self._states) if state == STATE_RUNNING]
+        if not starts:
+            return np.zeros(len(stamps), dtype=np.int64)
+        start_ns = np.array([s for s, _ in starts], dtype=np.int64)
+        legs = np.array([leg for _, leg in starts], dtype=np.int64)
+        k = np.searchsorted(start_ns, stamps, side='right') - 1
+        return np.where(k >= 0, legs[np.maximum(k, 0)], 0)
+
+    def running_at(self, stamps_ns: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Whether a leg was RUNNING at each stamp (by the motor states received)."""
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        if not self._states:
+            return np.zeros(len(stamps), dtype=bool)
+        k = np.searchsorted(np.asarray(self._state_stamps_ns, dtype=np.int64), stamps, side='right') - 1
+        running = np.array([state == STATE_RUNNING for state, _ in self._states], dtype=bool)
+        return np.asarray((k >= 0) & running[np.maximum(k, 0)], dtype=bool)
 
     def keep(self, pair: CollectedPair) -> None:
         """Record a pair for the final result (saturated ones too: the batch filter skips and counts them)."""
@@ -71,24 +131,42 @@ class PairCollector:
         self.measured_mps2.append(pair.measured)
         self.reference_mps2.append(pair.reference.accel_mps2)
         self.table_omega_rad_s.append(pair.reference.table_omega_rad_s)
-        self.legs.append(self.leg_at(pair.stamp_ns))
 
     def __len__(self) -> int:
         return len(self.stamps_ns)
 
     def samples(self) -> PairedSamples:
+        """The pairs kept, each with its leg from every motor state received so far."""
         return PairedSamples.from_lists(stamp_ns=self.stamps_ns, measured_mps2=self.measured_mps2,
                                         reference_mps2=self.reference_mps2,
-                                        table_omega_rad_s=self.table_omega_rad_s, leg_index=self.legs)
+                                        table_omega_rad_s=self.table_omega_rad_s,
+                                        leg_index=self.legs_at(self.stamps_ns))
 
     def take(self) -> PairedSamples:
-        """The pairs kept since the last take, forgotten here: the replay streams a long run in pieces."""
+        """The pairs kept since the last take, forgotten here: the replay streams a long run in pieces.
+
+        Their legs come from the motor states received so far: the replay feeds the bag's motor
+        states first, so that a piece handed out early is tagged as the live node's final result is.
+        """
         samples = self.samples()
         self.stamps_ns, self.measured_mps2, self.reference_mps2 = [], [], []
-        self.table_omega_rad_s, self.legs = [], []
+        self.table_omega_rad_s = []
         return samples
+
+    def losses(self) -> dict[str, int]:
+        """What the calibration lost while legs ran (by the motor states received so far)."""
+        gaps = np.array([s for s, _ in self._gaps], dtype=np.int64)
+        missing = np.array([n for _, n in self._gaps], dtype=np.int64)
+        # A gap belongs to a leg when the sample that ended it, or the one before it, was in a running leg.
+        in_leg = (self.running_at(gaps) | self.running_at(gaps - np.rint(missing * self._period_ns + self._period_ns)
+                                                          .astype(np.int64))) if len(gaps) else np.zeros(0, bool)
+        unreferenced = np.frombuffer(self.pairer.unpaired_measured_stamps_ns, dtype=np.int64)
+        return {'imu_samples_lost': int(missing.sum()),
+                'imu_samples_lost_in_legs': int(missing[in_leg].sum()),
+                'leg_samples_without_reference': int(np.count_nonzero(self.running_at(unreferenced)))}
 
     def rejected(self, *, saturated: int) -> dict[str, int]:
         stats = self.pairer.stats
-        return {'expired_measured': stats.expired_measured, 'expired_reference': stats.expired_reference,
-                'out_of_order': stats.out_of_order, 'duplicate': stats.duplicate, 'saturated': saturated}
+        return {'unpaired_measured': stats.unpaired_measured, 'unpaired_reference': stats.unpaired_reference,
+                'out_of_order': stats.out_of_order, 'duplicate': stats.duplicate, 'evicted': stats.evicted,
+                'saturated': saturated, **self.losses()}

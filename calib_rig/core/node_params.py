@@ -115,9 +115,13 @@ NODE_PARAMETERS: dict[str, tuple[NodeParameter, ...]] = {
         _p('noise_model', str, 'static', 'R from the rest holds (static) or from the spec (appendix_c)',
            choices=NOISE_MODELS),
         _p('error_state_every_n', int, 10, 'publish ErrorState after every n-th update', low=1, high=100_000),
-        _p('pair_timeout_s', float, 5.0, 'a sample whose partner has not come this long after is dropped, s',
-           low=0.01, high=60.0),
-        _p('finish_grace_s', float, 1.0, 'wait for the last pairs after the plan completes, s', low=0.0, high=60.0),
+        _p('pair_memory_s', float, 60.0, 'memory bound: a stream waits for the other at most this many seconds '
+                                         'of samples (not a timeout: within it nothing is dropped), s',
+           low=1.0, high=600.0),
+        _p('finish_grace_s', float, 2.0, 'after the plan completes: finish once no reference came for this long, s',
+           low=0.1, high=60.0),
+        _p('finish_timeout_s', float, 60.0, 'after the plan completes: finish at the latest this long after, s',
+           low=1.0, high=600.0),
     ),
     'recorder': (
         _p('storage', str, 'mcap', 'storage plugin', choices=tuple(STORAGES)),

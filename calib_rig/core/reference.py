@@ -74,6 +74,8 @@ class EncoderHistory:
         self._stamps_s = np.empty(self._capacity)
         self._angles_rad = np.empty(self._capacity)
         self._n = 0
+        # Samples a window of a regular stream holds at most (2w/T_s + 1, and one for jitter).
+        self._window_width = int(math.floor(2.0 * half_window_s / sample_period_s)) + 2
 
     def append(self, stamp_s: float, angle_unwrapped_rad: float) -> None:
         """Add one encoder sample; stamps must increase (older or repeated ones are ignored)."""
@@ -94,29 +96,56 @@ class EncoderHistory:
         return float(self._stamps_s[self._n - 1]) if self._n else None
 
     def motion_at(self, stamp_s: float) -> TableMotion:
-        """The fitted motion at stamp_s, or NotReady / NoCoverage."""
+        """The fitted motion at stamp_s, or NotReady / NoCoverage (motions_at for one stamp)."""
+        n = self._n
+        if not n or self._stamps_s[n - 1] < stamp_s + self.half_window_s:
+            raise NotReady(stamp_s)
+        covered, angle, omega, alpha = self.motions_at(np.array([stamp_s]))
+        if not covered[0]:
+            raise NoCoverage(stamp_s)
+        return TableMotion(stamp_s=stamp_s, angle_rad=float(angle[0]), omega_rad_s=float(omega[0]),
+                           alpha_rad_s2=float(alpha[0]))
+
+    def motions_at(self, stamps_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The fit at many stamps at once, each at most the latest stamp − w (the caller checks).
+
+        Returns (covered, θ, ω, α): ``covered`` False where the window has a gap (NoCoverage;
+        θ, ω, α are then NaN). All stamps in one pass over a (stamps × window) array padded
+        with zeros to a width fixed by w and T_s, so that one stamp alone (motion_at) and the
+        same stamp among many give the same bits.
+        """
         n = self._n
         stamps = self._stamps_s[:n]
-        if not n or stamps[-1] < stamp_s + self.half_window_s:
-            raise NotReady(stamp_s)
-        lo = int(np.searchsorted(stamps, stamp_s - self.half_window_s, side='left'))
-        hi = int(np.searchsorted(stamps, stamp_s + self.half_window_s, side='right'))
-        if lo == 0 and stamps[0] > stamp_s - self.half_window_s + self.sample_period_s:
-            raise NoCoverage(stamp_s)
-        if hi - lo < self._min_samples:
-            raise NoCoverage(stamp_s)
-        tau_s = stamps[lo:hi] - stamp_s
-        # Centre the angle on the first sample: keeps the fit well conditioned after many turns.
-        offset = self._angles_rad[lo]
-        angle = self._angles_rad[lo:hi] - offset
-        # Normal equations of θ ≈ c0 + c1 τ + c2 τ²: (Σ τ^(i+j)) c = Σ τ^i θ.
-        t1, t2 = tau_s, tau_s * tau_s
-        s1, s2, s3, s4 = t1.sum(), t2.sum(), (t2 * t1).sum(), (t2 * t2).sum()
-        normal = np.array([[hi - lo, s1, s2], [s1, s2, s3], [s2, s3, s4]])
-        rhs = np.array([angle.sum(), (t1 * angle).sum(), (t2 * angle).sum()])
-        c0, c1, c2 = np.linalg.solve(normal, rhs)
-        return TableMotion(stamp_s=stamp_s, angle_rad=math.fmod(c0 + offset, 2 * math.pi),
-                           omega_rad_s=float(c1), alpha_rad_s2=float(2.0 * c2))
+        hw = self.half_window_s
+        lo = np.searchsorted(stamps, stamps_s - hw, side='left')
+        hi = np.searchsorted(stamps, stamps_s + hw, side='right')
+        covered = hi - lo >= self._min_samples
+        covered &= ~((lo == 0) & (stamps[0] > stamps_s - hw + self.sample_period_s))
+        angle_rad = np.full(len(stamps_s), np.nan)
+        omega = np.full(len(stamps_s), np.nan)
+        alpha = np.full(len(stamps_s), np.nan)
+        k = np.flatnonzero(covered)
+        if not len(k):
+            return covered, angle_rad, omega, alpha
+        lo_k, hi_k = lo[k], hi[k]
+        width = max(self._window_width, int((hi_k - lo_k).max()))
+        index = lo_k[:, None] + np.arange(width)[None, :]
+        inside = index < hi_k[:, None]
+        index = np.minimum(index, n - 1)
+        tau = np.where(inside, stamps[index] - stamps_s[k, None], 0.0)
+        # Centre the angle on the window's first sample: keeps the fit well conditioned after many turns.
+        offset = self._angles_rad[lo_k]
+        angle = np.where(inside, self._angles_rad[index] - offset[:, None], 0.0)
+        t2 = tau * tau
+        s1, s2, s3, s4 = tau.sum(axis=1), t2.sum(axis=1), (t2 * tau).sum(axis=1), (t2 * t2).sum(axis=1)
+        count = (hi_k - lo_k).astype(float)
+        normal = np.stack([np.stack([count, s1, s2], -1), np.stack([s1, s2, s3], -1), np.stack([s2, s3, s4], -1)], -2)
+        rhs = np.stack([angle.sum(axis=1), (tau * angle).sum(axis=1), (t2 * angle).sum(axis=1)], -1)
+        # Normal equations of θ ≈ c0 + c1 τ + c2 τ²: (Σ τ^(i+j)) c = Σ τ^i θ, one 3×3 system per stamp.
+        c = np.linalg.solve(normal, rhs[:, :, None])[:, :, 0]
+        angle_rad[k] = np.fmod(c[:, 0] + offset, 2 * math.pi)
+        omega[k], alpha[k] = c[:, 1], 2.0 * c[:, 2]
+        return covered, angle_rad, omega, alpha
 
 
 def reference_accel_sensor_mps2(motion: TableMotion, *, transform: np.ndarray, radius_m: float,
@@ -205,6 +234,89 @@ class ReferenceModel:
         self._pending.append((stamp_ns, token))
         return self._drain()
 
+    # Encoder samples appended between two drains at most: the history (5 s) must still hold the
+    # windows of the IMU samples waiting when a large backlog arrives at once.
+    ENCODER_BATCH = 100
+
+    def add_encoder_batch(self, samples: list[tuple[int, float]]) -> list[Reference]:
+        """add_encoder for many (stamp ns, angle rad) at once: the same references, drained in bulk."""
+        out: list[Reference] = []
+        scale = self.counts_per_rev / (2.0 * math.pi)
+        for start in range(0, len(samples), self.ENCODER_BATCH):
+            for stamp_ns, angle_rad in samples[start:start + self.ENCODER_BATCH]:
+                counts = int(round(angle_rad * scale)) % self.counts_per_rev
+                self._last_counts = unwrap_counts(self._last_counts, counts, counts_per_rev=self.counts_per_rev)
+                self.history.append(stamp_ns * 1e-9, self._last_counts * 2.0 * math.pi / self.counts_per_rev)
+            out += self.drain_batch()
+        return out
+
+    def add_imu_batch(self, samples: list[tuple[int, object]]) -> list[Reference]:
+        """add_imu for many (stamp ns, token) at once."""
+        self._pending.extend(samples)
+        return self.drain_batch()
+
+    def drain_batch(self) -> list[Reference]:
+        """What _drain gives, for every decidable waiting sample at once (EncoderHistory.motions_at).
+
+        A sample is decidable once a motor state at or after it has arrived and, in a running leg,
+        once the encoder stream reaches its stamp + w; the samples behind the first undecidable
+        one wait. The same answers as the one-sample-at-a-time rule of the class doc.
+        """
+        pending = self._pending
+        if not pending:
+            return []
+        candidates: list[tuple[int, object]] = []
+        while pending and pending[0][0] <= self._motor_latest_ns:
+            candidates.append(pending.popleft())
+        if not candidates:
+            return []
+        stamps_ns = np.fromiter((c[0] for c in candidates), dtype=np.int64, count=len(candidates))
+        k = np.searchsorted(np.asarray(self._leg_stamps_ns, dtype=np.int64), stamps_ns, side='right') - 1
+        legs = np.full(len(candidates), -1)
+        for j in np.unique(k[k >= 0]):
+            state, leg_index = self._leg_states[j]
+            if state == STATE_RUNNING and 0 <= leg_index < len(self.transforms):
+                legs[k == j] = leg_index
+        # A running sample whose window the encoder has not covered yet (motion_at's NotReady) waits,
+        # and so does every one after it; one outside a running leg is decided without encoder data.
+        latest_s = self.history.latest_stamp_s
+        uncovered = (np.ones(len(candidates), dtype=bool) if latest_s is None
+                     else latest_s < stamps_ns * 1e-9 + self.history.half_window_s)
+        blocked = (legs >= 0) & uncovered
+        if blocked.any():
+            first = int(np.argmax(blocked))
+            pending.extendleft(reversed(candidates[first:]))
+            candidates, stamps_ns, legs = candidates[:first], stamps_ns[:first], legs[:first]
+        ready = candidates
+        if not ready:
+            return []
+        running = legs >= 0
+        self.skipped['not_running'] += int(np.count_nonzero(~running))
+        index = np.flatnonzero(running)
+        covered, _, omega, alpha = self.history.motions_at(stamps_ns[index] * 1e-9)
+        self.skipped['encoder_gap'] += int(np.count_nonzero(~covered))
+        index, omega, alpha = index[covered], omega[covered], alpha[covered]
+        table = specific_force_table_frame_mps2(omega, alpha, radius_m=self.plan.radius_m,
+                                                gravity_mps2=self.gravity_mps2)
+        out: list[Reference] = []
+        for leg_index in np.unique(legs[index]):
+            transform = self.transforms[leg_index]
+            mine = legs[index] == leg_index
+            f = table[mine]
+            # a = T f written out per component (no matmul): a sample's bits do not depend on how many
+            # samples share its batch, so the live node (batches) and the offline pipeline agree exactly.
+            accel = np.stack([transform[i, 0] * f[:, 0] + transform[i, 1] * f[:, 1] + transform[i, 2] * f[:, 2]
+                              for i in range(3)], axis=-1)
+            rate = np.outer(omega[mine], transform[:, 2])           # T (0, 0, ω)
+            for j, a, w in zip(index[mine], accel, rate):
+                stamp_ns, token = ready[j]
+                out.append(Reference(stamp_ns=stamp_ns, token=token, accel_mps2=a, rate_rad_s=w,
+                                     leg_index=int(leg_index)))
+        if len(out) > 1 and len(np.unique(legs[index])) > 1:
+            out.sort(key=lambda r: r.stamp_ns)
+        self.published += len(out)
+        return out
+
     def expire(self) -> int:
         """Drop samples that waited longer than the timeout behind the newest; how many were dropped."""
         dropped = 0
@@ -227,31 +339,4 @@ class ReferenceModel:
         return leg_index
 
     def _drain(self) -> list[Reference]:
-        out: list[Reference] = []
-        pending = self._pending
-        while pending:
-            stamp_ns, token = pending[0]
-            if stamp_ns > self._motor_latest_ns:
-                return out
-            leg_index = self._leg_at(stamp_ns)
-            if leg_index is None:
-                pending.popleft()
-                self.skipped['not_running'] += 1
-                continue
-            try:
-                motion = self.history.motion_at(stamp_ns * 1e-9)
-            except NotReady:
-                return out
-            except NoCoverage:
-                pending.popleft()
-                self.skipped['encoder_gap'] += 1
-                continue
-            pending.popleft()
-            transform = self.transforms[leg_index]
-            accel = reference_accel_sensor_mps2(motion, transform=transform, radius_m=self.plan.radius_m,
-                                                gravity_mps2=self.gravity_mps2)
-            rate = transform @ np.array([0.0, 0.0, motion.omega_rad_s])
-            out.append(Reference(stamp_ns=stamp_ns, token=token, accel_mps2=accel, rate_rad_s=rate,
-                                 leg_index=leg_index))
-            self.published += 1
-        return out
+        return self.drain_batch()

@@ -12,7 +12,8 @@
       bias_z: {value: null, sigma: null, observable: false}   # never a number when not observable
     verdict:
       overall: pass | fail | inconclusive | not_observable
-      reasons: []               # why overall is not what the parameters say: e.g. the run is incomplete
+      reasons: []               # why overall is not what the parameters say (the run is incomplete), and
+                                # data of running legs the run lost (core.calibration.loss_reasons)
       rule: ...
       parameters: {misalign_xy: {verdict: pass, nominal: 0.0, limit: 0.0034}, ...}
     correction:                 # null unless all 12 are observable
@@ -112,7 +113,7 @@ class CalibrationResult:
     confidence_sigma: float = 2.0       # k of the verdict's k-σ interval
     run_complete: bool = True           # the plan reached DONE (False: overall never pass)
     incomplete_reason: str = ''         # why not, when run_complete is False
-    verdict_reasons: tuple[str, ...] = ()   # why overall differs from the parameters' verdict
+    verdict_reasons: tuple[str, ...] = ()   # why overall differs from the parameters', and data the run lost
     evidence: dict[str, Any] | None = None  # the bag: calib_rig.bag.evidence.bag_evidence
     rig: dict[str, Any] | None = None          # core.rig_model.rig_section: the extended estimate's rig terms
     uncertainty: dict[str, Any] | None = None  # core.rig_model.budget_section: the budget; the verdict used u_c

@@ -3,7 +3,7 @@
 The live estimator node publishes this document once, latched, on
 ``calibration/config`` (std_msgs/String, YAML); the recorder keeps it in the
 bag like every other topic of the cell. It holds what the final result
-depends on besides the pairs: the noise model, the pairing timeout, the IMU
+depends on besides the pairs: the noise model, the pairing's memory bound, the IMU
 rate (for the CRB prediction in the report) and the *text* of the plan, the
 sensor specification and (in simulation) the truth file, so a bag copied
 anywhere, or recovered after a crash, still says how its run was computed::
@@ -12,8 +12,8 @@ anywhere, or recovered after a crash, still says how its run was computed::
     run_id: 20261213-173012
     noise_model: static
     imu_rate_hz: 200.0
-    pair_timeout_s: 1.0
-    finish_grace_s: 1.0
+    pair_memory_s: 60.0
+    finish_grace_s: 2.0
     files:
       plan: {path: /abs/config/plans/short.yaml, text: "name: short ..."}
       sensor_spec: {path: ..., text: ...}
@@ -30,8 +30,10 @@ import yaml
 
 from calib_rig.core.cell_config import CellConfig
 from calib_rig.core.errors import ParameterFileError
+from calib_rig.core.node_params import defaults
 
 FORMAT = 'calib_rig.estimator_config/1'
+DEFAULT_PAIR_MEMORY_S = float(defaults('estimator')['pair_memory_s'])
 FILE_KINDS = ('plan', 'sensor_spec', 'truth', 'cell_config')
 
 
@@ -45,14 +47,14 @@ class RecordedFile:
 class EstimatorConfig:
     noise_model: str
     imu_rate_hz: float
-    pair_timeout_s: float
+    pair_memory_s: float
     finish_grace_s: float
     run_id: str = ''
     files: dict[str, RecordedFile] = field(default_factory=dict)   # kind (FILE_KINDS) → file
 
     def to_yaml(self) -> str:
         document = {'format': FORMAT, 'run_id': self.run_id, 'noise_model': self.noise_model,
-                    'imu_rate_hz': float(self.imu_rate_hz), 'pair_timeout_s': float(self.pair_timeout_s),
+                    'imu_rate_hz': float(self.imu_rate_hz), 'pair_memory_s': float(self.pair_memory_s),
                     'finish_grace_s': float(self.finish_grace_s),
                     'files': {kind: {'path': f.path, 'text': f.text} for kind, f in self.files.items()}}
         return yaml.safe_dump(document, sort_keys=False, width=100)
@@ -69,7 +71,7 @@ class EstimatorConfig:
         return written
 
 
-def estimator_config(cell: CellConfig, *, noise_model: str, pair_timeout_s: float,
+def estimator_config(cell: CellConfig, *, noise_model: str, pair_memory_s: float,
                      finish_grace_s: float) -> EstimatorConfig:
     """The estimator's document for this run, from the texts the runner read (nothing is read again).
 
@@ -80,7 +82,7 @@ def estimator_config(cell: CellConfig, *, noise_model: str, pair_timeout_s: floa
              for kind in ('plan', 'sensor_spec', 'truth') if kind in cell.files}
     files['cell_config'] = RecordedFile(cell.source, cell.to_yaml())
     return EstimatorConfig(noise_model=noise_model, imu_rate_hz=float(sampling.imu_rate_hz),
-                           pair_timeout_s=float(pair_timeout_s), finish_grace_s=float(finish_grace_s),
+                           pair_memory_s=float(pair_memory_s), finish_grace_s=float(finish_grace_s),
                            run_id=cell.run_id, files=files)
 
 
@@ -98,7 +100,9 @@ def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:
         files = {kind: RecordedFile(str(item['path']), str(item['text']))
                  for kind, item in (document.get('files') or {}).items() if kind in FILE_KINDS}
         return EstimatorConfig(noise_model=str(document['noise_model']), imu_rate_hz=float(document['imu_rate_hz']),
-                               pair_timeout_s=float(document['pair_timeout_s']),
+                               # Bags before the pairing merged by stamp recorded a timeout instead: the
+                               # bound is then the default (within it, the merge gives up nothing).
+                               pair_memory_s=float(document.get('pair_memory_s', DEFAULT_PAIR_MEMORY_S)),
                                finish_grace_s=float(document['finish_grace_s']),
                                run_id=str(document.get('run_id') or ''), files=files)
     except (KeyError, TypeError, ValueError) as exc:

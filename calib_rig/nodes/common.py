@@ -10,11 +10,14 @@ import math
 import sys
 from collections.abc import Callable, Iterable
 from dataclasses import fields, is_dataclass
+from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import (
     InvalidHandle,
     InvalidParameterValueException,
@@ -45,17 +48,24 @@ MOTOR_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=250,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 assert qos_profile_sensor_data.reliability == SENSOR_QOS.reliability
+# A node that reads a sensor stream in batches (PolledInputs): its own queue holds 5 s at 819.2 Hz, so a
+# loaded machine that leaves it unscheduled for seconds loses nothing. Only the reader's depth differs.
+SENSOR_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4096,
+                              reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
 class StartupError(CalibRigError):
     """A node cannot start: a parameter, file or port is wrong. One line names it."""
 
 
-def stamp_from_seconds(stamp_s: float) -> TimeMsg:
+def stamp_ns_from_seconds(stamp_s: float) -> int:
+    """A stamp in seconds as header nanoseconds: whole seconds, then the fraction rounded to 1 ns."""
     sec = math.floor(stamp_s)
-    nanosec = int(round((stamp_s - sec) * 1e9))
-    if nanosec >= 1_000_000_000:
-        sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return TimeMsg(sec=int(sec), nanosec=nanosec)
+    return int(sec) * 1_000_000_000 + int(round((stamp_s - sec) * 1e9))
+
+
+def stamp_from_seconds(stamp_s: float) -> TimeMsg:
+    stamp = stamp_ns_from_seconds(stamp_s)
+    return TimeMsg(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
 
 
 def stamp_ns(stamp: TimeMsg) -> int:
@@ -267,6 +277,77 @@ def create_batched_subscription(node: Node, msg_type, topic: str, callback: Call
 
     subscription = node.create_subscription(msg_type, topic, on_message, qos, raw=raw)
     return subscription
+
+
+class _NotByTheExecutor(CallbackGroup):
+    """A callback group no executor serves: its subscriptions are read by PolledInputs alone.
+
+    rclpy's executor leaves out of its wait set what ``can_execute`` refuses, so these
+    subscriptions cost it nothing; their messages wait in the DDS reader's queue.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+class PolledInputs:
+    """Raw subscriptions read on a steady timer: everything queued at once, handed over as a list of bytes.
+
+    rclpy's executor wakes once per message and rebuilds its wait set in Python each time
+    (~0.1-0.3 ms on this machine): at 819.2 Hz on two topics that alone is a third of a
+    core. Polling every ``period_s`` costs one wakeup per period whatever the rate, and the
+    batch lets the node decode (core CDR offsets, bag.fields) and filter in bulk. The delay
+    it adds is at most ``period_s``. Within a poll, topics are read in the order added.
+    """
+
+    # A poll takes at most this many messages per topic (what is left waits for the next poll).
+    MAX_BATCH = 4096
+
+    def __init__(self, node: Node, *, period_s: float | None) -> None:
+        """``period_s`` None: no timer, the owner calls poll() (from a thread of its own if it likes:
+        no executor ever touches these subscriptions)."""
+        self._node = node
+        self._group = _NotByTheExecutor()
+        self._inputs: list[tuple[Any, Callable[[list[bytes]], None]]] = []
+        self.polls = 0
+        self.taken = 0
+        if period_s is not None:
+            # Steady time: under use_sim_time a ROS-time timer would stop with /clock.
+            node.create_timer(period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def add(self, msg_type, topic: str, on_batch: Callable[[list[bytes]], None], qos=SENSOR_INPUT_QOS):
+        subscription = self._node.create_subscription(msg_type, topic, _never_called, qos, raw=True,
+                                                      callback_group=self._group)
+        self._inputs.append((subscription, on_batch))
+        return subscription
+
+    def poll(self) -> None:
+        self.polls += 1
+        for subscription, on_batch in self._inputs:
+            batch: list[bytes] = []
+            try:
+                with subscription.handle:
+                    take = subscription.handle.take_message
+                    while len(batch) < self.MAX_BATCH:
+                        taken = take(subscription.msg_type, True)
+                        if taken is None:
+                            break
+                        batch.append(taken[0])
+            except InvalidHandle:   # destroyed meanwhile (shutdown)
+                return
+            if batch:
+                self.taken += len(batch)
+                on_batch(batch)
+
+
+def _never_called(_msg) -> None:
+    raise AssertionError('a PolledInputs subscription was served by an executor')
 
 
 def run_node(node_factory: Callable[[], Node], args=None, *, spin: Callable[[Node], None] | None = None) -> int:

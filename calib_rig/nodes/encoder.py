@@ -9,7 +9,9 @@ quantities; the input-acceleration model fits the angle stream itself.
 from __future__ import annotations
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 
+from calib_rig.bag.fields import TableStatePacker
 from calib_rig.core.kinematics import m_method_omega_rad_s, velocity_resolution_rad_s, wrapped_count_difference
 from calib_rig.devices.encoder_driver import EncoderDriver
 from calib_rig.devices.errors import DeviceError
@@ -25,7 +27,7 @@ from calib_rig.nodes.common import (
     key_values,
     node_configuration,
     run_node,
-    stamp_from_seconds,
+    stamp_ns_from_seconds,
     stats_key_values,
 )
 from calib_rig.topics import TOPIC_TABLE
@@ -49,6 +51,8 @@ class EncoderNode(Node):
             raise StartupError(f'encoder: {exc}') from None
         self.resolution_rad_s = velocity_resolution_rad_s(sample_period_s=self.sample_period_s)
         self.publisher = self.create_publisher(TableState, TOPIC_TABLE, SENSOR_QOS)
+        # Each sample goes out as bytes packed into a template holding the frame (bag.fields).
+        self.packer = self._make_packer()
         self._previous = None  # (sample_counter, position_counts, omega_rad_s)
         self.published = 0
         self.last_omega_rad_s = 0.0
@@ -58,6 +62,20 @@ class EncoderNode(Node):
         self.create_timer(0.1, self.reader.raise_if_failed)
         self.get_logger().info(f'reading {ports.encoder}, T_s = {self.sample_period_s * 1e3:g} ms, '
                                f'Q_v = {self.resolution_rad_s:.3g} rad/s')
+
+    def _make_packer(self) -> TableStatePacker:
+        template = TableState()
+        template.header.frame_id = self.frame_id
+        packer = TableStatePacker(serialize_message(template))
+        check = deserialize_message(packer.pack(1_234_567_890_123_456_789, sample_counter=7, angle_rad=1.5,
+                                                omega_rad_s=-2.5, alpha_rad_s2=0.25, omega_resolution_rad_s=0.125),
+                                    TableState)
+        if (check.header.frame_id != self.frame_id or check.header.stamp.sec != 1_234_567_890
+                or check.header.stamp.nanosec != 123_456_789 or check.sample_counter != 7
+                or (check.angle_rad, check.omega_rad_s, check.alpha_rad_s2, check.omega_resolution_rad_s)
+                != (1.5, -2.5, 0.25, 0.125)):
+            raise StartupError('encoder: the packed TableState does not read back as written')
+        return packer
 
     def _publish(self, samples) -> None:
         for sample in samples:
@@ -70,15 +88,10 @@ class EncoderNode(Node):
                     omega_rad_s = float(m_method_omega_rad_s(m_e, sample_period_s=self.sample_period_s * periods))
                     alpha_rad_s2 = (omega_rad_s - omega0) / (self.sample_period_s * periods)
             self._previous = (sample.sample_counter, sample.position_counts, omega_rad_s)
-            msg = TableState()
-            msg.header.stamp = stamp_from_seconds(sample.stamp_s)
-            msg.header.frame_id = self.frame_id
-            msg.sample_counter = sample.sample_counter
-            msg.angle_rad = sample.angle_rad
-            msg.omega_rad_s = omega_rad_s
-            msg.alpha_rad_s2 = alpha_rad_s2
-            msg.omega_resolution_rad_s = self.resolution_rad_s
-            self.publisher.publish(msg)
+            self.publisher.publish(self.packer.pack(
+                stamp_ns_from_seconds(sample.stamp_s), sample_counter=sample.sample_counter,
+                angle_rad=sample.angle_rad, omega_rad_s=omega_rad_s, alpha_rad_s2=alpha_rad_s2,
+                omega_resolution_rad_s=self.resolution_rad_s))
             self.published += 1
             self.last_omega_rad_s = omega_rad_s
 

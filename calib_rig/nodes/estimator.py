@@ -2,9 +2,13 @@
 
 While the plan runs, every pair of ``imu/data_raw`` and ``imu/reference``
 with the same stamp goes through the 12-state filter (core.estimator,
-sequential path), and every n-th update is published as ErrorState. When the
-motor command node reports the plan complete, the node waits a grace period
-for the last pairs, then computes the final result from all pairs
+sequential path), and every n-th update is published as ErrorState. Pairing
+waits for a late sample whatever the load or the transport (core.pairing: a
+merge by stamp, bounded in memory, never a timeout), so the result equals
+the replay of the run's bag. When the motor command node reports the plan
+complete, the node waits until the IMU stream is past the end of the plan and
+the references have been quiet for ``finish_grace_s`` (at most
+``finish_timeout_s``), then computes the final result from all pairs
 (core.calibration: the same function the offline replay calls), writes
 calibration.yaml, the report and plots into the run folder, and publishes the
 CalibrationResult latched (reliable, transient-local).
@@ -16,11 +20,14 @@ import math
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
+from calib_rig.bag.fields import imu_fields
 from calib_rig.core.calibration import calibrate
 from calib_rig.core.collector import PairCollector
 from calib_rig.core.errors import CalibRigError, EstimatorError
@@ -34,12 +41,11 @@ from calib_rig.nodes.common import (
     LATCHED_QOS,
     OK,
     RELIABLE_QOS,
-    SENSOR_QOS,
     WARN,
     Diagnostics,
+    PolledInputs,
     PublisherGuard,
     StartupError,
-    create_batched_subscription,
     declare_str,
     device_configuration,
     key_values,
@@ -49,6 +55,9 @@ from calib_rig.nodes.common import (
 )
 from calib_rig.topics import TOPIC_CONFIG, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
+
+# How often the input streams are read (PolledInputs): the latency it adds at most, s.
+POLL_PERIOD_S = 0.005
 
 _VERDICT_CODES = {Verdict.PASS.value: CalibrationResult.VERDICT_PASS,
                   Verdict.FAIL.value: CalibrationResult.VERDICT_FAIL,
@@ -68,8 +77,9 @@ class EstimatorNode(Node):
         self.noise_model = params['noise_model']
         self.imu_rate_hz = sampling.imu_rate_hz      # the device's, for the CRB prediction in the report
         self.every_n = params['error_state_every_n']
-        pair_timeout_s = params['pair_timeout_s']
+        pair_memory_s = params['pair_memory_s']
         self.finish_grace_s = params['finish_grace_s']
+        self.finish_timeout_s = params['finish_timeout_s']
         self.spec = config.spec
         self.plan = config.plan
         self.truth_state = config.truth.state if config.truth is not None else None
@@ -79,14 +89,16 @@ class EstimatorNode(Node):
         except (CalibRigError, ValueError) as exc:
             raise StartupError(f'estimator: {exc}') from None
         # What the result depends on besides the pairs, into the bag: the replay re-estimates from it.
-        recorded = estimator_config(config, noise_model=self.noise_model, pair_timeout_s=pair_timeout_s,
+        recorded = estimator_config(config, noise_model=self.noise_model, pair_memory_s=pair_memory_s,
                                     finish_grace_s=self.finish_grace_s)
         # Every pair, for the final result (≈ 100 B a pair: 819.2 Hz for 10 min is 50 MB).
-        self.collector = PairCollector(pair_timeout_s=pair_timeout_s)
+        self.collector = PairCollector(imu_rate_hz=sampling.imu_rate_hz, pair_memory_s=pair_memory_s)
         self.pairer = self.collector.pairer
         self.saturated = 0
         self._rank = 0
         self.done_at: float | None = None
+        self.reference_heard_at = time.monotonic()
+        self.newest_measured_ns: int | None = None
         self.finished = False
         self.failure = ''
         self.exit_status = 0
@@ -94,8 +106,12 @@ class EstimatorNode(Node):
         self.result_pub = self.create_publisher(CalibrationResult, TOPIC_RESULT, LATCHED_QOS)
         self.config_pub = self.create_publisher(String, TOPIC_CONFIG, LATCHED_QOS)
         self.config_pub.publish(String(data=recorded.to_yaml()))
-        create_batched_subscription(self, Imu, TOPIC_IMU, self._on_measured, SENSOR_QOS)
-        create_batched_subscription(self, Imu, TOPIC_REFERENCE, self._on_reference, SENSOR_QOS)
+        # Both streams read in batches (PolledInputs): one wakeup per poll, one filter update per batch.
+        self.frame_id = ''
+        self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S)
+        self.inputs.add(Imu, TOPIC_IMU, self._on_measured)
+        self.inputs.add(Imu, TOPIC_REFERENCE, self._on_reference)
+        self._checked: set[str] = set()
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
         self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR),
                                     on_foreign=self._on_foreign_publisher)
@@ -114,40 +130,72 @@ class EstimatorNode(Node):
         if msg.state == MotorState.STATE_DONE and self.done_at is None:
             self.done_at = time.monotonic()
 
-    def _on_measured(self, msg: Imu) -> None:
-        a = msg.linear_acceleration
-        pair = self.collector.add_measured(stamp_ns(msg.header.stamp), (a.x, a.y, a.z))
-        if pair is not None:
-            self._use(pair, header=msg.header)
-
-    def _on_reference(self, msg: Imu) -> None:
+    def _check_layout(self, topic: str, raw: bytes) -> None:
+        """The first message of a stream: the CDR offsets (bag.fields) must read what rclpy reads."""
+        msg = deserialize_message(raw, Imu)
         a, w = msg.linear_acceleration, msg.angular_velocity
-        pair = self.collector.add_reference(stamp_ns(msg.header.stamp), (a.x, a.y, a.z), (w.x, w.y, w.z))
-        if pair is not None:
-            self._use(pair, header=msg.header)
+        if imu_fields(raw) != (stamp_ns(msg.header.stamp), (a.x, a.y, a.z), (w.x, w.y, w.z)):
+            self._fail(f'{topic}: the fast sensor_msgs/Imu reader disagrees with rclpy on the first message')
+        self._checked.add(topic)
+        if topic == TOPIC_IMU:
+            self.frame_id = msg.header.frame_id
 
-    def _use(self, pair, *, header) -> None:
-        if self.finished or self.failure:
+    def _on_measured(self, batch: list[bytes]) -> None:
+        if TOPIC_IMU not in self._checked:
+            self._check_layout(TOPIC_IMU, batch[0])
+        add, pairs = self.collector.add_measured, []
+        newest = self.newest_measured_ns
+        for raw in batch:
+            stamp, accel, _ = imu_fields(raw)
+            if newest is None or stamp > newest:
+                newest = stamp
+            pair = add(stamp, accel)
+            if pair is not None:
+                pairs.append(pair)
+        self.newest_measured_ns = newest
+        self._use(pairs)
+
+    def _on_reference(self, batch: list[bytes]) -> None:
+        self.reference_heard_at = time.monotonic()
+        if TOPIC_REFERENCE not in self._checked:
+            self._check_layout(TOPIC_REFERENCE, batch[0])
+        add, pairs = self.collector.add_reference, []
+        for raw in batch:
+            stamp, accel, rate = imu_fields(raw)
+            pair = add(stamp, accel, rate)
+            if pair is not None:
+                pairs.append(pair)
+        self._use(pairs)
+
+    def _use(self, pairs: list) -> None:
+        """The batch's pairs into the filter: all but the last at once (update_batch: the same result as
+        one by one), the last alone so that ErrorState carries its innovation."""
+        if not pairs or self.finished or self.failure:
             return
-        self.collector.keep(pair)
+        for pair in pairs:
+            self.collector.keep(pair)
+        before = self.filter.n_used
         try:
-            used = self.filter.update(measured_mps2=pair.measured, reference_mps2=pair.reference.accel_mps2)
+            if len(pairs) > 1:
+                self.filter.update_batch(measured_mps2=[p.measured for p in pairs[:-1]],
+                                         reference_mps2=[p.reference.accel_mps2 for p in pairs[:-1]])
+            last_used = self.filter.update(measured_mps2=pairs[-1].measured,
+                                           reference_mps2=pairs[-1].reference.accel_mps2)
         except EstimatorError as exc:
             self._fail(f'estimate stopped: {exc}')
             return
-        if not used:
-            self.saturated += 1
-            return
-        if self.filter.n_used % self.every_n == 0:
-            self._publish_error_state(header)
+        self.saturated = self.filter.n_saturated
+        # One ErrorState per batch at most: when the batch passed a multiple of error_state_every_n.
+        if last_used and self.filter.n_used // self.every_n > before // self.every_n:
+            self._publish_error_state(pairs[-1].stamp_ns)
 
     # ------------------------------------------------------------------ outputs
-    def _publish_error_state(self, header) -> None:
+    def _publish_error_state(self, stamp: int) -> None:
         covariance = self.filter.covariance
         information = self.filter.information_matrix
         msg = ErrorState()
-        msg.header.stamp = header.stamp
-        msg.header.frame_id = header.frame_id
+        msg.header.stamp = TimeMsg(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
+        msg.header.frame_id = self.frame_id
         msg.state = self.filter.state.tolist()
         msg.sigma = np.sqrt(np.diag(covariance)).tolist()
         msg.covariance = covariance.reshape(-1).tolist()
@@ -159,15 +207,25 @@ class EstimatorNode(Node):
         if self._rank < 12:
             self._rank = information_rank(information)
         msg.information_rank = self._rank
-        msg.leg_index = self.collector.legs[-1] if len(self.collector) else 0
+        msg.leg_index = self.collector.leg_at(self.collector.stamps_ns[-1]) if len(self.collector) else 0
         msg.leg_name = self.plan.legs[msg.leg_index].name if msg.leg_index < len(self.plan.legs) else ''
         self.error_pub.publish(msg)
 
     def _check_finish(self) -> None:
         if self.finished or self.failure or self.done_at is None:
             return
-        if time.monotonic() - self.done_at < self.finish_grace_s:
+        now = time.monotonic()
+        # The last references may still be on their way (a loaded machine, a slow transport): finish once
+        # the IMU stream is past the plan's end and the reference stream has been quiet for the grace.
+        done_ns = self.collector.done_stamp_ns
+        imu_past_end = done_ns is not None and self.newest_measured_ns is not None and self.newest_measured_ns > done_ns
+        quiet = now - max(self.done_at, self.reference_heard_at) >= self.finish_grace_s
+        if not (imu_past_end and quiet) and now - self.done_at < self.finish_timeout_s:
             return
+        if not (imu_past_end and quiet):
+            self.get_logger().warning(f'finishing {self.finish_timeout_s:g} s after the plan completed although '
+                                      + ('the IMU stream has not passed its end' if not imu_past_end
+                                         else 'references still arrive'))
         self.pairer.flush()
         self.finished = True
         if not len(self.collector):
@@ -224,20 +282,25 @@ class EstimatorNode(Node):
     def _diagnose(self):
         stats = self.pairer.stats
         waiting_measured, waiting_reference = self.pairer.waiting
+        losses = self.collector.losses()
         values = key_values(samples_used=self.filter.n_used, saturated=self.saturated, pairs=stats.pairs,
-                            expired_measured=stats.expired_measured, expired_reference=stats.expired_reference,
-                            out_of_order=stats.out_of_order, duplicate=stats.duplicate,
+                            unpaired_measured=stats.unpaired_measured, unpaired_reference=stats.unpaired_reference,
+                            out_of_order=stats.out_of_order, duplicate=stats.duplicate, evicted=stats.evicted,
                             waiting_measured=waiting_measured, waiting_reference=waiting_reference,
-                            noise_model=self.noise_model, finished=self.finished)
+                            noise_model=self.noise_model, finished=self.finished, **losses)
         if self.failure:
             return ERROR, self.failure, values
         if self.guard.foreign:
             return ERROR, self.guard.summary, values
-        if stats.expired_reference:
-            # A reference whose measured sample never came (or came too late): a pair lost, not a pause.
-            # (Expired measured samples are the IMU's samples outside a running leg: expected.)
-            return WARN, (f'{stats.expired_reference} references lost their measured sample (expired after '
-                          'the pairing timeout): the machine or the transport is too slow'), values
+        lost = losses['imu_samples_lost_in_legs'] + stats.unpaired_reference + stats.evicted
+        if lost:
+            # Samples of running legs that never reached this node, or a stream so far behind that the
+            # memory bound gave up on it: pairs lost, not a pause. (Unpaired measured samples outside
+            # the legs are the IMU's samples while nothing runs: expected.)
+            return WARN, (f'{losses["imu_samples_lost_in_legs"]} IMU samples of running legs lost on the way, '
+                          f'{stats.unpaired_reference} references without their IMU sample, {stats.evicted} '
+                          'given up by the memory bound: the transport lost data or the machine is far '
+                          'behind'), values
         if self.saturated or stats.out_of_order or stats.duplicate:
             return WARN, (f'{self.saturated} saturated, {stats.out_of_order} out of order, '
                           f'{stats.duplicate} duplicate'), values

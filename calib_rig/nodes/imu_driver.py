@@ -17,9 +17,12 @@ such readings by value.
 
 from __future__ import annotations
 
+from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
+from calib_rig.bag.fields import ImuPacker
 from calib_rig.devices.errors import DeviceError
 from calib_rig.devices.imu_driver import ImuDriver
 from calib_rig.devices.imu_protocol import GYRO_RAD_S_PER_LSB, INT14_MAX, DiagStat
@@ -36,6 +39,7 @@ from calib_rig.nodes.common import (
     node_configuration,
     run_node,
     stamp_from_seconds,
+    stamp_ns_from_seconds,
     stats_key_values,
 )
 from calib_rig.topics import TOPIC_IMU
@@ -80,6 +84,9 @@ class ImuDriverNode(Node):
         except DeviceError as exc:
             raise StartupError(f'imu_driver: {exc}') from None
         self.publisher = self.create_publisher(Imu, TOPIC_IMU, SENSOR_QOS)
+        # An unsaturated sample goes out as bytes packed into a template that holds the frame and the
+        # nominal covariances (bag.fields.ImuPacker: ~4 µs instead of ~40 µs for a message object).
+        self.packer = self._make_packer()
         self.published = 0
         self.saturated = 0          # accelerometer beyond the spec's range (ImuSample.saturated)
         self.gyro_saturated = 0     # a gyro axis at its 14-bit full scale: expected above 7.1 rad/s
@@ -93,25 +100,49 @@ class ImuDriverNode(Node):
         self.get_logger().info(f'reading {ports.imu} at {self.sample_rate_hz:g} Hz, publishing '
                                f'{self.publisher.topic_name}')
 
+    def _message(self) -> Imu:
+        msg = Imu()
+        msg.header.frame_id = self.frame_id
+        msg.orientation_covariance[0] = -1.0  # REP-145: orientation not measured
+        msg.angular_velocity_covariance = self._gyro_cov
+        msg.linear_acceleration_covariance = self._accel_cov
+        return msg
+
+    def _flagged_message(self, sample, gyro_flags: tuple[bool, bool, bool]) -> Imu:
+        """A saturated sample, its axes flagged in the covariance (module doc)."""
+        msg = self._message()
+        msg.header.stamp = stamp_from_seconds(sample.stamp_s)
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = sample.gyro_rad_s
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = sample.accel_mps2
+        if any(gyro_flags):
+            msg.angular_velocity_covariance = flagged_covariance(self._gyro_cov, gyro_flags, GYRO_RANGE_RAD_S)
+        if sample.saturated:
+            accel_flags = saturated_axes(sample.accel_mps2, self.spec.range_mps2 * (1.0 + 1e-12))
+            msg.linear_acceleration_covariance = flagged_covariance(self._accel_cov, accel_flags,
+                                                                    self.spec.range_mps2)
+        return msg
+
+    def _make_packer(self) -> ImuPacker:
+        packer = ImuPacker(serialize_message(self._message()))
+        check = deserialize_message(packer.pack(1_234_567_890_123_456_789, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0)), Imu)
+        expected = self._message()
+        expected.header.stamp = TimeMsg(sec=1_234_567_890, nanosec=123_456_789)
+        expected.angular_velocity.x, expected.angular_velocity.y, expected.angular_velocity.z = 1.0, 2.0, 3.0
+        expected.linear_acceleration.x, expected.linear_acceleration.y, expected.linear_acceleration.z = 4.0, 5.0, 6.0
+        if check != expected:
+            raise StartupError('imu_driver: the packed sensor_msgs/Imu does not read back as written')
+        return packer
+
     def _publish(self, samples) -> None:
+        pack, publish = self.packer.pack, self.publisher.publish
         for sample in samples:
-            msg = Imu()
-            msg.header.stamp = stamp_from_seconds(sample.stamp_s)
-            msg.header.frame_id = self.frame_id
-            msg.orientation_covariance[0] = -1.0  # REP-145: orientation not measured
-            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = sample.gyro_rad_s
-            msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = sample.accel_mps2
             gyro_flags = saturated_axes(sample.gyro_rad_s, _GYRO_SATURATED_RAD_S)
             gyro_saturated = any(gyro_flags)
-            msg.angular_velocity_covariance = (flagged_covariance(self._gyro_cov, gyro_flags, GYRO_RANGE_RAD_S)
-                                               if gyro_saturated else self._gyro_cov)
-            if sample.saturated:
-                accel_flags = saturated_axes(sample.accel_mps2, self.spec.range_mps2 * (1.0 + 1e-12))
-                msg.linear_acceleration_covariance = flagged_covariance(self._accel_cov, accel_flags,
-                                                                        self.spec.range_mps2)
+            if gyro_saturated or sample.saturated:
+                publish(self._flagged_message(sample, gyro_flags))
             else:
-                msg.linear_acceleration_covariance = self._accel_cov
-            self.publisher.publish(msg)
+                publish(pack(stamp_ns_from_seconds(sample.stamp_s), tuple(sample.gyro_rad_s),
+                             tuple(sample.accel_mps2)))
             self.published += 1
             self.saturated += sample.saturated
             self.gyro_saturated += gyro_saturated

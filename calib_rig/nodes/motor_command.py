@@ -24,9 +24,11 @@ import threading
 import time
 
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
+from calib_rig.bag.fields import table_omega_rad_s
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan import Leg
 from calib_rig.core.plan_runner import TICK_S, Mount, PlanRunner, RampTo, RunState, SetSpeed, Stop
@@ -37,11 +39,10 @@ from calib_rig.nodes.common import (
     ERROR,
     MOTOR_STATE_QOS,
     OK,
-    SENSOR_QOS,
     Diagnostics,
+    PolledInputs,
     PublisherGuard,
     StartupError,
-    create_batched_subscription,
     device_configuration,
     key_values,
     node_configuration,
@@ -142,9 +143,13 @@ class MotorCommandNode(Node):
         self._halt = threading.Event()
 
         self.state_pub = self.create_publisher(MotorState, TOPIC_MOTOR, MOTOR_STATE_QOS)
-        create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
-        # Only the arrival time matters here: take the bytes, skip deserialisation.
-        create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS, raw=True)
+        # Both streams are read by the interlock's own thread at each tick (PolledInputs without a
+        # timer): the speed channel and the liveness it checks never wait for the executor. Of the
+        # IMU only the arrival matters, of the encoder the newest ω: bytes, no deserialisation.
+        self.inputs = PolledInputs(self, period_s=None)
+        self.inputs.add(TableState, TOPIC_TABLE, self._on_table)
+        self.inputs.add(Imu, TOPIC_IMU, self._on_imu)
+        self._table_checked = False
         # Stopping is the only request anyone may make; a remount is confirmed at the runner's
         # terminal, which writes "CONFIRM <leg>" to this node's standard input (OperatorChannel).
         self.create_service(Trigger, 'motor/stop', self._on_stop_request)
@@ -177,11 +182,16 @@ class MotorCommandNode(Node):
             self._halt.wait(delay_s)
 
     # ------------------------------------------------------------------ inputs
-    def _on_table(self, msg: TableState) -> None:
+    def _on_table(self, batch: list[bytes]) -> None:
+        if not self._table_checked:   # the offset (bag.fields) must read what rclpy reads
+            msg = deserialize_message(batch[-1], TableState)
+            if table_omega_rad_s(batch[-1]) != msg.omega_rad_s:
+                raise StartupError(f'{TOPIC_TABLE}: the fast TableState reader disagrees with rclpy')
+            self._table_checked = True
         self._last_table_s = time.monotonic()
-        self._last_omega_rad_s = msg.omega_rad_s
+        self._last_omega_rad_s = table_omega_rad_s(batch[-1])
 
-    def _on_imu(self, _raw: bytes) -> None:
+    def _on_imu(self, _batch: list[bytes]) -> None:
         self._last_imu_s = time.monotonic()
 
     def _confirmations(self) -> None:
@@ -214,6 +224,7 @@ class MotorCommandNode(Node):
 
     # ------------------------------------------------------------------ loop
     def _tick(self) -> None:
+        self.inputs.poll()
         if self.runner.finished:
             self._query_quietly()
             return

@@ -20,11 +20,12 @@ Where ``tf2_msgs`` is not importable all the same, nothing is published and the 
 
 from __future__ import annotations
 
-import numpy as np
 from geometry_msgs.msg import TransformStamped  # type: ignore[import-untyped, import-not-found]
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
+from calib_rig.bag.fields import ImuPacker, imu_fields, table_fields
 from calib_rig.core.frames import sensor_pose_in_table
 from calib_rig.core.reference import STATE_RUNNING, Reference, ReferenceModel
 from calib_rig.nodes.common import (
@@ -35,8 +36,9 @@ from calib_rig.nodes.common import (
     SENSOR_QOS,
     WARN,
     Diagnostics,
+    PolledInputs,
     PublisherGuard,
-    create_batched_subscription,
+    StartupError,
     device_configuration,
     key_values,
     node_configuration,
@@ -53,6 +55,10 @@ except ImportError:   # not among the pinned wheels: scripts/setup.sh not run, o
     HAVE_TF2_MSGS = False
 
 
+# How often the input streams are read (PolledInputs): the latency it adds at most, s.
+POLL_PERIOD_S = 0.005
+
+
 class ReferenceModelNode(Node):
 
     def __init__(self):
@@ -65,8 +71,14 @@ class ReferenceModelNode(Node):
                                     pending_timeout_s=params['pending_timeout_s'],
                                     gravity_mps2=config.site.gravity_mps2)
         self.publisher = self.create_publisher(Imu, TOPIC_REFERENCE, SENSOR_QOS)
-        create_batched_subscription(self, TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
-        create_batched_subscription(self, Imu, TOPIC_IMU, self._on_imu, SENSOR_QOS)
+        # Both streams in batches (PolledInputs), the encoder's first so that its samples are in before
+        # the IMU samples they answer; the references go out as bytes packed into a template
+        # (bag.fields.ImuPacker) made from the first IMU sample's frame_id.
+        self.packer: ImuPacker | None = None
+        self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S)
+        self.inputs.add(TableState, TOPIC_TABLE, self._on_table)
+        self.inputs.add(Imu, TOPIC_IMU, self._on_imu)
+        self._table_checked = False
         self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
         self.create_timer(0.1, self._expire)
         # Samples that waited too long while a leg ran are lost to the calibration; those dropped
@@ -117,21 +129,45 @@ class ReferenceModelNode(Node):
         self._publish(self.model.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state,
                                                  leg_index=msg.leg_index))
 
-    def _on_table(self, msg: TableState) -> None:
-        self._publish(self.model.add_encoder(stamp_ns=stamp_ns(msg.header.stamp), angle_rad=msg.angle_rad))
+    def _on_table(self, batch: list[bytes]) -> None:
+        if not self._table_checked:
+            msg = deserialize_message(batch[0], TableState)
+            if table_fields(batch[0]) != (stamp_ns(msg.header.stamp), msg.angle_rad):
+                raise StartupError(f'{TOPIC_TABLE}: the fast TableState reader disagrees with rclpy')
+            self._table_checked = True
+        self._publish(self.model.add_encoder_batch([table_fields(raw) for raw in batch]))
 
-    def _on_imu(self, msg: Imu) -> None:
-        self._publish(self.model.add_imu(stamp_ns=stamp_ns(msg.header.stamp), token=msg.header))
+    def _on_imu(self, batch: list[bytes]) -> None:
+        if self.packer is None:
+            self.packer = self._make_packer(batch[0])
+        self._publish(self.model.add_imu_batch([(imu_fields(raw)[0], None) for raw in batch]))
+
+    @staticmethod
+    def _make_packer(first: bytes) -> ImuPacker:
+        """The reference's template: the IMU's frame_id, no orientation (covariance[0] = −1, REP-145)."""
+        msg = deserialize_message(first, Imu)
+        a, w = msg.linear_acceleration, msg.angular_velocity
+        if imu_fields(first) != (stamp_ns(msg.header.stamp), (a.x, a.y, a.z), (w.x, w.y, w.z)):
+            raise StartupError(f'{TOPIC_IMU}: the fast sensor_msgs/Imu reader disagrees with rclpy')
+        template = Imu()
+        template.header.frame_id = msg.header.frame_id
+        template.orientation_covariance[0] = -1.0
+        packer = ImuPacker(serialize_message(template))
+        check = deserialize_message(packer.pack(stamp_ns(msg.header.stamp), (1.0, 2.0, 3.0), (4.0, 5.0, 6.0)), Imu)
+        if (check.header.frame_id != msg.header.frame_id or check.angular_velocity.z != 3.0
+                or check.linear_acceleration.x != 4.0 or check.header.stamp != msg.header.stamp):
+            raise StartupError(f'{TOPIC_REFERENCE}: the packed reference does not read back as written')
+        return packer
 
     def _publish(self, references: list[Reference]) -> None:
+        if not references:
+            return
+        if self.packer is None:   # a reference can only follow an IMU sample, which made the packer
+            raise StartupError('a reference before any IMU sample')
+        pack, publish = self.packer.pack, self.publisher.publish
         for reference in references:
-            msg = Imu()
-            msg.header = reference.token
-            msg.orientation_covariance[0] = -1.0
-            rate, accel = np.asarray(reference.rate_rad_s, dtype=float), np.asarray(reference.accel_mps2, dtype=float)
-            msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = (float(v) for v in rate)
-            msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = (float(v) for v in accel)
-            self.publisher.publish(msg)
+            publish(pack(reference.stamp_ns, tuple(reference.rate_rad_s.tolist()),
+                         tuple(reference.accel_mps2.tolist())))
 
     def _diagnose(self):
         skipped = self.model.skipped

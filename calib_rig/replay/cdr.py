@@ -8,7 +8,6 @@ fields the replay reads are still there.
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -16,38 +15,12 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from calib_rig.bag.errors import MessageDefinitionError
+from calib_rig.bag.fields import CDR_LE, imu_fields, motor_fields
 from calib_rig.bag.reader import BagReader
 from calib_rig.topics import IMU_TYPE, MOTOR_TYPE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE
 
 # The topics the pairs are made of, with the type the fast readers below are written for.
 EXPECTED_TYPES = {TOPIC_IMU: IMU_TYPE, TOPIC_REFERENCE: IMU_TYPE, TOPIC_MOTOR: MOTOR_TYPE}
-
-_HEAD = struct.Struct('<iII')   # header.stamp.sec, .nanosec, frame_id length: right after the 4-byte CDR header
-_RATE_ACCEL = struct.Struct('<3d72x3d')   # angular_velocity, its covariance skipped, linear_acceleration
-_U32 = struct.Struct('<I')
-_CDR_LE = b'\x00\x01'          # encapsulation: plain CDR, little endian
-
-
-def _imu_fields(data: bytes) -> tuple[int, tuple[float, float, float], tuple[float, float, float]]:
-    """sensor_msgs/Imu: (stamp ns, linear_acceleration, angular_velocity) at their CDR offsets.
-
-    After the header the message is 37 float64 (orientation 4, its covariance 9,
-    angular_velocity 3, covariance 9, linear_acceleration 3, covariance 9),
-    the first aligned to 8 bytes from the start of the CDR body.
-    """
-    sec, nsec, n = _HEAD.unpack_from(data, 4)
-    w = _RATE_ACCEL.unpack_from(data, 4 + ((12 + n + 7) & ~7) + 104)
-    return sec * 1_000_000_000 + nsec, w[3:], w[:3]
-
-
-def _motor_fields(data: bytes) -> tuple[int, int, int]:
-    """calib_rig_msgs/MotorState: (stamp ns, state, leg_index): uint8 after the header, uint32 aligned to 4."""
-    sec, nsec, n = _HEAD.unpack_from(data, 4)
-    at = 12 + n
-    state = data[4 + at]
-    (leg_index,) = _U32.unpack_from(data, 4 + ((at + 1 + 3) & ~3))
-    return sec * 1_000_000_000 + nsec, state, leg_index
-
 
 def stamp_ns(msg) -> int:
     """A deserialized message's header stamp, ns."""
@@ -63,7 +36,7 @@ def _motor_from_msg(msg):
     return stamp_ns(msg), msg.state, msg.leg_index
 
 
-_FAST = {IMU_TYPE: (_imu_fields, _imu_from_msg), MOTOR_TYPE: (_motor_fields, _motor_from_msg)}
+_FAST = {IMU_TYPE: (imu_fields, _imu_from_msg), MOTOR_TYPE: (motor_fields, _motor_from_msg)}
 
 
 @dataclass
@@ -115,7 +88,7 @@ def make_decoder(bag: BagReader, topic: str, relative: str) -> TopicDecoder:
         return TopicDecoder(topic, decode, note=f'{str(exc).split(": ", 1)[-1]}; decoded with the definition '
                                                  'embedded in the bag')
     first = next(iter(bag.records([topic])), None)
-    if first is None or first[2][:2] != _CDR_LE:
+    if first is None or first[2][:2] != CDR_LE:
         return TopicDecoder(topic, lambda data: from_msg(bag.typestore.deserialize_cdr(data, info.msgtype)))
     reference = from_msg(bag.typestore.deserialize_cdr(first[2], info.msgtype))
     if fast(first[2]) != reference:   # the offsets above no longer fit the definition: never guess

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from calib_rig.core.calibration import NOISE_MODELS
 from calib_rig.core.errors import CalibRigError
+from calib_rig.core.node_params import parameter_table
 from calib_rig.replay.run import ReplayResult, replay
 
 
@@ -22,11 +23,12 @@ def _legs(text: str) -> list[int]:
     return legs
 
 
-def _positive(text: str) -> float:
-    value = float(text)
-    if not 0.01 <= value <= 60.0:
-        raise argparse.ArgumentTypeError(f'--pair-timeout-s must be in [0.01, 60] (as the node), not {text}')
-    return value
+def _pair_memory_s(text: str) -> float:
+    """Checked by the estimator node's own rule (core.node_params)."""
+    try:
+        return float(parameter_table('estimator')['pair_memory_s'].check(float(text), where='--pair-memory-s'))
+    except (ValueError, CalibRigError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def summary_lines(result: ReplayResult) -> list[str]:
@@ -69,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--sensor-spec', type=Path, default=None, help='sensor specification (default: as recorded)')
     parser.add_argument('--plan', type=Path, default=None, help='test plan (default: as recorded)')
     parser.add_argument('--truth', type=Path, default=None, help='simulation truth file (default: as recorded)')
-    parser.add_argument('--pair-timeout-s', type=_positive, default=None,
-                        help='pairing timeout, s (default: as recorded, else 1.0)')
+    parser.add_argument('--pair-memory-s', type=_pair_memory_s, default=None,
+                        help='memory bound of the pairing, s of samples (default: as recorded, else the node\'s)')
     parser.add_argument('--as-live', action='store_true',
                         help='leave out the first pairs the live estimator did not hear (when its ErrorState says so)')
     parser.add_argument('--no-report', action='store_true', help='calibration.yaml only: no report.md, no plots')
@@ -78,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = replay(args.bag, out_dir=args.out, noise_model=args.noise_model, legs=args.legs,
                         sensor_spec=args.sensor_spec, plan=args.plan, truth=args.truth,
-                        pair_timeout_s=args.pair_timeout_s, as_live=args.as_live, report=not args.no_report)
+                        pair_memory_s=args.pair_memory_s, as_live=args.as_live, report=not args.no_report)
     except (CalibRigError, ValueError) as exc:
         print(f'replay: {" ".join(str(exc).split())}', file=sys.stderr)
         return 1

@@ -38,7 +38,7 @@ from calib_rig.core.parameters import SensorTruth, load_truth, parse_truth
 from calib_rig.core.plan import Plan, load_plan, parse_plan
 from calib_rig.core.plan_runner import RunState
 from calib_rig.core.results import write_calibration
-from calib_rig.core.run_config import EstimatorConfig, parse_estimator_config
+from calib_rig.core.run_config import DEFAULT_PAIR_MEMORY_S, EstimatorConfig, parse_estimator_config
 from calib_rig.core.spec import SensorSpec, load_spec, parse_spec
 from calib_rig.replay.cdr import EXPECTED_TYPES, make_decoder, stamp_ns
 from calib_rig.replay.compare import LiveComparison, compare_with_live, explain
@@ -47,14 +47,13 @@ from calib_rig.replay.spool import PairSpool
 from calib_rig.topics import TOPIC_CONFIG, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT
 
 # The estimator node's defaults, for a bag that did not record its settings.
-DEFAULT_PAIR_TIMEOUT_S = 1.0
 DEFAULT_NOISE_MODEL = 'static'
 
 
 @dataclass(kw_only=True)
 class ReplaySettings:
     noise_model: str
-    pair_timeout_s: float
+    pair_memory_s: float
     imu_rate_hz: float | None
     spec: SensorSpec
     plan: Plan | None
@@ -120,7 +119,7 @@ def recorded_config(bag: BagReader) -> EstimatorConfig | None:
 
 def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
                       sensor_spec: Path | str | None, plan: Path | str | None, truth: Path | str | None,
-                      pair_timeout_s: float | None, config: EstimatorConfig | None) -> ReplaySettings:
+                      pair_memory_s: float | None, config: EstimatorConfig | None) -> ReplaySettings:
     """Each setting from its option, else as recorded, else the node's default; the files parsed."""
     recorded = config.files if config is not None else {}
     copies = config.write_files(out_dir / 'config') if config is not None else {}
@@ -140,8 +139,8 @@ def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None,
                  parse_truth(recorded['truth'].text, source=source('truth')) if 'truth' in recorded else None)
     return ReplaySettings(
         noise_model=noise_model or (config.noise_model if config else DEFAULT_NOISE_MODEL),
-        pair_timeout_s=pair_timeout_s if pair_timeout_s is not None else (
-            config.pair_timeout_s if config else DEFAULT_PAIR_TIMEOUT_S),
+        pair_memory_s=pair_memory_s if pair_memory_s is not None else (
+            config.pair_memory_s if config else DEFAULT_PAIR_MEMORY_S),
         imu_rate_hz=config.imu_rate_hz if config is not None else None,
         spec=spec_obj, plan=plan_obj, truth=truth_obj,
         spec_file=Path(sensor_spec) if sensor_spec else copies['sensor_spec'],
@@ -186,7 +185,7 @@ def _check_out_dir(bag_path: Path, out_dir: Path) -> None:
 
 def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None = None,
            legs: Sequence[int] | None = None, sensor_spec: Path | str | None = None, plan: Path | str | None = None,
-           truth: Path | str | None = None, pair_timeout_s: float | None = None, as_live: bool = False,
+           truth: Path | str | None = None, pair_memory_s: float | None = None, as_live: bool = False,
            report: bool = True, compare: bool = True) -> ReplayResult:
     """Re-estimate the run of ``bag_path`` into ``out_dir`` (package doc). Raises BagError/CalibRigError.
 
@@ -199,7 +198,7 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
     made = not out_dir.exists()
     try:
         return _replay(bag_path, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec, plan=plan,
-                       truth=truth, pair_timeout_s=pair_timeout_s, as_live=as_live, report=report, compare=compare)
+                       truth=truth, pair_memory_s=pair_memory_s, as_live=as_live, report=report, compare=compare)
     except BaseException:
         if made:
             shutil.rmtree(out_dir, ignore_errors=True)
@@ -208,7 +207,7 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
 
 def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
             sensor_spec: Path | str | None, plan: Path | str | None, truth: Path | str | None,
-            pair_timeout_s: float | None, as_live: bool, report: bool, compare: bool) -> ReplayResult:
+            pair_memory_s: float | None, as_live: bool, report: bool, compare: bool) -> ReplayResult:
     started = time.perf_counter()
     with BagReader(bag_path, required_topics=()) as bag:
         missing = [t for t in EXPECTED_TYPES if _optional(bag, t) is None]
@@ -222,7 +221,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
         config = recorded_config(bag)
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = _resolve_settings(bag, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec,
-                                     plan=plan, truth=truth, pair_timeout_s=pair_timeout_s, config=config)
+                                     plan=plan, truth=truth, pair_memory_s=pair_memory_s, config=config)
         spec, plan_obj = settings.spec, settings.plan
         truth_state = settings.truth.state if settings.truth is not None else None
         if settings.imu_rate_hz is None:
@@ -237,7 +236,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
 
         spool = PairSpool(out_dir)
         try:
-            collector = PairCollector(pair_timeout_s=settings.pair_timeout_s)
+            collector = PairCollector(imu_rate_hz=settings.imu_rate_hz, pair_memory_s=settings.pair_memory_s)
             counts = dict.fromkeys(topics, 0)
             saturated, n_pairs = 0, 0
             imu_decode = decoders[bag.resolve(TOPIC_IMU)].decode
@@ -257,20 +256,20 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
 
             pending = 0
             last_motor: tuple[int, int, int] | None = None
-            for topic, _, data in bag.records(list(topics)):
-                k = kind[topic]
-                # The node's callbacks (nodes/estimator.py _on_measured/_on_reference/_on_motor), in bag order.
-                if k == 0:
+            # The motor states first (a few thousand): every piece handed to the spool is then tagged
+            # with its legs as the live node tags its pairs at the end (core.collector).
+            for _, _, data in bag.records([bag.resolve(TOPIC_MOTOR)]):
+                stamp, state, leg = motor_decode(data)
+                collector.add_motor_state(stamp_ns=stamp, state=state, leg_index=leg)
+                last_motor = (stamp, state, leg)
+            for topic, _, data in bag.records([bag.resolve(TOPIC_IMU), bag.resolve(TOPIC_REFERENCE)]):
+                # The node's callbacks (nodes/estimator.py _on_measured/_on_reference), in bag order.
+                if kind[topic] == 0:
                     stamp, accel, _ = imu_decode(data)
                     pair = add_measured(stamp, accel)
-                elif k == 1:
+                else:
                     stamp, accel, rate = ref_decode(data)
                     pair = add_reference(stamp, accel, rate)
-                else:
-                    stamp, state, leg = motor_decode(data)
-                    collector.add_motor_state(stamp_ns=stamp, state=state, leg_index=leg)
-                    last_motor = (stamp, state, leg)
-                    continue
                 if pair is not None:
                     keep(pair)
                     pending += 1

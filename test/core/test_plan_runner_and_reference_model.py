@@ -149,3 +149,40 @@ def test_reference_model_holds_a_sample_until_a_motor_state_at_or_after_it_arriv
     assert model.add_imu(stamp_ns=100_000_000, token='x') == [] and model.pending == 1
     out = model.add_motor_state(stamp_ns=100_000_000, state=int(RunState.RUNNING), leg_index=0)
     assert [r.token for r in out] == ['x'] and model.pending == 0
+
+
+def _feed_in_batches(events, size: int):
+    """As the node feeds it: runs of one stream's messages at once (PolledInputs), motor states alone."""
+    model = ReferenceModel(SHORT, half_window_s=0.02, encoder_sample_period_s=0.002, pending_timeout_s=1.0)
+    out, run, kind_of_run = [], [], None
+
+    def flush():
+        nonlocal run
+        if kind_of_run == 'enc':
+            out.extend(model.add_encoder_batch(run))
+        elif kind_of_run == 'imu':
+            out.extend(model.add_imu_batch(run))
+        run = []
+    for _, kind, value in events:
+        if kind != kind_of_run or len(run) == size:
+            flush()
+            kind_of_run = kind
+        if kind == 'motor':
+            out += model.add_motor_state(stamp_ns=value[0], state=value[1], leg_index=value[2])
+        else:
+            run.append(value if kind == 'enc' else (value, value))
+    flush()
+    return model, out
+
+
+@pytest.mark.parametrize('size', [1, 7, 500])
+def test_batches_give_the_references_one_by_one_gives(size):
+    events = _streams(seed=3)
+    model_a, a = _feed(events)
+    model_b, b = _feed_in_batches(events, size)
+    assert [r.stamp_ns for r in a] == [r.stamp_ns for r in b] and len(a) == 1000
+    assert [r.token for r in b] == [r.stamp_ns for r in b] and [r.leg_index for r in a] == [r.leg_index for r in b]
+    # Bit for bit: the live node (batches) and the offline pipeline (one by one) make the same references.
+    assert all(np.array_equal(x.accel_mps2, y.accel_mps2) and np.array_equal(x.rate_rad_s, y.rate_rad_s)
+               for x, y in zip(a, b))
+    assert model_a.skipped == model_b.skipped and model_a.published == model_b.published

@@ -104,9 +104,15 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
                              for m in _messages(bag, 'table/state')])
     assert np.max(np.diff(table_stamps)) < 1.5 * 0.002
     used = calibration.estimator['n_pairs']
-    # Every reference in the bag was paired; ErrorState is published every 10th update.
+    # Every reference in the bag was paired, and nothing was lost on the way (calibration.yaml says so).
     assert counts['imu/reference'] == used
-    assert counts['calibration/error_state'] == used // 10
+    rejected = calibration.estimator['rejected']
+    assert rejected['imu_samples_lost'] == rejected['unpaired_reference'] == rejected['evicted'] == 0, rejected
+    assert rejected['leg_samples_without_reference'] == 0, rejected
+    # ErrorState: at most one per batch the estimator reads, when the batch passes a 10th update.
+    tenths = [m.msg.samples_used // 10 for m in bag.messages([bag.resolve('calibration/error_state')])]
+    assert tenths and all(b > a for a, b in zip(tenths, tenths[1:])) and tenths[-1] <= used // 10
+    assert counts['calibration/error_state'] == len(tenths) <= used // 10
     # The estimator used the samples taken while a leg ran: the plan's 34 s of legs at 200 Hz.
     assert 34 * 200 * 0.9 < used < counts["imu/data_raw"]
     _offline_reference_equals_live(bag, run_dir)

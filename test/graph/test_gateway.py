@@ -377,12 +377,13 @@ def _last_status(bag: BagReader, name: str) -> dict[str, str]:
 
 def _lost_pairs_live(comparison, estimator_status: dict[str, str]) -> bool:
     """Whether the live estimator only MISSED pairs of the bag (fewer, never more at any ErrorState), as its
-    diagnostics report (references that expired waiting, or samples best-effort delivery dropped)."""
+    diagnostics report (samples best-effort delivery dropped, or given up by its memory bound)."""
     if comparison is None or comparison.live_samples_used >= comparison.replay_samples_used:
         return False
     if any('beyond the bag' in line or 'more than the bag holds' in line for line in comparison.explanation):
         return False
-    return int(estimator_status.get('expired_reference', 0)) + int(estimator_status.get('expired_measured', 0)) > 0
+    lost = ('imu_samples_lost_in_legs', 'unpaired_reference', 'evicted')
+    return sum(int(estimator_status.get(key, 0)) for key in lost) > 0
 
 
 def _floats(values) -> list[float | None]:
@@ -437,8 +438,8 @@ def test_across_hosts_the_real_cell_serves_the_factory_and_a_hostile_sweep_gets_
     every service it finds. The cell (on a private domain of the runner's own claim, shared memory
     only) must not notice: the run ends with its verdict, its monitor saw no foreign writer (else it
     aborts, 20), and the bag, replayed offline, gives the live result to 1e-9 from the cell's own samples.
-    Only when the live estimator itself lost pairs (a machine too loaded: its diagnostics count expired
-    pairs, the replay's comparison shows fewer, never more, pairs than the bag's) is that last equality
+    Only when the live estimator itself lost pairs (a machine too loaded: its diagnostics count lost
+    samples, the replay's comparison shows fewer, never more, pairs than the bag's) is that last equality
     not checked, with a warning.
     """
     hosts, factory = two_hosts, ros_domain_id

@@ -78,7 +78,7 @@ def test_the_verdicts_cover_pass_not_observable_and_fail(replays):
 def test_the_settings_come_from_the_bag(replays, tmp_path):
     result, _, _ = replays['out_of_spec_fail']
     s = result.settings
-    assert s.source == 'recorded in the bag' and s.noise_model == 'static' and s.pair_timeout_s == 1.0
+    assert s.source == 'recorded in the bag' and s.noise_model == 'static' and s.pair_memory_s == 60.0
     assert s.imu_rate_hz == 50.0
     assert (result.out_dir / 'config' / 'plan.yaml').read_text() == \
         (REPO / 'test' / 'data' / 'plans' / 'fixture_two_legs_short.yaml').read_text()

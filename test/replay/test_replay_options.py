@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 from mcap.reader import make_reader
 
@@ -83,7 +84,7 @@ def test_another_sensor_spec_judges_the_same_estimate_against_its_limits(tmp_pat
 def test_cli_options_and_their_errors(tmp_path, capsys):
     bag = fixture_bag('single_mounting')
     done = subprocess.run([sys.executable, '-m', 'calib_rig.replay', str(bag), '--out', str(tmp_path / 'a'),
-                           '--noise-model', 'appendix_c', '--legs', '0', '--pair-timeout-s', '0.5', '--no-report'],
+                           '--noise-model', 'appendix_c', '--legs', '0', '--pair-memory-s', '5', '--no-report'],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert 'noise appendix_c' in done.stdout and 'legs 0;' in done.stdout and 'rank 9/12' in done.stdout
@@ -95,6 +96,9 @@ def test_cli_options_and_their_errors(tmp_path, capsys):
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and problem in err, (args, err)
     assert not (bag / 'inside').exists()
+    with pytest.raises(SystemExit):   # the node's own range (core.node_params), said by argparse
+        main([str(bag), '--out', str(tmp_path / 'd'), '--pair-memory-s', '0.5'])
+    assert 'pair-memory-s' in capsys.readouterr().err
 
 
 def _changed(bag: Path, old: str, new: str) -> str:

@@ -65,7 +65,7 @@ def test_pieces_give_the_one_batch_answer_to_rounding():
 
 
 def test_the_collector_hands_over_its_pairs_in_pieces():
-    collector = PairCollector(pair_timeout_s=1.0)
+    collector = PairCollector(imu_rate_hz=1e6, pair_memory_s=60.0)
     collector.add_motor_state(stamp_ns=0, state=STATE_RUNNING, leg_index=0)
     for k in range(10):
         collector.add_measured(k * 1000, (1.0, 2.0, float(k)))

@@ -13,10 +13,12 @@ Two domains
 
 The gateway is one process with one rclpy Context per domain. On the private one it subscribes
 (raw CDR bytes, no deserialization) to the fixed list ``calib_rig.topics.GATEWAY_TOPICS`` under
-the cell's namespace; on the factory one it publishes the same bytes under the same names, types
-and QoS (sensor data best effort for the streams, reliable for states and diagnostics, reliable
-and transient local for ``calibration/result`` so a late integrator still gets the last result, and
-for ``/tf_static``, tf2's static QoS, so a late tf2 listener still gets ``table`` → ``imu_link``).
+the cell's namespace, and reads them every 10 ms in one batch per topic (``nodes.common.PolledInputs``:
+no executor wakeup per message; a message crosses at most that much later); on the factory one it
+publishes the same bytes under the same names, types and QoS (sensor data best effort for the
+streams, reliable for states and diagnostics, reliable and transient local for ``calibration/result``
+so a late integrator still gets the last result, and for ``/tf_static``, tf2's static QoS, so a late
+tf2 listener still gets ``table`` → ``imu_link``).
 A topic of ``GATEWAY_OPTIONAL_TOPICS`` whose type is not importable here (``/tf_static`` without
 ``tf2_msgs``: scripts/setup.sh builds it where no real one is installed) is left out, said on the
 startup line and in the diagnostics; any other topic's type missing is a startup error.
@@ -116,11 +118,12 @@ from calib_rig.nodes.common import (
     LATCHED_QOS,
     OK,
     RELIABLE_QOS,
+    SENSOR_INPUT_QOS,
     SENSOR_QOS,
     WARN,
     Diagnostics,
+    PolledInputs,
     StartupError,
-    create_batched_subscription,
     key_values,
     message_class,
 )
@@ -133,6 +136,13 @@ DEFAULT_FACTORY_DOMAIN = 0
 MAX_DOMAIN_ID = 232     # the largest id Fast DDS's default port mapping allows (ports < 65536)
 
 QOS_BY_KIND = {'sensor': SENSOR_QOS, 'reliable': RELIABLE_QOS, 'latched': LATCHED_QOS}
+# What the private side requests: the same, but a sensor stream's reader queue is PolledInputs' deeper one
+# (it is read in batches; only the depth differs, which matching ignores).
+REQUEST_QOS_BY_KIND = QOS_BY_KIND | {'sensor': SENSOR_INPUT_QOS}
+# The private side's subscriptions are read every POLL_PERIOD_S in one batch per topic (PolledInputs), not
+# woken per message by the executor (~0.1-0.3 ms of Python each: at 819.2 Hz on three streams that was most
+# of the gateway's CPU). A forwarded message is that much later at most: 10 ms, about 8 IMU samples.
+POLL_PERIOD_S = 0.01
 
 PRIVATE_TRANSPORTS = tuple(PRIVATE_ENVIRONMENTS)
 # The factory side: discovery across the subnet, over --factory-transports; static peers as the process has them.
@@ -225,19 +235,25 @@ class Gateway:
             raise
         # rclpy makes a /parameter_events publisher for every node; the factory side publishes only the list.
         self.factory_node.destroy_publisher(self.factory_node._parameter_event_publisher)
+        # Every topic is polled, the latched and reliable ones too (their rates are low, a poll that finds
+        # nothing costs one take per topic; and the executor then waits on two timers only). The timer is
+        # the private node's, which the executor below spins; the factory node is never spun (it only publishes).
+        self.inputs = PolledInputs(self.private_node, period_s=POLL_PERIOD_S)
         for topic, _msgtype, kind in topics:
-            qos = QOS_BY_KIND[kind]
-            publisher = self.factory_node.create_publisher(classes[topic], topic, qos)
-            create_batched_subscription(self.private_node, classes[topic], topic,
-                                        self._forwarder(topic, publisher.publish), qos, raw=True)
+            publisher = self.factory_node.create_publisher(classes[topic], topic, QOS_BY_KIND[kind])
+            self.inputs.add(classes[topic], topic, self._forwarder(topic, publisher.publish),
+                            qos=REQUEST_QOS_BY_KIND[kind])
         self.diagnostics = Diagnostics(self.private_node, hardware_id='gateway', collect=self._status)
         self.executor = SingleThreadedExecutor(context=self.private_context)
         self.executor.add_node(self.private_node)
 
-    def _forwarder(self, topic: str, publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
-        def forward(data: bytes) -> None:
-            publish(data)
-            self.forwarded[topic] += 1
+    def _forwarder(self, topic: str, publish: Callable[[bytes], None]) -> Callable[[list[bytes]], None]:
+        forwarded = self.forwarded
+
+        def forward(batch: list[bytes]) -> None:
+            for data in batch:
+                publish(data)
+                forwarded[topic] += 1   # per message: a publish that raises leaves the count of those that went
         return forward
 
     def _status(self):

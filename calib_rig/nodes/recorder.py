@@ -11,7 +11,11 @@ What ``ros2 bag record`` would have done, kept to what the cell needs:
   publisher is best effort, transient local if all are, so a latched result
   published before the recorder started is still recorded); the publishers'
   offered QoS goes into metadata.yaml.
-- Messages are stamped with the receive time (node clock, ns).
+- Messages are stamped with the time they were received (ns since the epoch): the receive time the
+  DDS layer gives each message (rmw's ``received_timestamp``), not the time the recorder read it.
+  The recorder reads its subscriptions every ``POLL_PERIOD_S`` (25 ms) in one batch per topic, outside
+  the executor (see ``Recorder._poll``); the bag's messages go in receive-time order, per topic and
+  across topics, as before.
 - Parameters from core.node_params (``NODE_PARAMETERS['recorder']``): in the cell,
   the values of the run's cell configuration (``cell_config_file``, written by the
   runner); run on its own (``cell_config_file`` empty), the table's defaults, which
@@ -25,19 +29,25 @@ What ``ros2 bag record`` would have done, kept to what the cell needs:
   exits 1 when stopped).
 - A bad parameter or an existing output folder: one line, exit 2 (nodes.common.run_node).
 - SIGINT/SIGTERM close the bag cleanly (last chunk, MCAP summary, metadata.yaml).
-  A harder death loses at most the open chunk; see calib_rig.bag.writer for the
-  bound, and calib_rig.bag.recover to make such a bag readable.
+  A harder death loses at most the open chunk (plus what the readers hold not yet
+  taken: one poll, 25 ms); see calib_rig.bag.writer for the bound, and
+  calib_rig.bag.recover to make such a bag readable.
 """
 
 from __future__ import annotations
 
 import time
-from functools import partial
+from bisect import bisect_left
+from operator import itemgetter
 
 import rclpy
 import rclpy.logging
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 from calib_rig.bag.errors import BagError, MessageDefinitionError
 from calib_rig.bag.qos import Durability, History, Liveliness, QosProfile, Reliability, adapt_request_to_offers
@@ -51,7 +61,6 @@ from calib_rig.nodes.common import (
     WARN,
     Diagnostics,
     StartupError,
-    create_batched_subscription,
     declare_node_parameters,
     declare_str,
     key_values,
@@ -62,6 +71,35 @@ from calib_rig.nodes.common import (
 # Deep enough to ride out a GIL pause at 819 Hz (≈ 1.2 s) without the middleware dropping samples.
 SUBSCRIPTION_DEPTH = 1000
 _GRAPH_TOPICS = ('/rosout', '/parameter_events')
+# Every subscription is read this often, in one batch per topic (Recorder._poll), not woken per message by
+# the executor: rclpy's executor costs ~0.1-0.3 ms of Python per wakeup, ~3000 a second at 819.2 Hz, which
+# was most of the recorder's CPU. What a poll has not yet taken waits in the DDS reader's queue
+# (SUBSCRIPTION_DEPTH deep: over a second at 819.2 Hz).
+POLL_PERIOD_S = 0.025
+# A poll takes at most this many messages per topic; what is left waits for the next one.
+MAX_TAKE = 4096
+_BY_TIME = itemgetter(0)
+
+
+class _NotByTheExecutor(CallbackGroup):
+    """A callback group no executor serves: the recorder's subscriptions are read by its poll alone.
+
+    nodes.common.PolledInputs has the same, but hands over the bytes only; the recorder needs each
+    message's receive time as well (rmw's message info), so it takes them itself.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def _never_called(_msg) -> None:
+    raise AssertionError('a recorder subscription was served by an executor')
 
 
 def offered_profile(qos: QoSProfile) -> QosProfile:
@@ -100,6 +138,12 @@ class Recorder(Node):
         namespace = self.get_namespace()
         self._prefix = namespace.rstrip('/') + '/'
         self._subscriptions_by_topic = {}
+        self._group = _NotByTheExecutor()
+        self._polled: list[tuple[str, Subscription]] = []      # (topic, subscription), in the order found
+        self._held: list[tuple[int, str, bytes]] = []          # (receive time ns, topic, CDR) of the last poll
+        self._last_stamp_ns = 0                                # the latest stamp written
+        # Under simulated time the bag is stamped in that time, as a node-clock stamp was: the poll's time.
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._ignored: dict[str, str] = {}    # topic → why it is not recorded
         self.failure = ''                     # the first write that failed; nothing is written after it
         self.lost = 0                         # messages received from that failure on
@@ -107,7 +151,10 @@ class Recorder(Node):
         self._closed = False
 
         self.create_timer(params['discovery_period_s'], self._discover)
-        self.create_timer(params['flush_period_s'] / 2, self._flush_if_due)
+        # Steady time, so the chunk's age bound also holds under use_sim_time with no /clock; the poll
+        # checks it too (it replaces a timer of its own at flush_period_s / 2).
+        self.create_timer(min(POLL_PERIOD_S, params['flush_period_s'] / 2), self._poll,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.diagnostics = Diagnostics(self, hardware_id=f'{params["storage"]} bag writer', collect=self._diagnose)
         what = ', '.join(sorted(self._explicit)) if self._explicit else f'every topic under {namespace}'
         self.get_logger().info(f'recording {what} into {self._writer.path}')
@@ -169,8 +216,10 @@ class Recorder(Node):
                 self._ignore(topic, str(exc))
                 continue
             request = adapt_request_to_offers(offered, depth=SUBSCRIPTION_DEPTH)
-            self._subscriptions_by_topic[topic] = create_batched_subscription(
-                self, cls, topic, partial(self._on_message, topic), request_profile(request), raw=True)
+            subscription = self.create_subscription(cls, topic, _never_called, request_profile(request), raw=True,
+                                                    callback_group=self._group)
+            self._subscriptions_by_topic[topic] = subscription
+            self._polled.append((topic, subscription))
             self.get_logger().info(f'recording {topic} [{msgtype}] ({request.reliability.name.lower()}, '
                                    f'{request.durability.name.lower()}; {len(offers)} publisher(s))')
 
@@ -178,14 +227,64 @@ class Recorder(Node):
         self._ignored[topic] = why
         self.get_logger().warning(f'not recording {topic}: {why}')
 
-    def _on_message(self, topic: str, data: bytes) -> None:
+    def _poll(self, *, final: bool = False) -> None:
+        """Take what every subscription has queued and write it, in receive-time order; then flush if due.
+
+        The stamp is each message's ``received_timestamp`` (rmw's message info: when the DDS layer took
+        it in, CLOCK_REALTIME, the clock a node-clock stamp had), not this poll's time: the poll comes up
+        to POLL_PERIOD_S later and would stamp a whole batch alike. ``source_timestamp`` (the publisher's
+        write time) is not it either: the bag records when the cell had the message. The DDS time is
+        the earlier: it leaves out the executor's scheduling delay a callback's clock read included.
+
+        Order: a message received after this poll began may still be missed on a topic read before it
+        arrived, and come in the next poll with an earlier stamp than one written now; so what was
+        received from the poll's start on is held back to the next poll, which writes it whatever
+        happens. The stamps written never decrease (a stamp earlier than the last one written, a race
+        of microseconds, takes that one's): in time order per topic and across topics, so chunks do
+        not overlap in time (bag.reader's fast scan). ``final``: write everything (closing).
+        """
+        sim = self._sim_time
+        start_ns = self.get_clock().now().nanoseconds if sim else time.time_ns()
+        batch, self._held = self._held, []
+        cut = max(start_ns, batch[-1][0] + 1) if batch else start_ns   # what was held goes now
+        for topic, subscription in self._polled:
+            try:
+                with subscription.handle:
+                    take, cls = subscription.handle.take_message, subscription.msg_type
+                    for _ in range(MAX_TAKE):
+                        taken = take(cls, True)
+                        if taken is None:
+                            break
+                        data, info = taken
+                        batch.append((start_ns if sim else info['received_timestamp'] or start_ns, topic, data))
+            except (InvalidHandle, RuntimeError):   # destroyed, or its context shut down (stopping)
+                continue
+        if batch:
+            if not sim:   # (simulated time: one stamp per poll, nothing to order or hold)
+                batch.sort(key=_BY_TIME)   # stable: one topic's messages keep the order DDS gave them
+            ready = len(batch) if final or sim else bisect_left(batch, cut, key=_BY_TIME)
+            self._held = batch[ready:]
+            self._write(batch, ready)
+        self._flush_if_due()
+
+    def _write(self, batch: list[tuple[int, str, bytes]], count: int) -> None:
+        """Write the first ``count`` of ``batch``; stamps never go back (``_last_stamp_ns``)."""
         if self.failure:
-            self.lost += 1
+            self.lost += count
             return
-        try:
-            self._writer.write(topic, self.get_clock().now().nanoseconds, data)
-        except (BagError, OSError) as exc:
-            self._fail(f'writing {topic} failed: {exc}')
+        write, last = self._writer.write, self._last_stamp_ns
+        for k in range(count):
+            stamp, topic, data = batch[k]
+            if stamp < last:
+                stamp = last
+            last = stamp
+            try:
+                write(topic, stamp, data)
+            except (BagError, OSError) as exc:
+                self._fail(f'writing {topic} failed: {exc}')
+                self.lost += count - k - 1
+                break
+        self._last_stamp_ns = last
 
     def _flush_if_due(self) -> None:
         if self.failure:
@@ -222,6 +321,10 @@ class Recorder(Node):
         self._closed = True
         # Not the node's logger: after a signal the context is gone and /rosout with it.
         logger = rclpy.logging.get_logger('calib_rig_recorder')
+        try:
+            self._poll(final=True)    # what was held back, and what the readers still have (if they still give it)
+        except (BagError, OSError) as exc:
+            self._fail(f'flushing {self._writer.path} failed: {exc}')
         try:
             self._writer.close()
         except BagError as exc:

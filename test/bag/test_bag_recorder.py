@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import make_reader
 
 from bag_helpers import SCRIPTS, Lines
 from calib_rig.bag.qos import Durability, Reliability
@@ -127,3 +128,50 @@ def test_recorder_records_only_the_listed_topics_and_closes_on_sigterm(tmp_path,
     assert info['version'] == 8
     with BagReader(bag) as reader:
         assert {t: i.count for t, i in reader.topics.items()} == {f'{NS}/calibration_result': 1}
+
+
+TWO_STREAMS_COUNT, TWO_STREAMS_RATE_HZ = 1640, 819.2   # 2 s of the cell's fastest IMU rate, on two topics
+
+
+def test_recorder_stamps_each_message_with_its_receive_time_in_order_across_topics(tmp_path, ros_env, processes):
+    """The recorder reads its subscriptions in batches (every 25 ms), yet stamps each message with the time the
+    DDS layer received it, not the batch's: the stamps follow the publisher's send times to within a few ms and
+    are as distinct as the messages; the file holds them in stamp order across topics (chunks that do not
+    overlap in time, so bag.reader's fast scan applies), and each topic's messages in the order sent."""
+    publisher = processes.start(
+        'publisher', [sys.executable, str(SCRIPTS / 'publish_two_streams.py'), str(TWO_STREAMS_COUNT),
+                      str(TWO_STREAMS_RATE_HZ), '--ros-args', '-r', f'__ns:={NS}'],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    published = Lines(publisher.popen.stdout)
+    bag = tmp_path / 'two_streams'
+    recorder = _recorder(processes, ros_env, f'output_dir:={bag}', 'discovery_period_s:=0.2',
+                         'chunk_size_bytes:=4096')
+    log = Lines(recorder.popen.stdout)
+    assert published.wait_for(lambda s: s.startswith('done'), 60), f'not all sent; recorder said {log.drain(1)}'
+    time.sleep(0.5)
+    assert stop_process(recorder, grace_s=10) == 0, log.drain()
+
+    topics = [f'{NS}/imu/data_raw', f'{NS}/imu/reference']
+    (mcap_file,) = bag.glob('*.mcap')
+    with mcap_file.open('rb') as stream:
+        reader = make_reader(stream)
+        in_file = [message.log_time for _, _, message in reader.iter_messages(log_time_order=False)]
+        chunks = sorted(reader.get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert in_file == sorted(in_file), 'the file is not in stamp order'
+    assert len(chunks) > 20 and all(a.message_end_time <= b.message_start_time for a, b in zip(chunks, chunks[1:]))
+
+    with BagReader(bag, required_topics=topics) as reader:
+        for k, topic in enumerate(topics):
+            samples = list(reader.messages([topic]))
+            # Best effort on one host loses nothing in practice; a heavily loaded machine may drop a few.
+            assert len(samples) >= 0.99 * TWO_STREAMS_COUNT, (topic, len(samples))
+            sent = [int(m.msg.header.frame_id.split(':')[1]) for m in samples]
+            assert sent == sorted(set(sent)) and all(m.msg.header.frame_id.startswith(f'{k}:') for m in samples)
+            stamps = np.array([m.timestamp_ns for m in samples])
+            sent_ns = np.array([m.msg.header.stamp.sec * 1_000_000_000 + m.msg.header.stamp.nanosec
+                                for m in samples])
+            delay_s = (stamps - sent_ns) / 1e9
+            assert np.all(delay_s >= 0) and np.all(delay_s < 1.0), (delay_s.min(), delay_s.max())
+            # A batch's time would put about 20 messages on one stamp and half a poll (12 ms) after sending.
+            assert np.median(delay_s) < 0.005, np.median(delay_s)
+            assert np.mean(np.diff(stamps) == 0) < 0.05

@@ -240,13 +240,18 @@ LOSS_REASONS = {
     'leg_samples_without_reference': 'IMU samples of running legs got no reference (an encoder gap, the reference '
                                      'model behind, or the reference lost on the way)',
     'evicted': 'samples were given up by the pairing\'s memory bound (a stream far behind the other)',
+    'leg_samples_after_last_reference': 'IMU samples of running legs came after the last reference (the '
+                                        'references stopped before the run did)',
 }
+# What an incomplete run has by nature (its recording ends mid-leg): the run's own reason says so.
+INCOMPLETE_RUN_LOSSES = frozenset({'leg_samples_after_last_reference'})
 
 
-def loss_reasons(rejected: Mapping[str, int] | None) -> tuple[str, ...]:
+def loss_reasons(rejected: Mapping[str, int] | None, *, run_complete: bool = True) -> tuple[str, ...]:
     """verdict.reasons for data a run lost: the verdict stands, on fewer pairs (its σ is theirs)."""
     return tuple(f'{int(rejected[key])} {text}: the result rests on fewer pairs than the run made'
-                 for key, text in LOSS_REASONS.items() if rejected and int(rejected.get(key, 0)) > 0)
+                 for key, text in LOSS_REASONS.items() if rejected and int(rejected.get(key, 0)) > 0
+                 and (run_complete or key not in INCOMPLETE_RUN_LOSSES))
 
 
 def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
@@ -307,7 +312,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
     if rejected:
         extra['rejected'] = {k: int(v) for k, v in rejected.items()}
     calibration = replace(calibration, estimator={**calibration.estimator, **extra},
-                          verdict_reasons=calibration.verdict_reasons + loss_reasons(rejected))
+                          verdict_reasons=calibration.verdict_reasons
+                          + loss_reasons(rejected, run_complete=run_complete))
     single_axis = None
     if single_axis_chunks and plan is not None:
         single_axis = _fit_single_axis(single_axis_chunks, axis=str(plan.single_axis), noise_sigma_mps2=sigma)

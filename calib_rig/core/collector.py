@@ -161,9 +161,15 @@ class PairCollector:
         in_leg = (self.running_at(gaps) | self.running_at(gaps - np.rint(missing * self._period_ns + self._period_ns)
                                                           .astype(np.int64))) if len(gaps) else np.zeros(0, bool)
         unreferenced = np.frombuffer(self.pairer.unpaired_measured_stamps_ns, dtype=np.int64)
+        unreferenced = unreferenced[self.running_at(unreferenced)]
+        # Past the last reference received: the reference stream ended before them (a recording cut
+        # mid-leg, or references stopped before the run did); apart, as an incomplete run has them by nature.
+        newest = self.pairer.newest_reference_ns
+        after = int(np.count_nonzero(unreferenced > newest)) if newest is not None else len(unreferenced)
         return {'imu_samples_lost': int(missing.sum()),
                 'imu_samples_lost_in_legs': int(missing[in_leg].sum()),
-                'leg_samples_without_reference': int(np.count_nonzero(self.running_at(unreferenced)))}
+                'leg_samples_without_reference': len(unreferenced) - after,
+                'leg_samples_after_last_reference': after}
 
     def rejected(self, *, saturated: int) -> dict[str, int]:
         stats = self.pairer.stats

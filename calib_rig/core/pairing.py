@@ -70,6 +70,11 @@ class StampPairer(Generic[M, R]):
             raise ValueError(f'max_waiting must be at least 1, not {self.max_waiting}')
 
     @property
+    def newest_reference_ns(self) -> int | None:
+        """The latest reference stamp received (None before the first)."""
+        return self._newest_reference_ns
+
+    @property
     def waiting(self) -> tuple[int, int]:
         """(measured, reference) samples waiting for their partner."""
         return len(self._measured), len(self._reference)

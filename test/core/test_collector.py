@@ -26,7 +26,8 @@ def test_pairs_are_tagged_with_the_leg_running_at_their_stamp():
     assert collector.rejected(saturated=2) == {'unpaired_measured': 0, 'unpaired_reference': 0,
                                                'out_of_order': 0, 'duplicate': 0, 'evicted': 0, 'saturated': 2,
                                                'imu_samples_lost': 19, 'imu_samples_lost_in_legs': 19,
-                                               'leg_samples_without_reference': 0}
+                                               'leg_samples_without_reference': 0,
+                                               'leg_samples_after_last_reference': 0}
 
 
 def test_legs_come_from_every_motor_state_however_late_the_states_arrive():
@@ -42,7 +43,8 @@ def test_legs_come_from_every_motor_state_however_late_the_states_arrive():
     collector.pairer.flush()
     assert collector.samples().leg_index.tolist() == [0] * 10 + [1] * 20
     losses = collector.losses()
-    assert losses == {'imu_samples_lost': 0, 'imu_samples_lost_in_legs': 0, 'leg_samples_without_reference': 0}
+    assert losses == {'imu_samples_lost': 0, 'imu_samples_lost_in_legs': 0, 'leg_samples_without_reference': 0,
+                      'leg_samples_after_last_reference': 0}
 
 
 def test_losses_inside_legs_are_told_from_pauses_outside_them():
@@ -58,7 +60,24 @@ def test_losses_inside_legs_are_told_from_pauses_outside_them():
                 collector.keep(pair)
     collector.pairer.flush()
     assert collector.losses() == {'imu_samples_lost': 5, 'imu_samples_lost_in_legs': 2,
-                                  'leg_samples_without_reference': 1}
+                                  'leg_samples_without_reference': 1, 'leg_samples_after_last_reference': 0}
+
+
+def test_leg_samples_past_the_last_reference_are_counted_apart_and_said_only_of_a_complete_run():
+    """A recording cut mid-leg: its last IMU samples have no reference because the references ended first."""
+    from calib_rig.core.calibration import loss_reasons
+    collector = PairCollector(imu_rate_hz=100.0, pair_memory_s=60.0)
+    collector.add_motor_state(stamp_ns=0, state=STATE_RUNNING, leg_index=0)
+    for stamp_ms in range(0, 500, 10):
+        collector.add_measured(stamp_ms * MS, (0.0, 0.0, 9.8))
+        if stamp_ms < 470 and stamp_ms != 200:    # the reference of 200 ms lost; the cut after 460 ms
+            collector.keep(collector.add_reference(stamp_ms * MS, (0.0, 0.0, 9.8), (0.0, 0.0, 1.0)))
+    collector.pairer.flush()
+    losses = collector.losses()
+    assert losses['leg_samples_without_reference'] == 1 and losses['leg_samples_after_last_reference'] == 3
+    complete = loss_reasons(losses, run_complete=True)
+    assert len(complete) == 2 and complete[1].startswith('3 IMU samples of running legs came after the last reference')
+    assert loss_reasons(losses, run_complete=False) == complete[:1]
 
 
 def test_losses_are_said_in_the_verdict_reasons_and_nothing_lost_says_nothing():

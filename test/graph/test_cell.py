@@ -108,7 +108,7 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
     assert counts['imu/reference'] == used
     rejected = calibration.estimator['rejected']
     assert rejected['imu_samples_lost'] == rejected['unpaired_reference'] == rejected['evicted'] == 0, rejected
-    assert rejected['leg_samples_without_reference'] == 0, rejected
+    assert rejected['leg_samples_without_reference'] == rejected['leg_samples_after_last_reference'] == 0, rejected
     # ErrorState: at most one per batch the estimator reads, when the batch passes a 10th update.
     tenths = [m.msg.samples_used // 10 for m in bag.messages([bag.resolve('calibration/error_state')])]
     assert tenths and all(b > a for a, b in zip(tenths, tenths[1:])) and tenths[-1] <= used // 10

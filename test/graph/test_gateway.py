@@ -124,6 +124,11 @@ def _assert_heard_every_topic(integrator: dict) -> None:
     missing = [topic for topic in FORWARDED if integrator['source'][topic] < 1]
     assert not missing, (missing, integrator)
     assert integrator['source'][f'{NAMESPACE}/calibration/result'] == 1  # latched, published once before
+    # A message rclpy could not turn into Python (seen once under a full CI load, cause not found): counted
+    # with its first bytes by the listener; more than a stray one would be a defect of the forwarding.
+    heard = sum(sum(integrator[kind].values()) for kind in ('source', 'foreign', 'other'))
+    bad = sum(n for n, _ in integrator['undecodable'].values())
+    assert bad <= max(1, heard // 1000), integrator['undecodable']
 
 
 def _assert_nothing_foreign(watcher: dict) -> None:

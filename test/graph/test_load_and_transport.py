@@ -24,7 +24,8 @@ SHORT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'
 IMU_RATE_HZ = 819.2
 # The competing load: one busy loop per core, bounded in time (and ended by pid at teardown).
 BUSY_LOOP = [sys.executable, '-c', 'import time\nend = time.monotonic() + 240\nwhile time.monotonic() < end: pass']
-LOSS_KEYS = ('imu_samples_lost_in_legs', 'unpaired_reference', 'evicted', 'leg_samples_without_reference')
+LOSS_KEYS = ('imu_samples_lost_in_legs', 'unpaired_reference', 'evicted', 'leg_samples_without_reference',
+             'leg_samples_after_last_reference')
 
 
 def _run_cell(processes, env, run_dir: Path, namespace: str, *extra: str) -> None:

@@ -119,7 +119,9 @@ def test_a_bag_recorded_before_a_compatible_definition_change_still_replays(tmp_
                for n in result.notes), result.notes
     assert result.live is not None and result.live.agrees, result.live.line()   # the same result as ever
     want = expected('out_of_spec_fail')['parameters']
-    assert {p.name: p.value for p in result.outcome.calibration.parameters} == {n: want[n]['value'] for n in want}
+    # The fixture's expected values to the last bits that a change of the summation order moves (1e-12).
+    got = {p.name: p.value for p in result.outcome.calibration.parameters}
+    assert got == pytest.approx({n: want[n]['value'] for n in want}, rel=1e-12, abs=1e-15)
 
 
 def test_a_bag_whose_definition_lost_a_field_the_replay_needs_fails_in_one_line_naming_the_type(tmp_path):

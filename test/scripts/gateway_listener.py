@@ -4,7 +4,10 @@ The integrator on the factory domain, or the watcher on the private domain. Its 
 (no parameter services, no type description service, no rosout), so a hostile participant that
 lists services finds none of its own. Each message is counted as ``source`` (``header.frame_id``, or a
 TFMessage's first transform's, is cell_topics_source.MARKER), ``foreign`` (equal to a default-constructed message: what
-hostile_participant.py publishes) or ``other`` (e.g. the gateway's own diagnostics).
+hostile_participant.py publishes) or ``other`` (e.g. the gateway's own diagnostics). Messages are taken
+raw and deserialized here: one rclpy cannot turn into Python (seen once on the factory side under a full
+CI load: rclpy's take raised "Unable to convert call argument '0' to Python object" and ended the
+listener) is counted in ``undecodable`` with its first bytes, not allowed to end the count.
 
 Listens for DURATION_S, or until SIGINT / SIGTERM (a test ends it when what it watches is over);
 the graph stays readable to the end, since rclpy's own signal handler (which shuts the context down) is
@@ -13,7 +16,8 @@ not installed. ``nodes`` is every node it saw at any time (looked at every 0.5 s
 Usage: gateway_listener.py NAMESPACE DURATION_S [--gateway NODE] [--extra TOPIC=TYPE ...]
   --gateway NODE: also report the services, clients, subscriptions and publishers of NODE (in NAMESPACE)
   --extra: more topics to count (absolute names), e.g. /rosout=rcl_interfaces/msg/Log
-Output: {"source": {topic: n}, "foreign": {...}, "other": {...}, "nodes": [...], "gateway": {...} or null}
+Output: {"source": {topic: n}, "foreign": {...}, "other": {...}, "undecodable": {topic: [n, [hex, ...]]},
+         "nodes": [...], "gateway": {...} or null}
 """
 
 import argparse
@@ -25,6 +29,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 
 from calib_rig.nodes.common import RELIABLE_QOS, message_class
@@ -68,8 +73,20 @@ def main():
     wanted += [(topic, msgtype, RELIABLE_QOS) for topic, msgtype in (item.split('=', 1) for item in args.extra)]
     counts = {kind: {topic: 0 for topic, _, _ in wanted} for kind in ('source', 'foreign', 'other')}
 
-    def counter(topic, default):
-        def on_message(msg):
+    undecodable: dict[str, list] = {}
+
+    def counter(topic, cls):
+        default = cls()
+
+        def on_message(data: bytes):
+            try:
+                msg = deserialize_message(data, cls)
+            except Exception:  # noqa: BLE001 - counted and shown, the listening goes on
+                entry = undecodable.setdefault(topic, [0, []])
+                entry[0] += 1
+                if len(entry[1]) < 3:
+                    entry[1].append(data[:160].hex())
+                return
             header = getattr(msg, 'header', None)
             if header is None and getattr(msg, 'transforms', None):   # tf2_msgs/TFMessage
                 header = msg.transforms[0].header
@@ -87,7 +104,7 @@ def main():
         # out by a hostile participant's look-alike before it is counted.
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=qos.reliability,
                           durability=qos.durability)
-        node.create_subscription(cls, topic, counter(topic, cls()), deep)
+        node.create_subscription(cls, topic, counter(topic, cls), deep, raw=True)
     deadline = time.monotonic() + args.duration_s
     nodes: set[str] = set()
     next_look = 0.0
@@ -100,7 +117,7 @@ def main():
                     nodes |= _node_names(node)
         except KeyboardInterrupt:
             pass
-        report = {**counts, 'nodes': sorted(nodes | _node_names(node)), 'gateway': None}
+        report = {**counts, 'undecodable': undecodable, 'nodes': sorted(nodes | _node_names(node)), 'gateway': None}
         if args.gateway:
             ns = '/' + args.namespace.strip('/')
             report['gateway'] = {

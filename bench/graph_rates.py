@@ -397,14 +397,15 @@ def analyse(run_dir: Path, probe_out: Path, *, rate_hz: float, half_window_s: fl
     out['reference_model'] = {k: _num(ref.get(k)) for k in ('published', 'skipped_not_running', 'skipped_encoder_gap',
                                                             'skipped_waited_too_long', 'pending')}
     rejected = est.get('rejected', {})
-    pairs = est.get('n_pairs', 0)
+    # Pairs made: those in the result and those it left out at the legs' ends (leg_end_guard_s).
+    pairs = est.get('n_pairs', 0) + rejected.get('leg_end_guard', 0)
     refs = out['reference_model']['published'] or bag_counts.get('imu/reference', 0)
     out['estimator'] = {'n_pairs': pairs, 'n_samples_used': est.get('n_samples_used', 0),
                         'n_saturated': est.get('n_saturated', 0), **rejected,
                         # a reference whose IMU sample never reached the estimator
-                        'lost_imu_at_estimator': rejected.get('expired_reference', 0),
-                        # a reference published but neither paired nor expired: never reached the estimator
-                        'lost_reference_at_estimator': max(0, refs - pairs - rejected.get('expired_reference', 0))}
+                        'lost_imu_at_estimator': rejected.get('unpaired_reference', 0),
+                        # a reference published but neither paired nor unpaired there: it never reached the estimator
+                        'lost_reference_at_estimator': max(0, refs - pairs - rejected.get('unpaired_reference', 0))}
     legs = gaps.get('legs_imu_produced', 0)
     # The reference model's "not running" count covers the whole run; outside the legs the bag has
     # imu_in_bag - legs_imu_in_bag samples: what is beyond that it judged "not running" inside a leg
@@ -560,7 +561,7 @@ def summarise(records: list[dict]) -> list[dict]:
                      'estimator_lost_reference', 'pairs_short_of_legs'):
             row[name] = [r['loss'][name] for r in group]
         row['n_pairs'] = [r['estimator']['n_pairs'] for r in group]
-        row['expired_measured'] = [r['estimator'].get('expired_measured') for r in group]
+        row['unpaired_measured'] = [r['estimator'].get('unpaired_measured') for r in group]
         row['not_running'] = [r['reference_model']['skipped_not_running'] for r in group]
         for part in ('receive', 'publish', 'receive_minus_floor'):
             for q in ('p50_ms', 'p99_ms', 'max_ms'):
@@ -610,9 +611,10 @@ def markdown(rows: list[dict], *, facts: dict, command: str, noise: dict | None,
              'samples the reference model judged idle because the leg\'s RUNNING state reached it late; '
              '*ref: no encoder coverage*: its encoder window had a gap (encoder messages it lost) or it '
              'waited too long; *ref: never received*: leg samples that never reached it; *estimator lost '
-             'IMU*: references whose IMU sample never reached the estimator (or came after the 1 s pair '
-             'timeout); *estimator lost ref*: references published but neither paired nor expired there; '
-             '*pairs*: calibration.yaml estimator.n_pairs; *legs − pairs*: the total shortfall.', '',
+             'IMU*: references whose IMU sample never reached the estimator (the pairing waits for late '
+             'samples: nothing expires); *estimator lost ref*: references published that never reached it; '
+             '*pairs*: calibration.yaml estimator.n_pairs + rejected.leg_end_guard (pairs made); '
+             '*legs − pairs*: the total shortfall.', '',
              '| rate Hz | hw ms | runs ok | IMU in legs | driver lost | bag missing (run) | bag missing (legs) '
              '| ref: not running, outside legs | ref: not running in legs | ref: no encoder coverage '
              '| ref: never received | estimator lost IMU | estimator lost ref | pairs | legs − pairs |',
@@ -660,6 +662,19 @@ def markdown(rows: list[dict], *, facts: dict, command: str, noise: dict | None,
         lines.append(f'| {r["rate_hz"]:g} | {r["half_window_ms"]:g} | '
                      + ' | '.join(f'{r["cpu"].get(n, math.nan):.0f}' for n in names)
                      + f' | {r["cpu_total"]:.0f} | {r["cpu_others"]:.0f} |')
+    # Headroom: the highest rate at which every repetition completed and lost nothing between the
+    # driver and the estimator (no pair short of the legs' samples), and the CPU it took.
+    clean = [r for r in rows if r['completed'] == r['runs'] and r['runs'] > 0
+             and all(v == 0 for v in r['pairs_short_of_legs']) and all(v == 0 for v in r['bag_missing_legs'])]
+    lines += ['', '### Headroom', '']
+    if clean:
+        best = max(clean, key=lambda r: r['rate_hz'])
+        lines.append(f'The highest IMU rate measured with nothing lost in every repetition: '
+                     f'**{best["rate_hz"]:g} Hz**, the graph taking {best["cpu_total"]:.0f} % of one core '
+                     f'over the legs (others on the machine: '
+                     f'{best["cpu_others"]:.0f} %).')
+    else:
+        lines.append('No measured rate lost nothing in every repetition.')
     top = max((r['rate_hz'] for r in rows), default=None)
     trade = [r for r in rows if r['rate_hz'] == top]
     if len(trade) > 1:

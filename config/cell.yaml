@@ -39,6 +39,7 @@
     noise_model: static                   # static: sigma measured from the run's rest holds; appendix_c: from the spec
     error_state_every_n: 10               # publish ErrorState every n-th update
     pair_memory_s: 60.0                   # a memory bound, not a timeout: a late sample is waited for, whatever the load
+    leg_end_guard_s: 0.25                 # pairs this close before their leg's end are left out (the mounting may change there)
     finish_grace_s: 2.0                   # after the plan: finish once the references have been quiet this long
     finish_timeout_s: 60.0                # ... or at the latest this long after the plan completed
 

@@ -54,13 +54,25 @@ class PairCollector:
 
     ``pair_memory_s``: the most a stream waits for the other, in seconds of samples at
     ``imu_rate_hz`` (a bound on memory, not a timeout: within it nothing is given up).
+
+    ``leg_end_guard_s``: the pairs stamped within this of the end of their leg's RUNNING (the REMOUNT,
+    DONE or FAULT stamped after them) are left out of what samples() and take() hand out, and
+    counted (``leg_end_guard``). A leg ends at rest, so little is lost (0.25 s of rest per leg),
+    and a sample taken after the mounting changed cannot reach the result with the old leg's
+    reference, however the motor node's stamps and the drivers' compare at that moment (a 200 Hz
+    run under load once had 20 samples of the new mounting stamped ~95 ms before the REMOUNT
+    state: 40σ errors, a FAIL; the cause was not found). The live filter's ErrorState is not guarded.
     """
 
-    def __init__(self, *, imu_rate_hz: float, pair_memory_s: float):
+    def __init__(self, *, imu_rate_hz: float, pair_memory_s: float, leg_end_guard_s: float = 0.0):
         if not (math.isfinite(imu_rate_hz) and imu_rate_hz > 0):
             raise ValueError(f'imu_rate_hz must be a positive number, not {imu_rate_hz!r}')
         if not (math.isfinite(pair_memory_s) and pair_memory_s > 0):
             raise ValueError(f'pair_memory_s must be a positive number, not {pair_memory_s!r}')
+        if not (math.isfinite(leg_end_guard_s) and leg_end_guard_s >= 0):
+            raise ValueError(f'leg_end_guard_s must be a number >= 0, not {leg_end_guard_s!r}')
+        self._guard_ns = int(round(leg_end_guard_s * 1e9))
+        self._guarded_taken = 0     # pairs take() left out so far
         self.pairer: StampPairer[tuple[float, float, float], ReferenceSample] = StampPairer(
             max_waiting=max(1, math.ceil(pair_memory_s * imu_rate_hz)))
         self._gap_ns = GAP_PERIODS * 1e9 / imu_rate_hz
@@ -135,12 +147,32 @@ class PairCollector:
     def __len__(self) -> int:
         return len(self.stamps_ns)
 
+    def near_leg_end(self, stamps_ns: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Whether each stamp lies in a RUNNING interval within leg_end_guard_s of the change that ends it."""
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        if self._guard_ns == 0 or len(self._states) < 2:
+            return np.zeros(len(stamps), dtype=bool)
+        changes = np.asarray(self._state_stamps_ns, dtype=np.int64)
+        k = np.searchsorted(changes, stamps, side='right') - 1
+        running = np.array([state == STATE_RUNNING for state, _ in self._states], dtype=bool)
+        ended = (k >= 0) & (k + 1 < len(changes))
+        end_ns = changes[np.minimum(k + 1, len(changes) - 1)]
+        return np.asarray(ended & running[np.maximum(k, 0)] & (stamps > end_ns - self._guard_ns), dtype=bool)
+
     def samples(self) -> PairedSamples:
-        """The pairs kept, each with its leg from every motor state received so far."""
-        return PairedSamples.from_lists(stamp_ns=self.stamps_ns, measured_mps2=self.measured_mps2,
-                                        reference_mps2=self.reference_mps2,
-                                        table_omega_rad_s=self.table_omega_rad_s,
-                                        leg_index=self.legs_at(self.stamps_ns))
+        """The pairs kept, each with its leg from every motor state received so far; the leg ends guarded."""
+        keep = ~self.near_leg_end(self.stamps_ns)
+        if keep.all():
+            return PairedSamples.from_lists(stamp_ns=self.stamps_ns, measured_mps2=self.measured_mps2,
+                                            reference_mps2=self.reference_mps2,
+                                            table_omega_rad_s=self.table_omega_rad_s,
+                                            leg_index=self.legs_at(self.stamps_ns))
+        index = np.flatnonzero(keep)
+        stamps = [self.stamps_ns[i] for i in index]
+        return PairedSamples.from_lists(stamp_ns=stamps, measured_mps2=[self.measured_mps2[i] for i in index],
+                                        reference_mps2=[self.reference_mps2[i] for i in index],
+                                        table_omega_rad_s=[self.table_omega_rad_s[i] for i in index],
+                                        leg_index=self.legs_at(stamps))
 
     def take(self) -> PairedSamples:
         """The pairs kept since the last take, forgotten here: the replay streams a long run in pieces.
@@ -149,6 +181,7 @@ class PairCollector:
         states first, so that a piece handed out early is tagged as the live node's final result is.
         """
         samples = self.samples()
+        self._guarded_taken += len(self.stamps_ns) - len(samples)
         self.stamps_ns, self.measured_mps2, self.reference_mps2 = [], [], []
         self.table_omega_rad_s = []
         return samples
@@ -175,4 +208,5 @@ class PairCollector:
         stats = self.pairer.stats
         return {'unpaired_measured': stats.unpaired_measured, 'unpaired_reference': stats.unpaired_reference,
                 'out_of_order': stats.out_of_order, 'duplicate': stats.duplicate, 'evicted': stats.evicted,
-                'saturated': saturated, **self.losses()}
+                'saturated': saturated, **self.losses(),
+                'leg_end_guard': self._guarded_taken + int(np.count_nonzero(self.near_leg_end(self.stamps_ns)))}

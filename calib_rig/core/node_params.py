@@ -118,6 +118,9 @@ NODE_PARAMETERS: dict[str, tuple[NodeParameter, ...]] = {
         _p('pair_memory_s', float, 60.0, 'memory bound: a stream waits for the other at most this many seconds '
                                          'of samples (not a timeout: within it nothing is dropped), s',
            low=1.0, high=600.0),
+        _p('leg_end_guard_s', float, 0.25, 'pairs stamped this close before the end of their leg (the REMOUNT, '
+                                           'DONE or FAULT that follows) are left out of the result, s',
+           low=0.0, high=5.0),
         _p('finish_grace_s', float, 2.0, 'after the plan completes: finish once no reference came for this long, s',
            low=0.1, high=60.0),
         _p('finish_timeout_s', float, 60.0, 'after the plan completes: finish at the latest this long after, s',

@@ -50,12 +50,13 @@ class EstimatorConfig:
     pair_memory_s: float
     finish_grace_s: float
     run_id: str = ''
+    leg_end_guard_s: float = 0.0     # 0: what a bag recorded before the guard existed used
     files: dict[str, RecordedFile] = field(default_factory=dict)   # kind (FILE_KINDS) → file
 
     def to_yaml(self) -> str:
         document = {'format': FORMAT, 'run_id': self.run_id, 'noise_model': self.noise_model,
                     'imu_rate_hz': float(self.imu_rate_hz), 'pair_memory_s': float(self.pair_memory_s),
-                    'finish_grace_s': float(self.finish_grace_s),
+                    'finish_grace_s': float(self.finish_grace_s), 'leg_end_guard_s': float(self.leg_end_guard_s),
                     'files': {kind: {'path': f.path, 'text': f.text} for kind, f in self.files.items()}}
         return yaml.safe_dump(document, sort_keys=False, width=100)
 
@@ -72,7 +73,7 @@ class EstimatorConfig:
 
 
 def estimator_config(cell: CellConfig, *, noise_model: str, pair_memory_s: float,
-                     finish_grace_s: float) -> EstimatorConfig:
+                     finish_grace_s: float, leg_end_guard_s: float) -> EstimatorConfig:
     """The estimator's document for this run, from the texts the runner read (nothing is read again).
 
     The whole cell configuration goes along as ``cell_config``: the evidence of what the run was.
@@ -83,7 +84,7 @@ def estimator_config(cell: CellConfig, *, noise_model: str, pair_memory_s: float
     files['cell_config'] = RecordedFile(cell.source, cell.to_yaml())
     return EstimatorConfig(noise_model=noise_model, imu_rate_hz=float(sampling.imu_rate_hz),
                            pair_memory_s=float(pair_memory_s), finish_grace_s=float(finish_grace_s),
-                           run_id=cell.run_id, files=files)
+                           leg_end_guard_s=float(leg_end_guard_s), run_id=cell.run_id, files=files)
 
 
 def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:
@@ -104,6 +105,8 @@ def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:
                                # bound is then the default (within it, the merge gives up nothing).
                                pair_memory_s=float(document.get('pair_memory_s', DEFAULT_PAIR_MEMORY_S)),
                                finish_grace_s=float(document['finish_grace_s']),
+                               # Bags before the leg-end guard left no pair out: replayed as they ran.
+                               leg_end_guard_s=float(document.get('leg_end_guard_s', 0.0)),
                                run_id=str(document.get('run_id') or ''), files=files)
     except (KeyError, TypeError, ValueError) as exc:
         raise ParameterFileError(f'{source}: estimator config lacks or mangles {exc}') from None

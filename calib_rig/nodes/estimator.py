@@ -90,9 +90,10 @@ class EstimatorNode(Node):
             raise StartupError(f'estimator: {exc}') from None
         # What the result depends on besides the pairs, into the bag: the replay re-estimates from it.
         recorded = estimator_config(config, noise_model=self.noise_model, pair_memory_s=pair_memory_s,
-                                    finish_grace_s=self.finish_grace_s)
+                                    finish_grace_s=self.finish_grace_s, leg_end_guard_s=params['leg_end_guard_s'])
         # Every pair, for the final result (≈ 100 B a pair: 819.2 Hz for 10 min is 50 MB).
-        self.collector = PairCollector(imu_rate_hz=sampling.imu_rate_hz, pair_memory_s=pair_memory_s)
+        self.collector = PairCollector(imu_rate_hz=sampling.imu_rate_hz, pair_memory_s=pair_memory_s,
+                                       leg_end_guard_s=recorded.leg_end_guard_s)
         self.pairer = self.collector.pairer
         self.saturated = 0
         self._rank = 0

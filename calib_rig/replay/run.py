@@ -54,6 +54,7 @@ DEFAULT_NOISE_MODEL = 'static'
 class ReplaySettings:
     noise_model: str
     pair_memory_s: float
+    leg_end_guard_s: float
     imu_rate_hz: float | None
     spec: SensorSpec
     plan: Plan | None
@@ -141,6 +142,7 @@ def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None,
         noise_model=noise_model or (config.noise_model if config else DEFAULT_NOISE_MODEL),
         pair_memory_s=pair_memory_s if pair_memory_s is not None else (
             config.pair_memory_s if config else DEFAULT_PAIR_MEMORY_S),
+        leg_end_guard_s=config.leg_end_guard_s if config is not None else 0.0,
         imu_rate_hz=config.imu_rate_hz if config is not None else None,
         spec=spec_obj, plan=plan_obj, truth=truth_obj,
         spec_file=Path(sensor_spec) if sensor_spec else copies['sensor_spec'],
@@ -236,7 +238,8 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
 
         spool = PairSpool(out_dir)
         try:
-            collector = PairCollector(imu_rate_hz=settings.imu_rate_hz, pair_memory_s=settings.pair_memory_s)
+            collector = PairCollector(imu_rate_hz=settings.imu_rate_hz, pair_memory_s=settings.pair_memory_s,
+                                      leg_end_guard_s=settings.leg_end_guard_s)
             counts = dict.fromkeys(topics, 0)
             saturated, n_pairs = 0, 0
             imu_decode = decoders[bag.resolve(TOPIC_IMU)].decode

@@ -27,7 +27,7 @@ def test_pairs_are_tagged_with_the_leg_running_at_their_stamp():
                                                'out_of_order': 0, 'duplicate': 0, 'evicted': 0, 'saturated': 2,
                                                'imu_samples_lost': 19, 'imu_samples_lost_in_legs': 19,
                                                'leg_samples_without_reference': 0,
-                                               'leg_samples_after_last_reference': 0}
+                                               'leg_samples_after_last_reference': 0, 'leg_end_guard': 0}
 
 
 def test_legs_come_from_every_motor_state_however_late_the_states_arrive():
@@ -87,3 +87,29 @@ def test_losses_are_said_in_the_verdict_reasons_and_nothing_lost_says_nothing():
     reasons = loss_reasons({'imu_samples_lost_in_legs': 12, 'unpaired_reference': 2, 'evicted': 0})
     assert len(reasons) == 2 and reasons[0].startswith('12 IMU samples of running legs were lost')
     assert reasons[1].startswith('2 references lost their IMU sample')
+
+
+def test_pairs_close_before_the_end_of_their_leg_are_left_out_and_counted():
+    """leg_end_guard_s: pairs within it of the REMOUNT or DONE that ends their leg's RUNNING are not handed out."""
+    def collect(guard_s):
+        collector = PairCollector(imu_rate_hz=100.0, pair_memory_s=60.0, leg_end_guard_s=guard_s)
+        collector.add_motor_state(stamp_ns=0, state=STATE_RUNNING, leg_index=0)
+        collector.add_motor_state(stamp_ns=1000 * MS, state=REMOUNT, leg_index=1)
+        collector.add_motor_state(stamp_ns=2000 * MS, state=STATE_RUNNING, leg_index=1)
+        for stamp_ms in [*range(0, 1000, 10), *range(2000, 3000, 10)]:
+            collector.add_measured(stamp_ms * MS, (0.0, 0.0, 9.8))
+            collector.keep(collector.add_reference(stamp_ms * MS, (0.0, 0.0, 9.8), (0.0, 0.0, 1.0)))
+        return collector
+    unguarded, guarded = collect(0.0), collect(0.25)
+    assert len(unguarded.samples()) == 200 and unguarded.rejected(saturated=0)['leg_end_guard'] == 0
+    stamps = guarded.samples().stamp_ns.tolist()
+    # Leg 0's last 0.25 s (760 ... 990 ms) are out; leg 1 has no end yet (the run goes on), so none of it.
+    assert stamps == [s * MS for s in [*range(0, 760, 10), *range(2000, 3000, 10)]]
+    assert guarded.rejected(saturated=0)['leg_end_guard'] == 24
+    guarded.add_motor_state(stamp_ns=3000 * MS, state=STATE_DONE, leg_index=1)
+    # Now leg 1 has ended too: its last 0.25 s (2760 ... 2990 ms) are out as well.
+    after_done = [s for s in stamps if s <= 2750 * MS]
+    assert guarded.samples().stamp_ns.tolist() == after_done and guarded.rejected(saturated=0)['leg_end_guard'] == 48
+    # take() hands out the same pairs, and the count stays when the pairs it took are forgotten.
+    assert guarded.take().stamp_ns.tolist() == after_done
+    assert len(guarded) == 0 and guarded.rejected(saturated=0)['leg_end_guard'] == 48

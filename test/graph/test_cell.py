@@ -104,15 +104,19 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
                              for m in _messages(bag, 'table/state')])
     assert np.max(np.diff(table_stamps)) < 1.5 * 0.002
     used = calibration.estimator['n_pairs']
-    # Every reference in the bag was paired, and nothing was lost on the way (calibration.yaml says so).
-    assert counts['imu/reference'] == used
+    # Every reference in the bag was paired, and nothing was lost on the way (calibration.yaml says so);
+    # the result left out the last leg_end_guard_s (0.25 s at 200 Hz: 50 pairs) of each of the two legs.
     rejected = calibration.estimator['rejected']
+    assert counts['imu/reference'] == used + rejected['leg_end_guard']
+    assert 2 * 49 <= rejected['leg_end_guard'] <= 2 * 51, rejected
     assert rejected['imu_samples_lost'] == rejected['unpaired_reference'] == rejected['evicted'] == 0, rejected
     assert rejected['leg_samples_without_reference'] == rejected['leg_samples_after_last_reference'] == 0, rejected
     # ErrorState: at most one per batch the estimator reads, when the batch passes a 10th update.
+    # (The live filter is not guarded: it updates with every pair made.)
+    made = used + rejected['leg_end_guard']
     tenths = [m.msg.samples_used // 10 for m in bag.messages([bag.resolve('calibration/error_state')])]
-    assert tenths and all(b > a for a, b in zip(tenths, tenths[1:])) and tenths[-1] <= used // 10
-    assert counts['calibration/error_state'] == len(tenths) <= used // 10
+    assert tenths and all(b > a for a, b in zip(tenths, tenths[1:])) and tenths[-1] <= made // 10
+    assert counts['calibration/error_state'] == len(tenths) <= made // 10
     # The estimator used the samples taken while a leg ran: the plan's 34 s of legs at 200 Hz.
     assert 34 * 200 * 0.9 < used < counts["imu/data_raw"]
     _offline_reference_equals_live(bag, run_dir)

@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+import yaml
+
 from calib_rig.bag.qos import Durability, Reliability
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.cell_config import Ports, Sampling, build_cell_config
@@ -39,8 +41,13 @@ RTOL = 1e-9
 
 def _estimator(processes, env, tmp: Path, name: str, namespace: str, config: dict, *extra: str):
     """A live estimator with the run's recorded plan, spec and truth, as the runner starts it (cell_config)."""
+    # The estimator's settings as the fixture's run had them: it was recorded before the leg-end guard.
+    params = yaml.safe_load((REPO / 'config' / 'cell.yaml').read_text())
+    params['/**/estimator']['ros__parameters']['leg_end_guard_s'] = float(config['leg_end_guard_s'])
+    params_file = tmp / f'{name}_cell.yaml'
+    params_file.write_text(yaml.safe_dump(params))
     cell = build_cell_config(plan_file=config['plan'], sensor_spec_file=config['sensor_spec'],
-                             params_file=REPO / 'config' / 'cell.yaml', truth_file=config['truth'], simulated=True,
+                             params_file=params_file, truth_file=config['truth'], simulated=True,
                              run_id=f'player-test-{name}')
     # The fixture's IMU ran at 50 Hz; the ports are not the estimator's business, only named.
     cell = cell.with_devices(sampling=Sampling(imu_rate_hz=50.0, encoder_sample_period_s=0.002),
@@ -78,7 +85,9 @@ def _close(a, b) -> bool:
 
 def test_player_feeds_the_live_estimator_as_the_offline_replay_computes(tmp_path, ros_env, processes):
     with BagReader(fixture_bag(FIXTURE)) as bag:
-        config = {k: str(v) for k, v in recorded_config(bag).write_files(tmp_path / 'config').items()}
+        recorded = recorded_config(bag)
+        config = {k: str(v) for k, v in recorded.write_files(tmp_path / 'config').items()}
+        config['leg_end_guard_s'] = str(recorded.leg_end_guard_s)
         counts_in_bag = {t: i.count for t, i in bag.topics.items()}
     late = [f'/late/calibration/{t}' for t in ('config', 'result', 'error_state')]
     recorder = processes.start('recorder', [

@@ -110,7 +110,9 @@ def parse_args(argv):
                         help='hardware: YAML naming the real ports (motor, encoder, imu) and the rates the devices '
                              'are configured to (imu_sample_rate_hz, encoder_sample_period_s); no simulator then')
     parser.add_argument('--timeout-s', type=float, default=None,
-                        help='give up after this long (default: plan duration + 120 s)')
+                        help='give up when the plan has not completed this long after the start, not counting '
+                             'the time a remount waits for the operator (default: plan duration + 120 s); the '
+                             f'result then has {RESULT_AFTER_DONE_S:g} s more')
     parser.add_argument('--bag-version', type=int, choices=(8, 9), default=None,
                         help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the params file\'s) '
                              'or 8 (for consumers on older ROS 2)')
@@ -330,8 +332,13 @@ def run(args) -> Outcome:
         # Who is who, for an operator (or a test) who must reach one process by its pid.
         (run_dir / 'pids.yaml').write_text(yaml.safe_dump({p.name: p.pid for p in group.processes}))
         plan = config.plan
+        # Two deadlines. The plan's: its duration + 120 s, moved on by the time a remount waits for the
+        # operator (a person at the cell takes what it takes). The result's: RESULT_AFTER_DONE_S after the
+        # plan completed (the estimate and the report's plots take long on a loaded machine).
         timeout_s = args.timeout_s if args.timeout_s is not None else plan.duration_s + 120.0
         deadline = time.monotonic() + timeout_s
+        done_seen_s: float | None = None
+        last_loop_s = time.monotonic()
         last_print = 0.0
         prompted: set[int] = set()
         tty = sys.stderr.isatty()
@@ -352,9 +359,18 @@ def run(args) -> Outcome:
             if monitor.result is not None and motor_state is not None and motor_state.state == MotorState.STATE_DONE:
                 break
             _serve_operator(console, monitor, motor, config, prompted)
-            if time.monotonic() > deadline:
-                raise RunFailed(f'no calibration result within {timeout_s:.0f} s', outcome=Outcome.ABORTED)
             now = time.monotonic()
+            if motor_state is not None and motor_state.awaiting_remount:
+                deadline += now - last_loop_s
+            last_loop_s = now
+            if done_seen_s is None and motor_state is not None and motor_state.state == MotorState.STATE_DONE:
+                done_seen_s = now
+            if done_seen_s is not None and now > done_seen_s + RESULT_AFTER_DONE_S:
+                raise RunFailed(f'no calibration result within {RESULT_AFTER_DONE_S:g} s after the plan completed',
+                                outcome=Outcome.ABORTED)
+            if done_seen_s is None and now > deadline:
+                raise RunFailed(f'the plan did not complete within {timeout_s:.0f} s (remount waits for the '
+                                'operator not counted)', outcome=Outcome.ABORTED)
             if not args.quiet and now - last_print > (0.25 if tty else PLAIN_PROGRESS_PERIOD_S):
                 last_print = now
                 _progress(monitor.progress_line(len(plan.legs)), tty=tty)
@@ -425,6 +441,9 @@ ESTOP_TIMEOUT_S = 10.0
 
 # A loaded machine answers a service late; the stop is reported on motor/state (and recorded) within this.
 STOP_ANSWER_TIMEOUT_S = 5.0
+# After the plan completed, the estimator has this long for the final estimate, calibration.yaml and the
+# report's plots (a run under a triple load once needed 170 s; an otherwise idle machine takes a few seconds).
+RESULT_AFTER_DONE_S = 600.0
 
 
 def _await_stop_reported(monitor: CellMonitor) -> None:

@@ -1,7 +1,7 @@
 """Offline re-estimation: a run's bag through the live estimator's data path, without DDS.
 
     python -m calib_rig.replay BAG --out DIR [--noise-model static|appendix_c] [--legs 0,1]
-                               [--sensor-spec FILE] [--plan FILE] [--truth FILE] [--pair-timeout-s S]
+                               [--sensor-spec FILE] [--plan FILE] [--truth FILE] [--pair-memory-s S]
                                [--as-live] [--no-report]
 
 What the live estimator node does at the end of a run, from the bag:

@@ -24,6 +24,7 @@ import yaml
 from calib_rig.bag.reader import BagReader
 from calib_rig.cell.outcomes import Outcome
 from calib_rig.core.parameters import load_truth
+from calib_rig.core.plan import load_plan
 from calib_rig.core.results import read_calibration
 
 REPO = Path(__file__).resolve().parents[2]
@@ -53,9 +54,10 @@ def _start_hardware(processes, env, tmp_path: Path, *, imu_rate_hz: float = 50.0
 class Operator(threading.Thread):
     """Reads the runner's stderr; at each prompt remounts through the control port and presses Enter."""
 
-    def __init__(self, cell, control_port: str, *, close_at_prompt: bool = False) -> None:
+    def __init__(self, cell, control_port: str, *, close_at_prompt: bool = False, think_s: float = 0.0) -> None:
         super().__init__(daemon=True)
         self.cell, self.control_port, self.close_at_prompt = cell, control_port, close_at_prompt
+        self.think_s = think_s   # how long the person takes at each remount
         self.lines: list[str] = []
         self.mounted: list[int] = []
 
@@ -70,6 +72,7 @@ class Operator(threading.Thread):
                 self.cell.popen.stdin.close()   # end of input: nobody is at the terminal
                 continue
             leg, *angles_deg = match.groups()
+            time.sleep(self.think_s)
             angles = ' '.join(f'{math.radians(float(a)):.12g}' for a in angles_deg)
             with serial.Serial(self.control_port, timeout=2.0) as control:
                 control.write(f'MOUNT {angles}\n'.encode())
@@ -79,20 +82,24 @@ class Operator(threading.Thread):
             self.cell.popen.stdin.flush()
 
 
-def _cell(processes, env, tmp_path: Path, namespace: str):
+def _cell(processes, env, tmp_path: Path, namespace: str, *extra: str):
     return processes.start('cell', [sys.executable, '-m', 'calib_rig.cell', '--ports', str(tmp_path / 'ports.yaml'),
                                     '--plan', str(PLAN), '--namespace', namespace, '--out', str(tmp_path / 'run'),
-                                    '--quiet'],
+                                    '--quiet', *extra],
                            env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
 def test_hardware_mode_runs_the_plan_with_each_remount_confirmed_at_the_terminal(tmp_path, ros_env, ros_domain_id,
                                                                                 processes):
     ports = _start_hardware(processes, ros_env, tmp_path)
-    cell = _cell(processes, ros_env, tmp_path, f'/hw_{ros_domain_id}')
+    # The person takes 18 s at each of the two mounts, longer in all than the plan's time allowance leaves
+    # (30 s beyond its duration): the time a remount waits for the operator does not count against it.
+    slack_s, think_s = 30.0, 18.0
+    cell = _cell(processes, ros_env, tmp_path, f'/hw_{ros_domain_id}',
+                 '--timeout-s', f'{load_plan(PLAN).duration_s + slack_s:g}')
     cell.popen.stdin.write(b'\n')   # an Enter before anything is asked: refused, nothing moves
     cell.popen.stdin.flush()
-    operator = Operator(cell, ports['control'])
+    operator = Operator(cell, ports['control'], think_s=think_s)
     operator.start()
     # The default truth's misalign_zy sits at 3/4 of its limit; this plan's 2σ at 50 Hz may straddle it.
     assert cell.popen.wait(timeout=240) in (int(Outcome.PASS), int(Outcome.INCONCLUSIVE)), \

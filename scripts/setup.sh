@@ -125,6 +125,12 @@ TFMessage.__class__.__import_type_support__()
 assert TFMessage.__class__._TYPE_SUPPORT is not None
 print(os.path.dirname(tf2_msgs.__file__))' 2>/dev/null || true)
 case $tf2_real in "$prefix"/*) tf2_real= ;; esac
+# Another checkout's copy of this subset (its .install/ sourced in this shell) is not a real one either:
+# its prefix (four levels above the package: PREFIX/lib/pythonX.Y/site-packages/tf2_msgs) has the stamp.
+if [ -n "$tf2_real" ] && [ -e "$(dirname "$(dirname "$(dirname "$(dirname "$tf2_real")")")")/.tf2_msgs-stamp" ]; then
+  say "tf2_msgs is importable from $tf2_real, another checkout's copy of third_party/tf2_msgs/: building this one's"
+  tf2_real=
+fi
 if [ -n "$tf2_real" ]; then
   tf2_origin="the real one at $tf2_real"
   if [ -e "$tf2_stamp" ] || [ -d "$msg_site/tf2_msgs" ]; then

@@ -243,7 +243,9 @@ def test_state_reports_the_truth_and_every_active_fault(server, log):
         time.sleep(0.3)
         spinning = control.state()
         assert spinning['faults'] == ['RUNAWAY', 'ENCODER_GAIN', 'ENCODER_FREEZE']
-        assert 0.3 * 2.0 <= spinning['omega'] <= (spinning['t'] - rest['t']) * 2.0  # + at rest
+        # At least 0.25 of the 0.3 s waited here reached the sim's clock: a command is handled at the time its
+        # loop iteration began, which may be before it arrived (on a loaded machine 0.5998 rad/s was seen).
+        assert 0.25 * 2.0 <= spinning['omega'] <= (spinning['t'] - rest['t']) * 2.0  # + at rest
         assert spinning['angle'] > 0.0
         assert control('FAULT CLEAR') == 'OK'
         after = control.state()

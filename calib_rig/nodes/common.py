@@ -279,8 +279,9 @@ def create_batched_subscription(node: Node, msg_type, topic: str, callback: Call
     return subscription
 
 
-class _NotByTheExecutor(CallbackGroup):
-    """A callback group no executor serves: its subscriptions are read by PolledInputs alone.
+class NotByTheExecutor(CallbackGroup):
+    """A callback group no executor serves: its subscriptions are read by a poll of their owner's alone
+    (PolledInputs; the recorder's own poll, which needs each message's receive time).
 
     rclpy's executor leaves out of its wait set what ``can_execute`` refuses, so these
     subscriptions cost it nothing; their messages wait in the DDS reader's queue.
@@ -313,7 +314,7 @@ class PolledInputs:
         """``period_s`` None: no timer, the owner calls poll() (from a thread of its own if it likes:
         no executor ever touches these subscriptions)."""
         self._node = node
-        self._group = _NotByTheExecutor()
+        self._group = NotByTheExecutor()
         self._inputs: list[tuple[Any, Callable[[list[bytes]], None]]] = []
         self.polls = 0
         self.taken = 0

@@ -42,7 +42,6 @@ from operator import itemgetter
 
 import rclpy
 import rclpy.logging
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
@@ -60,6 +59,7 @@ from calib_rig.nodes.common import (
     OK,
     WARN,
     Diagnostics,
+    NotByTheExecutor,
     StartupError,
     declare_node_parameters,
     declare_str,
@@ -79,23 +79,6 @@ POLL_PERIOD_S = 0.025
 # A poll takes at most this many messages per topic; what is left waits for the next one.
 MAX_TAKE = 4096
 _BY_TIME = itemgetter(0)
-
-
-class _NotByTheExecutor(CallbackGroup):
-    """A callback group no executor serves: the recorder's subscriptions are read by its poll alone.
-
-    nodes.common.PolledInputs has the same, but hands over the bytes only; the recorder needs each
-    message's receive time as well (rmw's message info), so it takes them itself.
-    """
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
 
 
 def _never_called(_msg) -> None:
@@ -138,7 +121,7 @@ class Recorder(Node):
         namespace = self.get_namespace()
         self._prefix = namespace.rstrip('/') + '/'
         self._subscriptions_by_topic = {}
-        self._group = _NotByTheExecutor()
+        self._group = NotByTheExecutor()
         self._polled: list[tuple[str, Subscription]] = []      # (topic, subscription), in the order found
         self._held: list[tuple[int, str, bytes]] = []          # (receive time ns, topic, CDR) of the last poll
         self._last_stamp_ns = 0                                # the latest stamp written

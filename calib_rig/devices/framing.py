@@ -357,16 +357,24 @@ class RateCheck:
     by the drift between the two windows' lowest c. That is free of latency jitter to
     ~0.1 % on a loaded machine; a mismatch beyond ``tolerance`` (1 %: ADIS16400 rates
     819.2/(n+1) Hz are ≥ 2.4 % apart above 34 Hz; a crystal is off by ppm) is a wrong rate.
+
+    Unless the whole early window was late: a host still starting its processes reads a backlog
+    for a second or more, faster than real time, and its least latency there is far from zero
+    (a 3 s check once measured 860.6 Hz for 819.2 Hz that way). So a mismatch is measured again
+    over the next ``span_s`` (``attempts`` in all) and is one only if every attempt says so;
+    by then the backlog is read. A wrong rate costs ``span_s`` more to be named.
     """
 
     def __init__(self, *, sample_period_s: float, span_s: float = 3.0, window_s: float = 0.5,
-                 tolerance: float = 0.01):
-        if not (sample_period_s > 0 and span_s > 2 * window_s > 0 and tolerance > 0):
-            raise ValueError('need sample_period_s > 0, span_s > 2 window_s > 0, tolerance > 0')
+                 tolerance: float = 0.01, attempts: int = 2):
+        if not (sample_period_s > 0 and span_s > 2 * window_s > 0 and tolerance > 0 and attempts >= 1):
+            raise ValueError('need sample_period_s > 0, span_s > 2 window_s > 0, tolerance > 0, attempts >= 1')
         self.sample_period_s = sample_period_s
         self.span_s = span_s
         self.window_s = window_s
         self.tolerance = tolerance
+        self.attempts = attempts
+        self.mismatched_periods_s: list[float] = []   # earlier attempts' measurements, each a mismatch
         self.measured_period_s: float | None = None   # set once decided
         self._first_receive_s: float | None = None
         self._early: list[tuple[int, float]] = []     # (counter, receive time) in the first window
@@ -407,6 +415,12 @@ class RateCheck:
         k0, c0 = min(((k, t - k * rough_s) for k, t in self._early), key=lambda kc: kc[1])
         k1, c1 = min(((k, t - k * rough_s) for k, t in self._late), key=lambda kc: kc[1])
         # c1 − c0 = (k1 − k0)(T' − rough): what the rough estimate got wrong per sample.
-        self.measured_period_s = rough_s + (c1 - c0) / (k1 - k0) if k1 != k0 else rough_s
-        self._early, self._late = [], []
+        measured_s = rough_s + (c1 - c0) / (k1 - k0) if k1 != k0 else rough_s
+        self.restart()
+        mismatch = abs(measured_s / self.sample_period_s - 1.0) > self.tolerance
+        if mismatch and len(self.mismatched_periods_s) + 1 < self.attempts:
+            self.mismatched_periods_s.append(measured_s)   # measure again, from this frame on
+            self.observe(counter, receive_time_s)
+            return False
+        self.measured_period_s = measured_s
         return True

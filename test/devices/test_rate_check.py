@@ -34,12 +34,16 @@ class Pty:
         os.close(self._slave)
 
 
-def _stream(check: RateCheck, *, true_rate_hz: float, seconds: float, seed: int) -> bool:
-    """Frames at ``true_rate_hz`` arriving with serial latency of 0.1–30 ms, read in batches of 10."""
+def _stream(check: RateCheck, *, true_rate_hz: float, seconds: float, seed: int, backlog_s: float = 0.0,
+            backlog_latency_s: float = 0.0) -> bool:
+    """Frames at ``true_rate_hz`` arriving with serial latency of 0.1–30 ms, read in batches of 10;
+    for the first ``backlog_s`` a starting host reads late: ``backlog_latency_s`` more, falling to none."""
     rng = np.random.default_rng(seed)
     n = int(seconds * true_rate_hz)
     for k in range(0, n, 10):
-        receive_s = 100.0 + (k + 9) / true_rate_hz + rng.uniform(1e-4, 0.03)
+        true_s = (k + 9) / true_rate_hz
+        late_s = backlog_latency_s * max(0.0, 1.0 - true_s / backlog_s) if backlog_s else 0.0
+        receive_s = 100.0 + true_s + rng.uniform(1e-4, 0.03) + late_s
         if check.observe(k + 9, receive_s):
             return True
     return False
@@ -51,9 +55,25 @@ def _stream(check: RateCheck, *, true_rate_hz: float, seconds: float, seed: int)
 ])
 def test_rate_check_measures_the_device_rate_despite_latency_jitter(true_rate_hz, expected_hz, mismatch):
     check = RateCheck(sample_period_s=1.0 / expected_hz)
-    assert _stream(check, true_rate_hz=true_rate_hz, seconds=4.0, seed=3)
+    # A mismatch is measured twice (3 s each), a match once.
+    assert _stream(check, true_rate_hz=true_rate_hz, seconds=7.0 if mismatch else 4.0, seed=3)
     assert 1.0 / check.measured_period_s == pytest.approx(true_rate_hz, rel=2e-3)
     assert check.mismatch is mismatch
+    assert len(check.mismatched_periods_s) == (1 if mismatch else 0)
+    assert all(1.0 / p == pytest.approx(true_rate_hz, rel=2e-3) for p in check.mismatched_periods_s)
+
+
+def test_rate_check_measures_again_after_a_startup_backlog():
+    """The host reads 0.15 s late at first, catching up over 2 s: the first 3 s measure ~5 % too fast (as a
+    loaded start once did: 860.6 Hz for 819.2 Hz); the second attempt, backlog read, measures the device."""
+    check = RateCheck(sample_period_s=1.0 / 819.2)
+    assert _stream(check, true_rate_hz=819.2, seconds=7.0, seed=5, backlog_s=2.0, backlog_latency_s=0.15)
+    assert len(check.mismatched_periods_s) == 1 and 1.0 / check.mismatched_periods_s[0] > 819.2 * 1.02
+    assert 1.0 / check.measured_period_s == pytest.approx(819.2, rel=2e-3)
+    assert not check.mismatch
+    single = RateCheck(sample_period_s=1.0 / 819.2, attempts=1)
+    assert _stream(single, true_rate_hz=819.2, seconds=4.0, seed=5, backlog_s=2.0, backlog_latency_s=0.15)
+    assert single.mismatch   # what the one-attempt check said
 
 
 def test_rate_check_undecided_before_its_span():

@@ -12,13 +12,19 @@ from std_srvs.srv import Trigger
 
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.spec import SensorSpec
-from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS, PublisherGuard
+from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, PolledInputs, PublisherGuard
 from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, TOPIC_TABLE
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState, TableState
 
 STATE_NAMES = {MotorState.STATE_IDLE: 'idle', MotorState.STATE_RUNNING: 'running',
                MotorState.STATE_REMOUNT: 'remount', MotorState.STATE_DONE: 'done',
                MotorState.STATE_FAULT: 'FAULT'}
+
+
+# The streams the runner follows are read by a thread every POLL_PERIOD_S (nodes.common.PolledInputs), the
+# last message of each batch kept: the executor woken by each of the encoder's 1 kHz messages cost the
+# runner 18 % of a core at 819.2 Hz. What the runner sees is at most that much older.
+POLL_PERIOD_S = 0.02
 
 
 class CellMonitor(Node):
@@ -31,30 +37,36 @@ class CellMonitor(Node):
         self.result: CalibrationResult | None = None
         # σ of different units on one scale: as a fraction of each parameter's spec tolerance.
         self._tolerances = spec.limits()
-        self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
-        # Only the progress line reads ErrorState, a few times a second, while it comes with every
-        # n-th update (819 Hz with n = 1): bytes only, deserialised when shown, and none with --quiet.
-        self._error_state_cdr: bytes | None = None
-        if progress:
-            self.create_subscription(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, RELIABLE_QOS, raw=True)
-        self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
         # The encoder's speed: whether the table is at rest before the runner ends anything.
         self.encoder_omega_rad_s: float | None = None
         self.encoder_heard_s: float | None = None
         self.motor_heard_s: float | None = None
-        self.create_subscription(TableState, TOPIC_TABLE, self._on_table, SENSOR_QOS)
+        self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S)
+        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor, qos=RELIABLE_QOS)
+        # Only the progress line reads ErrorState, a few times a second, while it comes with every
+        # n-th update: bytes only, deserialised when shown, and none with --quiet.
+        self._error_state_cdr: bytes | None = None
+        if progress:
+            self.inputs.add(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, qos=RELIABLE_QOS)
+        self.inputs.add(TableState, TOPIC_TABLE, self._on_table)
+        self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
         # Every control-relevant stream has one writer; a second one ends the run (runner: ABORTED).
         self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_TABLE, TOPIC_MOTOR),
                                     on_foreign=lambda topic, names: None)
         self.stop_client = self.create_client(Trigger, 'motor/stop')
         self.estop_client = self.create_client(Trigger, 'motor/estop')
+        self.inputs.start()
 
-    def _on_motor(self, msg: MotorState) -> None:
-        self.motor = msg
+    def destroy_node(self) -> None:
+        self.inputs.stop()
+        super().destroy_node()
+
+    def _on_motor(self, batch: list[bytes]) -> None:
+        self.motor = deserialize_message(batch[-1], MotorState)
         self.motor_heard_s = time.monotonic()
 
-    def _on_table(self, msg: TableState) -> None:
-        self.encoder_omega_rad_s = msg.omega_rad_s
+    def _on_table(self, batch: list[bytes]) -> None:
+        self.encoder_omega_rad_s = deserialize_message(batch[-1], TableState).omega_rad_s
         self.encoder_heard_s = time.monotonic()
 
     def table_speeds_rad_s(self, *, fresh_s: float = 0.5) -> list[float]:
@@ -67,8 +79,8 @@ class CellMonitor(Node):
             speeds.append(abs(float(self.motor.omega_reported_rad_s)))
         return speeds
 
-    def _on_error_state(self, data: bytes) -> None:
-        self._error_state_cdr = data
+    def _on_error_state(self, batch: list[bytes]) -> None:
+        self._error_state_cdr = batch[-1]
 
     def _on_result(self, msg: CalibrationResult) -> None:
         self.result = msg

@@ -330,6 +330,29 @@ class ErrorStateEstimator:
         """S = H P⁻ Hᵀ + R of the last sequential update."""
         return np.array(self._kf.S, dtype=float)
 
+    def last_innovation(self, *, measured_mps2: npt.ArrayLike,
+                        reference_mps2: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """(y, S) of the last pair folded in, from the posterior alone: what ``update`` would have left in
+        innovation_mps2 / innovation_covariance had that pair come last on its own, also after update_batch.
+
+        With A = H P⁻ Hᵀ, S = A + R and the posterior P: B = H P Hᵀ = A − A S⁻¹ A = A S⁻¹ R, so
+        R S⁻¹ = I − B R⁻¹ =: G; and the posterior residual r = z − H x = R S⁻¹ y. Hence
+        y = G⁻¹ r and S = G⁻¹ R: 3×3 work, no second solve of the 12 states.
+        """
+        z = np.asarray(measured_mps2, dtype=float).reshape(DIM_Z)
+        h = measurement_matrix(np.asarray(reference_mps2, dtype=float).reshape(DIM_Z))
+        r_var = self._noise_sigma ** 2
+        b = h @ self._kf.P @ h.T
+        g = np.eye(DIM_Z) - b / r_var[None, :]
+        residual = z - h @ self._kf.x[:, 0]
+        y = np.linalg.solve(g, residual)
+        s = np.linalg.solve(g, np.diag(r_var))
+        return y, 0.5 * (s + s.T)
+
+    def is_saturated(self, measured_mps2: npt.ArrayLike) -> bool:
+        """Whether ``update`` would leave this reading out as clipped."""
+        return bool(np.any(self._is_saturated(np.asarray(measured_mps2, dtype=float).reshape(DIM_Z))))
+
     @property
     def information_matrix(self) -> npt.NDArray[np.float64]:
         return self._information.copy()

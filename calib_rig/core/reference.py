@@ -211,14 +211,15 @@ class ReferenceModel:
     def pending(self) -> int:
         return len(self._pending)
 
-    def add_motor_state(self, *, stamp_ns: int, state: int, leg_index: int) -> list[Reference]:
+    def add_motor_state(self, *, stamp_ns: int, state: int, leg_index: int, drain: bool = True) -> list[Reference]:
+        """A motor state; ``drain`` False: the caller drains later (drain_batch), with the same answers."""
         key = (int(state), int(leg_index))
         changed = not self._leg_states or self._leg_states[-1] != key
         if changed and (not self._leg_stamps_ns or stamp_ns >= self._leg_stamps_ns[-1]):
             self._leg_stamps_ns.append(stamp_ns)
             self._leg_states.append(key)
         self._motor_latest_ns = max(self._motor_latest_ns, stamp_ns)
-        return self._drain()
+        return self._drain() if drain else []
 
     def add_encoder(self, *, stamp_ns: int, angle_rad: float) -> list[Reference]:
         """One encoder sample; the angle is re-quantised to counts and unwrapped across revolutions."""
@@ -238,8 +239,11 @@ class ReferenceModel:
     # windows of the IMU samples waiting when a large backlog arrives at once.
     ENCODER_BATCH = 100
 
-    def add_encoder_batch(self, samples: list[tuple[int, float]]) -> list[Reference]:
-        """add_encoder for many (stamp ns, angle rad) at once: the same references, drained in bulk."""
+    def add_encoder_batch(self, samples: list[tuple[int, float]], *, drain: bool = True) -> list[Reference]:
+        """add_encoder for many (stamp ns, angle rad) at once: the same references, drained in bulk.
+
+        ``drain`` False: not after the last chunk (the caller drains once it has added everything
+        of a poll: one drain instead of one per input, the same answers)."""
         out: list[Reference] = []
         scale = self.counts_per_rev / (2.0 * math.pi)
         for start in range(0, len(samples), self.ENCODER_BATCH):
@@ -247,13 +251,14 @@ class ReferenceModel:
                 counts = int(round(angle_rad * scale)) % self.counts_per_rev
                 self._last_counts = unwrap_counts(self._last_counts, counts, counts_per_rev=self.counts_per_rev)
                 self.history.append(stamp_ns * 1e-9, self._last_counts * 2.0 * math.pi / self.counts_per_rev)
-            out += self.drain_batch()
+            if drain or start + self.ENCODER_BATCH < len(samples):
+                out += self.drain_batch()
         return out
 
-    def add_imu_batch(self, samples: list[tuple[int, object]]) -> list[Reference]:
-        """add_imu for many (stamp ns, token) at once."""
+    def add_imu_batch(self, samples: list[tuple[int, object]], *, drain: bool = True) -> list[Reference]:
+        """add_imu for many (stamp ns, token) at once (``drain``: as add_encoder_batch's)."""
         self._pending.extend(samples)
-        return self.drain_batch()
+        return self.drain_batch() if drain else []
 
     def drain_batch(self) -> list[Reference]:
         """What _drain gives, for every decidable waiting sample at once (EncoderHistory.motions_at).
@@ -263,7 +268,7 @@ class ReferenceModel:
         one wait. The same answers as the one-sample-at-a-time rule of the class doc.
         """
         pending = self._pending
-        if not pending:
+        if not pending or pending[0][0] > self._motor_latest_ns or self._head_waits_for_encoder(pending[0][0]):
             return []
         candidates: list[tuple[int, object]] = []
         while pending and pending[0][0] <= self._motor_latest_ns:
@@ -337,6 +342,18 @@ class ReferenceModel:
         if state != STATE_RUNNING or not 0 <= leg_index < len(self.transforms):
             return None
         return leg_index
+
+    def _head_waits_for_encoder(self, stamp_ns: int) -> bool:
+        """The oldest waiting sample is in a running leg and its window is not covered yet: nothing is
+        decidable (the rule of drain_batch for its first sample, without numpy: most polls end here)."""
+        latest_s = self.history.latest_stamp_s
+        if latest_s is not None and latest_s >= stamp_ns * 1e-9 + self.history.half_window_s:
+            return False
+        j = bisect.bisect_right(self._leg_stamps_ns, stamp_ns) - 1
+        if j < 0:
+            return False
+        state, leg_index = self._leg_states[j]
+        return state == STATE_RUNNING and 0 <= leg_index < len(self.transforms)
 
     def _drain(self) -> list[Reference]:
         return self.drain_batch()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import sys
+import weakref
 from collections.abc import Callable, Iterable
 from dataclasses import fields, is_dataclass
 from typing import Any
@@ -17,7 +18,6 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.callback_groups import CallbackGroup
-from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import (
     InvalidHandle,
     InvalidParameterValueException,
@@ -52,6 +52,11 @@ assert qos_profile_sensor_data.reliability == SENSOR_QOS.reliability
 # loaded machine that leaves it unscheduled for seconds loses nothing. Only the reader's depth differs.
 SENSOR_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4096,
                               reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+
+# A reader that wants only the newest sample of a stream and whether one came (the interlock): the
+# middleware keeps one, so each poll takes one message, not the hundreds that came since the last.
+NEWEST_ONLY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                             reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
 class StartupError(CalibRigError):
     """A node cannot start: a parameter, file or port is wrong. One line names it."""
@@ -298,29 +303,48 @@ class NotByTheExecutor(CallbackGroup):
 
 
 class PolledInputs:
-    """Raw subscriptions read on a steady timer: everything queued at once, handed over as a list of bytes.
+    """Raw subscriptions read by a thread of their own: everything queued at once, handed over as a list of bytes.
 
-    rclpy's executor wakes once per message and rebuilds its wait set in Python each time
-    (~0.1-0.3 ms on this machine): at 819.2 Hz on two topics that alone is a third of a
-    core. Polling every ``period_s`` costs one wakeup per period whatever the rate, and the
-    batch lets the node decode (core CDR offsets, bag.fields) and filter in bulk. The delay
-    it adds is at most ``period_s``. Within a poll, topics are read in the order added.
+    rclpy's executor wakes once per message or timer and rebuilds its wait set in Python each
+    time: a node with a 5 ms poll timer and nothing to read costs 20 % of a core on this machine,
+    the same poll from a thread that sleeps costs 3 % (bench/RESULTS.md, "Polls off the executor").
+    So the poll is not the executor's: ``start()`` begins a thread that reads every topic every
+    ``period_s`` (steady time: under use_sim_time it keeps going when /clock stops) and calls each
+    ``on_batch`` there, which lets the node decode (core CDR offsets, bag.fields) and filter in bulk.
+    The delay it adds is at most ``period_s``. Within a poll, topics are read in the order added.
+
+    The callbacks run on the poll thread, the node's timers and services on the executor's: a node
+    whose executor callbacks touch what the batches change wraps them in ``locked(callback)``, which
+    holds ``lock`` as each poll does. An exception in a batch callback stops the polling and is
+    re-raised on the executor's thread (a guard condition), where it ends spin() and the node exits
+    saying why, as it did when the executor ran the poll.
+
+    ``after_poll``: called at the end of each poll that took anything, under the lock: a node whose
+    work depends on all its inputs together (the reference model's drain, the estimator's filter
+    update) does it there once per poll, not once per input.
+
+    ``period_s`` None: no thread, the owner calls poll() (the motor command's interlock loop).
     """
 
     # A poll takes at most this many messages per topic (what is left waits for the next poll).
     MAX_BATCH = 4096
 
-    def __init__(self, node: Node, *, period_s: float | None) -> None:
-        """``period_s`` None: no timer, the owner calls poll() (from a thread of its own if it likes:
-        no executor ever touches these subscriptions)."""
+    def __init__(self, node: Node, *, period_s: float | None,
+                 after_poll: Callable[[], None] | None = None) -> None:
+        import threading
         self._node = node
+        self._after_poll = after_poll
         self._group = NotByTheExecutor()
         self._inputs: list[tuple[Any, Callable[[list[bytes]], None]]] = []
+        self.period_s = period_s
         self.polls = 0
         self.taken = 0
-        if period_s is not None:
-            # Steady time: under use_sim_time a ROS-time timer would stop with /clock.
-            node.create_timer(period_s, self.poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.lock = threading.RLock()
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._failed = node.create_guard_condition(self._raise_if_failed) if period_s is not None else None
+        _POLLED_INPUTS.setdefault(node, []).append(self)
 
     def add(self, msg_type, topic: str, on_batch: Callable[[list[bytes]], None], qos=SENSOR_INPUT_QOS):
         subscription = self._node.create_subscription(msg_type, topic, _never_called, qos, raw=True,
@@ -328,8 +352,57 @@ class PolledInputs:
         self._inputs.append((subscription, on_batch))
         return subscription
 
+    def start(self) -> None:
+        """Begin polling; call it once the node has everything its batch callbacks use."""
+        import threading
+        if self.period_s is None or self._thread is not None:
+            raise RuntimeError('PolledInputs.start(): no period, or started already')
+        self._thread = threading.Thread(target=self._run, name=f'{self._node.get_name()}-poll', daemon=True)
+        self._thread.start()
+
+    def locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        """``callback`` holding ``lock``: for the node's executor callbacks that share state with the batches."""
+        def run_locked(*args, **kwargs):
+            with self.lock:
+                return callback(*args, **kwargs)
+        return run_locked
+
+    def _run(self) -> None:
+        import time
+        assert self.period_s is not None
+        next_s = time.monotonic()
+        while not self._stop.is_set():
+            next_s += self.period_s
+            delay_s = next_s - time.monotonic()
+            if delay_s > 0.0:
+                if self._stop.wait(delay_s):
+                    return
+            else:
+                next_s = time.monotonic()   # behind (a loaded machine): poll now, no burst of catch-up polls
+            try:
+                with self.lock:
+                    self.poll()
+            except BaseException as exc:  # noqa: BLE001 - re-raised on the executor's thread
+                if self._stop.is_set() or not self._node.context.ok():
+                    return   # shutting down: a publisher or handle went away under the poll
+                self.error = exc
+                assert self._failed is not None
+                self._failed.trigger()
+                return
+
+    def _raise_if_failed(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None and thread.is_alive():
+            thread.join(timeout_s)
+
     def poll(self) -> None:
         self.polls += 1
+        taken_before = self.taken
         for subscription, on_batch in self._inputs:
             batch: list[bytes] = []
             try:
@@ -345,6 +418,17 @@ class PolledInputs:
             if batch:
                 self.taken += len(batch)
                 on_batch(batch)
+        if self._after_poll is not None and self.taken > taken_before:
+            self._after_poll()
+
+
+# Each node's PolledInputs, so that run_node stops their threads before the node is destroyed.
+_POLLED_INPUTS: weakref.WeakKeyDictionary[Node, list[PolledInputs]] = weakref.WeakKeyDictionary()
+
+
+def stop_polled_inputs(node: Node) -> None:
+    for inputs in _POLLED_INPUTS.get(node, ()):
+        inputs.stop()
 
 
 def _never_called(_msg) -> None:
@@ -377,6 +461,7 @@ def run_node(node_factory: Callable[[], Node], args=None, *, spin: Callable[[Nod
         status = 2 if node is None else 1
     finally:
         if node is not None:
+            stop_polled_inputs(node)
             close = getattr(node, 'close', None)
             if close is not None:
                 close()

@@ -109,22 +109,31 @@ class EstimatorNode(Node):
         self.config_pub.publish(String(data=recorded.to_yaml()))
         # Both streams read in batches (PolledInputs): one wakeup per poll, one filter update per batch.
         self.frame_id = ''
-        self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S)
+        # The motor state is polled too, first: the leg intervals are in before the pairs they hold.
+        # The inputs only pair; the poll's pairs go into the filter together (after_poll).
+        self._poll_pairs: list = []
+        self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S, after_poll=self._use_poll_pairs)
+        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=RELIABLE_QOS)
         self.inputs.add(Imu, TOPIC_IMU, self._on_measured)
         self.inputs.add(Imu, TOPIC_REFERENCE, self._on_reference)
         self._checked: set[str] = set()
-        self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
         self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR),
                                     on_foreign=self._on_foreign_publisher)
         # The grace period is wall time (time.monotonic), so its timer is too: under use_sim_time a
         # ROS-time timer would stop with /clock when a player reaches the end of its bag.
-        self.create_timer(0.1, self._check_finish, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.diagnostics = Diagnostics(self, hardware_id='12-state error estimator', collect=self._diagnose)
+        self.create_timer(0.1, self.inputs.locked(self._check_finish), clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.diagnostics = Diagnostics(self, hardware_id='12-state error estimator',
+                                       collect=self.inputs.locked(self._diagnose))
+        self.inputs.start()
 
     # ------------------------------------------------------------------ inputs
     def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
         self.get_logger().error(f'a second publisher on {topic}: {", ".join(names)}; '
                                 'this run\'s result cannot pass')
+
+    def _on_motor_batch(self, batch: list[bytes]) -> None:
+        for raw in batch:
+            self._on_motor(deserialize_message(raw, MotorState))
 
     def _on_motor(self, msg: MotorState) -> None:
         self.collector.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state, leg_index=msg.leg_index)
@@ -154,7 +163,7 @@ class EstimatorNode(Node):
             if pair is not None:
                 pairs.append(pair)
         self.newest_measured_ns = newest
-        self._use(pairs)
+        self._poll_pairs += pairs
 
     def _on_reference(self, batch: list[bytes]) -> None:
         self.reference_heard_at = time.monotonic()
@@ -166,32 +175,35 @@ class EstimatorNode(Node):
             pair = add(stamp, accel, rate)
             if pair is not None:
                 pairs.append(pair)
+        self._poll_pairs += pairs
+
+    def _use_poll_pairs(self) -> None:
+        pairs, self._poll_pairs = self._poll_pairs, []
         self._use(pairs)
 
     def _use(self, pairs: list) -> None:
-        """The batch's pairs into the filter: all but the last at once (update_batch: the same result as
-        one by one), the last alone so that ErrorState carries its innovation."""
+        """The poll's pairs into the filter at once (update_batch: the same result as one by one); the
+        ErrorState's innovation is the last used pair's, from the posterior (last_innovation)."""
         if not pairs or self.finished or self.failure:
             return
         for pair in pairs:
             self.collector.keep(pair)
         before = self.filter.n_used
         try:
-            if len(pairs) > 1:
-                self.filter.update_batch(measured_mps2=[p.measured for p in pairs[:-1]],
-                                         reference_mps2=[p.reference.accel_mps2 for p in pairs[:-1]])
-            last_used = self.filter.update(measured_mps2=pairs[-1].measured,
-                                           reference_mps2=pairs[-1].reference.accel_mps2)
+            self.filter.update_batch(measured_mps2=[p.measured for p in pairs],
+                                     reference_mps2=[p.reference.accel_mps2 for p in pairs])
         except EstimatorError as exc:
             self._fail(f'estimate stopped: {exc}')
             return
         self.saturated = self.filter.n_saturated
         # One ErrorState per batch at most: when the batch passed a multiple of error_state_every_n.
-        if last_used and self.filter.n_used // self.every_n > before // self.every_n:
-            self._publish_error_state(pairs[-1].stamp_ns)
+        if self.filter.n_used // self.every_n > before // self.every_n:
+            last = next(p for p in reversed(pairs) if not self.filter.is_saturated(p.measured))
+            self._publish_error_state(last)
 
     # ------------------------------------------------------------------ outputs
-    def _publish_error_state(self, stamp: int) -> None:
+    def _publish_error_state(self, last) -> None:
+        stamp = last.stamp_ns
         covariance = self.filter.covariance
         information = self.filter.information_matrix
         msg = ErrorState()
@@ -200,8 +212,10 @@ class EstimatorNode(Node):
         msg.state = self.filter.state.tolist()
         msg.sigma = np.sqrt(np.diag(covariance)).tolist()
         msg.covariance = covariance.reshape(-1).tolist()
-        msg.innovation = np.asarray(self.filter.innovation_mps2, dtype=float).reshape(3).tolist()
-        msg.innovation_covariance = np.asarray(self.filter.innovation_covariance, dtype=float).reshape(9).tolist()
+        innovation, innovation_covariance = self.filter.last_innovation(measured_mps2=last.measured,
+                                                                        reference_mps2=last.reference.accel_mps2)
+        msg.innovation = innovation.tolist()
+        msg.innovation_covariance = innovation_covariance.reshape(9).tolist()
         msg.samples_used = self.filter.n_used
         msg.samples_rejected = self.pairer.stats.rejected + self.saturated
         # Information only accumulates (a sum of PSD terms): once full, the rank stays 12, skip the SVD.

@@ -246,6 +246,7 @@ class Gateway:
         self.diagnostics = Diagnostics(self.private_node, hardware_id='gateway', collect=self._status)
         self.executor = SingleThreadedExecutor(context=self.private_context)
         self.executor.add_node(self.private_node)
+        self.inputs.start()
 
     def _forwarder(self, topic: str, publish: Callable[[bytes], None]) -> Callable[[list[bytes]], None]:
         forwarded = self.forwarded
@@ -274,6 +275,9 @@ class Gateway:
             self.executor.spin_once(timeout_sec=0.2)
 
     def close(self) -> None:
+        inputs = getattr(self, 'inputs', None)
+        if inputs is not None:
+            inputs.stop()
         executor = getattr(self, 'executor', None)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)

@@ -38,6 +38,7 @@ from calib_rig.devices.serial_port import SerialLink
 from calib_rig.nodes.common import (
     ERROR,
     MOTOR_STATE_QOS,
+    NEWEST_ONLY_QOS,
     OK,
     Diagnostics,
     PolledInputs,
@@ -145,10 +146,11 @@ class MotorCommandNode(Node):
         self.state_pub = self.create_publisher(MotorState, TOPIC_MOTOR, MOTOR_STATE_QOS)
         # Both streams are read by the interlock's own thread at each tick (PolledInputs without a
         # timer): the speed channel and the liveness it checks never wait for the executor. Of the
-        # IMU only the arrival matters, of the encoder the newest ω: bytes, no deserialisation.
+        # IMU only the arrival matters, of the encoder the newest ω: bytes, no deserialisation, and the
+        # readers keep the newest message only (NEWEST_ONLY_QOS: one take a tick, not every sample).
         self.inputs = PolledInputs(self, period_s=None)
-        self.inputs.add(TableState, TOPIC_TABLE, self._on_table)
-        self.inputs.add(Imu, TOPIC_IMU, self._on_imu)
+        self.inputs.add(TableState, TOPIC_TABLE, self._on_table, qos=NEWEST_ONLY_QOS)
+        self.inputs.add(Imu, TOPIC_IMU, self._on_imu, qos=NEWEST_ONLY_QOS)
         self._table_checked = False
         # Stopping is the only request anyone may make; a remount is confirmed at the runner's
         # terminal, which writes "CONFIRM <leg>" to this node's standard input (OperatorChannel).

@@ -75,12 +75,14 @@ class ReferenceModelNode(Node):
         # the IMU samples they answer; the references go out as bytes packed into a template
         # (bag.fields.ImuPacker) made from the first IMU sample's frame_id.
         self.packer: ImuPacker | None = None
-        self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S)
+        # The motor state is polled too, first: a leg's RUNNING is in before the samples it concerns.
+        # The inputs only add; one drain per poll publishes what they made decidable.
+        self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S, after_poll=self._drain)
+        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=RELIABLE_QOS)
         self.inputs.add(TableState, TOPIC_TABLE, self._on_table)
         self.inputs.add(Imu, TOPIC_IMU, self._on_imu)
         self._table_checked = False
-        self.create_subscription(MotorState, TOPIC_MOTOR, self._on_motor, RELIABLE_QOS)
-        self.create_timer(0.1, self._expire)
+        self.create_timer(0.1, self.inputs.locked(self._expire))
         # Samples that waited too long while a leg ran are lost to the calibration; those dropped
         # before the first motor state or after the plan ended (nothing runs) are not.
         self._running_leg: int | None = None
@@ -94,7 +96,9 @@ class ReferenceModelNode(Node):
             self.get_logger().info(f'tf2_msgs is not installed: no {self.table_frame} -> {self.imu_frame} '
                                    f'transform on {TOPIC_TF_STATIC}')
         self._publish_leg_transform(0, stamp=self.get_clock().now().to_msg())
-        self.diagnostics = Diagnostics(self, hardware_id='input-acceleration model', collect=self._diagnose)
+        self.diagnostics = Diagnostics(self, hardware_id='input-acceleration model',
+                                       collect=self.inputs.locked(self._diagnose))
+        self.inputs.start()
 
     def _publish_leg_transform(self, leg_index: int, *, stamp) -> None:
         """The leg's nominal table → imu_link pose (core.frames) on /tf_static, latched."""
@@ -122,12 +126,16 @@ class ReferenceModelNode(Node):
         self.get_logger().error(f'a second publisher on {topic}: {", ".join(names)}; its samples may be in the '
                                 'reference from now on')
 
+    def _on_motor_batch(self, batch: list[bytes]) -> None:
+        for raw in batch:
+            self._on_motor(deserialize_message(raw, MotorState))
+
     def _on_motor(self, msg: MotorState) -> None:
         self._running_leg = int(msg.leg_index) if msg.state == STATE_RUNNING else None
         if self._running_leg is not None:
             self._publish_leg_transform(self._running_leg, stamp=msg.header.stamp)
-        self._publish(self.model.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state,
-                                                 leg_index=msg.leg_index))
+        self.model.add_motor_state(stamp_ns=stamp_ns(msg.header.stamp), state=msg.state, leg_index=msg.leg_index,
+                                   drain=False)
 
     def _on_table(self, batch: list[bytes]) -> None:
         if not self._table_checked:
@@ -135,12 +143,15 @@ class ReferenceModelNode(Node):
             if table_fields(batch[0]) != (stamp_ns(msg.header.stamp), msg.angle_rad):
                 raise StartupError(f'{TOPIC_TABLE}: the fast TableState reader disagrees with rclpy')
             self._table_checked = True
-        self._publish(self.model.add_encoder_batch([table_fields(raw) for raw in batch]))
+        self._publish(self.model.add_encoder_batch([table_fields(raw) for raw in batch], drain=False))
 
     def _on_imu(self, batch: list[bytes]) -> None:
         if self.packer is None:
             self.packer = self._make_packer(batch[0])
-        self._publish(self.model.add_imu_batch([(imu_fields(raw)[0], None) for raw in batch]))
+        self.model.add_imu_batch([(imu_fields(raw)[0], None) for raw in batch], drain=False)
+
+    def _drain(self) -> None:
+        self._publish(self.model.drain_batch())
 
     @staticmethod
     def _make_packer(first: bytes) -> ImuPacker:

@@ -216,3 +216,26 @@ def test_batch_in_pieces_equals_batch_at_once(default_plan):
         pieces.update_batch(measured_mps2=run.measured_mps2[part], reference_mps2=run.reference_mps2[part])
     assert np.allclose(pieces.result().state, whole.result().state, rtol=0, atol=1e-10)
     assert np.allclose(pieces.result().sigma, whole.result().sigma, rtol=1e-9)
+
+
+@pytest.mark.parametrize('n_before, n_batch', [(0, 1), (0, 5), (40, 4), (2000, 7)])
+def test_last_innovation_after_a_batch_equals_the_sequential_innovation(short_run, n_before, n_batch):
+    """The live node folds each poll's pairs in with one update_batch and reports the last pair's innovation
+    (ErrorState.innovation) from the posterior: the same y and S as the pair's own sequential update."""
+    z, a = short_run.measured_mps2, short_run.reference_mps2
+    sequential = ErrorStateEstimator(noise_sigma_mps2=short_run.noise_sigma_mps2)
+    batched = ErrorStateEstimator(noise_sigma_mps2=short_run.noise_sigma_mps2)
+    if n_before:
+        sequential.update_batch(measured_mps2=z[:n_before], reference_mps2=a[:n_before])
+        batched.update_batch(measured_mps2=z[:n_before], reference_mps2=a[:n_before])
+    for i in range(n_before, n_before + n_batch):
+        sequential.update(measured_mps2=z[i], reference_mps2=a[i])
+    batched.update_batch(measured_mps2=z[n_before:n_before + n_batch], reference_mps2=a[n_before:n_before + n_batch])
+    last = n_before + n_batch - 1
+    y, s = batched.last_innovation(measured_mps2=z[last], reference_mps2=a[last])
+    scale = np.sqrt(np.diag(sequential.innovation_covariance))
+    assert np.max(np.abs(y - sequential.innovation_mps2) / scale) < 1e-6
+    np.testing.assert_allclose(s, sequential.innovation_covariance, rtol=1e-6, atol=1e-12 * scale.max() ** 2)
+    # A different pair's innovation is not this one's: the identity holds for the last pair only.
+    y_wrong, _ = batched.last_innovation(measured_mps2=z[last - 1] if last else z[1], reference_mps2=a[last])
+    assert np.max(np.abs(y_wrong - sequential.innovation_mps2) / scale) > 0.01

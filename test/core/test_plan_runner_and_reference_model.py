@@ -186,3 +186,32 @@ def test_batches_give_the_references_one_by_one_gives(size):
     assert all(np.array_equal(x.accel_mps2, y.accel_mps2) and np.array_equal(x.rate_rad_s, y.rate_rad_s)
                for x, y in zip(a, b))
     assert model_a.skipped == model_b.skipped and model_a.published == model_b.published
+
+
+def _feed_in_polls(events, per_poll: int):
+    """As the node feeds it since its inputs only add (drain=False): each poll's motor states, encoder and IMU
+    batches in that order, then one drain_batch."""
+    model = ReferenceModel(SHORT, half_window_s=0.02, encoder_sample_period_s=0.002, pending_timeout_s=1.0)
+    out = []
+    for start in range(0, len(events), per_poll):
+        poll = events[start:start + per_poll]
+        for _, kind, value in poll:
+            if kind == 'motor':
+                assert model.add_motor_state(stamp_ns=value[0], state=value[1], leg_index=value[2], drain=False) == []
+        encoder = [value for _, kind, value in poll if kind == 'enc']
+        imu = [(value, value) for _, kind, value in poll if kind == 'imu']
+        out += model.add_encoder_batch(encoder, drain=False)   # drains only between chunks of a large batch
+        assert model.add_imu_batch(imu, drain=False) == []
+        out += model.drain_batch()
+    return model, out
+
+
+@pytest.mark.parametrize('per_poll', [1, 9, 40, 1500])
+def test_one_drain_per_poll_gives_the_references_one_by_one_gives(per_poll):
+    events = _streams(seed=4)
+    model_a, a = _feed(events)
+    model_b, b = _feed_in_polls(events, per_poll)
+    assert [r.stamp_ns for r in a] == [r.stamp_ns for r in b] and len(a) == 1000
+    assert all(np.array_equal(x.accel_mps2, y.accel_mps2) and np.array_equal(x.rate_rad_s, y.rate_rad_s)
+               for x, y in zip(a, b))
+    assert model_a.skipped == model_b.skipped and model_a.published == model_b.published

@@ -229,9 +229,16 @@ class _Pty:
 
 
 class RigPtyServer:
-    """Runs ``rig`` on four ptys from ``start()`` until ``stop()``. Usable as a context manager."""
+    """Runs ``rig`` on four ptys from ``start()`` until ``stop()``. Usable as a context manager.
 
-    def __init__(self, rig: SimulatedRig, *, time_scale: float = 1.0, tick_s: float = 0.002,
+    Every ``tick_s`` it advances the rig to the present and writes what fell due. 5 ms: about
+    four IMU bursts and five encoder frames a write at 819.2 Hz (a UART delivers them one by one;
+    the drivers stamp by the frames' counters, not by when a write arrived), and a motor command
+    answered within 5 ms. A 2 ms tick cost the simulator a quarter of a core at 819.2 Hz, most
+    of it the array work of each tick, which does not grow with the samples in it.
+    """
+
+    def __init__(self, rig: SimulatedRig, *, time_scale: float = 1.0, tick_s: float = 0.005,
                  max_pending_bytes: int = 65536, record_outputs: bool = False,
                  clock: Callable[[], float] = time.monotonic, log: Callable[[str], None] = _log_to_stderr):
         if not (math.isfinite(time_scale) and time_scale > 0):

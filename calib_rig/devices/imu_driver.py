@@ -6,16 +6,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from calib_rig.devices.imu_protocol import (
+    ACCEL_MPS2_PER_LSB,
+    GYRO_RAD_S_PER_LSB,
     IMU_DEFAULT_BAUDRATE,
+    SUPPLY_V_PER_LSB,
+    TEMPERATURE_C_AT_ZERO_COUNTS,
+    TEMPERATURE_C_PER_LSB,
     ImuBurst,
     ImuFrameDecoder,
-    accel_mps2_from_counts,
-    gyro_rad_s_from_counts,
-    supply_v_from_counts,
-    temperature_c_from_counts,
 )
 from calib_rig.devices.stream_driver import StreamDriver
 
@@ -35,18 +34,21 @@ class ImuSample:
 
 
 def sample_from_burst(burst: ImuBurst, *, stamp_s: float, sample_counter: int, range_mps2: float) -> ImuSample:
-    """``range_mps2``: the sensor's specified range (its spec file); the 14 bits reach further."""
-    accel = accel_mps2_from_counts(burst.accel_counts)
-    ax, ay, az = (float(a) for a in accel)
-    wx, wy, wz = (float(w) for w in gyro_rad_s_from_counts(burst.gyro_counts))
+    """``range_mps2``: the sensor's specified range (its spec file); the 14 bits reach further.
+
+    The scale conversions of imu_protocol (counts × LSB) in plain floats: the same products, bit for
+    bit, without numpy's cost per call on three numbers (~25 µs a sample, 2 % of a core at 819.2 Hz).
+    """
+    ax, ay, az = (float(c) * ACCEL_MPS2_PER_LSB for c in burst.accel_counts)
+    wx, wy, wz = (float(c) * GYRO_RAD_S_PER_LSB for c in burst.gyro_counts)
     return ImuSample(
         stamp_s=stamp_s, sample_counter=sample_counter,
         accel_mps2=(ax, ay, az),
         gyro_rad_s=(wx, wy, wz),
-        temperature_c=float(temperature_c_from_counts(burst.temp_counts)),
-        saturated=bool(np.any(np.abs(accel) > range_mps2)),
+        temperature_c=TEMPERATURE_C_AT_ZERO_COUNTS + float(burst.temp_counts) * TEMPERATURE_C_PER_LSB,
+        saturated=abs(ax) > range_mps2 or abs(ay) > range_mps2 or abs(az) > range_mps2,
         error_alarm=burst.error_alarm, diag_stat=burst.diag_stat,
-        supply_v=float(supply_v_from_counts(burst.supply_counts)), new_data=burst.new_data)
+        supply_v=float(burst.supply_counts) * SUPPLY_V_PER_LSB, new_data=burst.new_data)
 
 
 class ImuDriver(StreamDriver[ImuBurst]):

@@ -93,6 +93,23 @@ def test_driver_flags_saturation_beyond_18_g_although_14_bits_reach_27_g():
     assert 5404 * imu.ACCEL_MPS2_PER_LSB < RANGE_MPS2 and not inside.saturated
 
 
+def test_driver_conversion_is_the_protocol_scales_bit_for_bit():
+    """sample_from_burst converts in plain floats; the protocol's numpy conversions are the reference."""
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        accel, gyro = (rng.integers(imu.INT14_MIN, imu.INT14_MAX + 1, 3) for _ in range(2))
+        burst = imu.ImuBurst(sample_counter=0, supply_counts=int(rng.integers(0, 4096)),
+                             gyro_counts=tuple(int(c) for c in gyro), accel_counts=tuple(int(c) for c in accel),
+                             magn_counts=(0, 0, 0), temp_counts=int(rng.integers(-2048, 2048)), aux_adc_counts=0)
+        sample = sample_from_burst(burst, stamp_s=1.0, sample_counter=0, range_mps2=RANGE_MPS2)
+        expected_accel = imu.accel_mps2_from_counts(burst.accel_counts)
+        assert sample.accel_mps2 == tuple(expected_accel.tolist())
+        assert sample.gyro_rad_s == tuple(imu.gyro_rad_s_from_counts(burst.gyro_counts).tolist())
+        assert sample.temperature_c == float(imu.temperature_c_from_counts(burst.temp_counts))
+        assert sample.supply_v == float(imu.supply_v_from_counts(burst.supply_counts))
+        assert sample.saturated == bool(np.any(np.abs(expected_accel) > RANGE_MPS2))
+
+
 @pytest.mark.parametrize('field, value', [('accel_counts', (8192, 0, 0)), ('gyro_counts', (0, -8193, 0)),
                                           ('temp_counts', 2048), ('supply_counts', 4096), ('aux_adc_counts', -1)])
 def test_encode_refuses_counts_outside_the_register(field, value):

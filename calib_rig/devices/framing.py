@@ -25,6 +25,7 @@ So at any moment ``bytes_received == Σ frame sizes of frames_ok + bytes_discard
 
 from __future__ import annotations
 
+import binascii
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,25 +36,14 @@ CRC16_INITIAL = 0xFFFF
 CRC_SIZE = 2
 
 
-def _crc16_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ CRC16_POLYNOMIAL) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-_CRC16_TABLE = _crc16_table()
-
-
 def crc16_ccitt_false(data: bytes | bytearray | memoryview, crc: int = CRC16_INITIAL) -> int:
-    """CRC-16/CCITT-FALSE, MSB first: crc = (crc << 8) ^ T[(crc >> 8) ^ byte]."""
-    table = _CRC16_TABLE
-    for byte in data:
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
-    return crc
+    """CRC-16/CCITT-FALSE, MSB first: crc = (crc << 8) ^ T[(crc >> 8) ^ byte] (polynomial 0x1021).
+
+    That is binascii's CRC-CCITT (crc_hqx: polynomial 0x1021, MSB first, no reflection, no final
+    XOR) started from ``crc``: C speed for every frame of both streams, which the table loop in
+    Python was not (test_framing checks it against a bitwise reference).
+    """
+    return binascii.crc_hqx(data, crc)
 
 
 def seal(sync: bytes, body: bytes) -> bytes:

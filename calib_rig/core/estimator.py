@@ -345,9 +345,9 @@ class ErrorStateEstimator:
         b = h @ self._kf.P @ h.T
         g = np.eye(DIM_Z) - b / r_var[None, :]
         residual = z - h @ self._kf.x[:, 0]
-        y = np.linalg.solve(g, residual)
+        y = np.asarray(np.linalg.solve(g, residual), dtype=np.float64)
         s = np.linalg.solve(g, np.diag(r_var))
-        return y, 0.5 * (s + s.T)
+        return y, np.asarray(0.5 * (s + s.T), dtype=np.float64)
 
     def is_saturated(self, measured_mps2: npt.ArrayLike) -> bool:
         """Whether ``update`` would leave this reading out as clipped."""
@@ -551,11 +551,28 @@ class ErrorStateEstimator:
                             innovation_sigma_mps2=np.array(cols[5]))
 
 
+def _cholesky_upper(matrix: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """LAPACK dpotrf, upper, as scipy.linalg.cho_factor calls it (the same bits) without its checks and
+    wrappers (~0.5 ms of Python per poll of the live estimator); LinAlgError when not positive definite."""
+    factor, info = scipy.linalg.lapack.dpotrf(matrix, lower=False, clean=False)
+    if info != 0:
+        raise np.linalg.LinAlgError(f'dpotrf info {info}: not positive definite')
+    return np.asarray(factor, dtype=np.float64)
+
+
+def _cholesky_solve(factor: npt.NDArray[np.float64], rhs: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """LAPACK dpotrs with _cholesky_upper's factor: scipy.linalg.cho_solve's result, bit for bit."""
+    x, info = scipy.linalg.lapack.dpotrs(factor, rhs, lower=False)
+    if info != 0:
+        raise ValueError(f'dpotrs info {info}')
+    return np.asarray(x, dtype=np.float64)
+
+
 def _spd_inverse(matrix: npt.NDArray[np.float64], *, what: str) -> npt.NDArray[np.float64]:
     check_covariance(matrix, what=what)
     scale = 1.0 / np.sqrt(np.diag(matrix))
-    factor = scipy.linalg.cho_factor(matrix * scale[:, None] * scale[None, :])
-    inv = scipy.linalg.cho_solve(factor, np.eye(len(matrix))) * scale[:, None] * scale[None, :]
+    factor = _cholesky_upper(matrix * scale[:, None] * scale[None, :])
+    inv = _cholesky_solve(factor, np.eye(len(matrix))) * scale[:, None] * scale[None, :]
     return 0.5 * (inv + inv.T)
 
 
@@ -569,11 +586,11 @@ def _solve_information(lam: npt.NDArray[np.float64], eta: npt.NDArray[np.float64
         raise EstimatorError(f'{what}: information matrix has a non-positive diagonal')
     scale = 1.0 / np.sqrt(diag)
     try:
-        factor = scipy.linalg.cho_factor(lam * scale[:, None] * scale[None, :])
+        factor = _cholesky_upper(lam * scale[:, None] * scale[None, :])
     except np.linalg.LinAlgError:
         raise EstimatorError(f'{what}: information matrix is not positive definite') from None
-    x = scale * scipy.linalg.cho_solve(factor, scale * eta)
-    p = scipy.linalg.cho_solve(factor, np.eye(len(lam))) * scale[:, None] * scale[None, :]
+    x = scale * _cholesky_solve(factor, scale * eta)
+    p = _cholesky_solve(factor, np.eye(len(lam))) * scale[:, None] * scale[None, :]
     p = 0.5 * (p + p.T)
     if not np.all(np.isfinite(x)) or not np.all(np.isfinite(p)):
         raise EstimatorError(f'{what}: the state or covariance went non-finite')

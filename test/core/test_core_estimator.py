@@ -239,3 +239,24 @@ def test_last_innovation_after_a_batch_equals_the_sequential_innovation(short_ru
     # A different pair's innovation is not this one's: the identity holds for the last pair only.
     y_wrong, _ = batched.last_innovation(measured_mps2=z[last - 1] if last else z[1], reference_mps2=a[last])
     assert np.max(np.abs(y_wrong - sequential.innovation_mps2) / scale) > 0.01
+
+
+def test_direct_lapack_cholesky_gives_scipys_cho_factor_and_cho_solve_bit_for_bit():
+    """The estimator calls LAPACK's dpotrf/dpotrs itself (less Python per live poll): the same bits as
+    scipy.linalg.cho_factor / cho_solve, so results and replays do not move."""
+    import scipy.linalg
+
+    from calib_rig.core.estimator import _cholesky_solve, _cholesky_upper
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        a = rng.normal(size=(12, 30)) * np.logspace(-4, 4, 12)[:, None]
+        lam = a @ a.T
+        scale = 1.0 / np.sqrt(np.diag(lam))
+        scaled = lam * scale[:, None] * scale[None, :]
+        rhs = rng.normal(size=12)
+        factor = scipy.linalg.cho_factor(scaled)
+        mine = _cholesky_upper(scaled)
+        assert np.array_equal(_cholesky_solve(mine, rhs), scipy.linalg.cho_solve(factor, rhs))
+        assert np.array_equal(_cholesky_solve(mine, np.eye(12)), scipy.linalg.cho_solve(factor, np.eye(12)))
+    with pytest.raises(np.linalg.LinAlgError):
+        _cholesky_upper(-np.eye(12))

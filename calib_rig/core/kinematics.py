@@ -101,10 +101,23 @@ def wrapped_count_difference(later_counts: npt.ArrayLike, earlier_counts: npt.Ar
     return np.mod(diff, counts_per_rev) - half
 
 
+def wrapped_count_step(later_counts: int, earlier_counts: int, *, counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> int:
+    """wrapped_count_difference for two plain ints (the encoder's per-sample path: numpy costs ~5 us a call
+    on scalars); Python's % is numpy's floor modulo, so the same step."""
+    half = counts_per_rev // 2
+    return (later_counts - earlier_counts + half) % counts_per_rev - half
+
+
 def m_method_omega_rad_s(delta_counts: npt.ArrayLike, *, sample_period_s: float,
                          counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> npt.NDArray[np.float64]:
     """ω̄ = 2π m_e / (P T_s), eq. 3.1 (T_m = T_s, eq. 3.3)."""
     return 2.0 * math.pi * np.asarray(delta_counts, dtype=float) / (counts_per_rev * sample_period_s)
+
+
+def m_method_omega_step_rad_s(delta_counts: int, *, sample_period_s: float,
+                              counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> float:
+    """m_method_omega_rad_s for one plain int, in plain floats: the same operations, the same bits."""
+    return 2.0 * math.pi * float(delta_counts) / (counts_per_rev * sample_period_s)
 
 
 def velocity_resolution_rad_s(*, sample_period_s: float, counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> float:

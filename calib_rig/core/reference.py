@@ -28,7 +28,7 @@ from calib_rig.core.kinematics import (
     ENCODER_COUNTS_PER_REV,
     sensor_frame_input_mps2,
     specific_force_table_frame_mps2,
-    wrapped_count_difference,
+    wrapped_count_step,
 )
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
 from calib_rig.core.plan import Plan
@@ -160,8 +160,7 @@ def unwrap_counts(previous_unwrapped: int | None, counts: int, *, counts_per_rev
     """Continue an unwrapped count across the encoder's wrap at P counts."""
     if previous_unwrapped is None:
         return counts
-    return previous_unwrapped + int(wrapped_count_difference(counts, previous_unwrapped,
-                                                             counts_per_rev=counts_per_rev))
+    return previous_unwrapped + wrapped_count_step(counts, previous_unwrapped, counts_per_rev=counts_per_rev)
 
 
 @dataclass(frozen=True)

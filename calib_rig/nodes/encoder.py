@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 
 from calib_rig.bag.fields import TableStatePacker
-from calib_rig.core.kinematics import m_method_omega_rad_s, velocity_resolution_rad_s, wrapped_count_difference
+from calib_rig.core.kinematics import m_method_omega_step_rad_s, velocity_resolution_rad_s, wrapped_count_step
 from calib_rig.devices.encoder_driver import EncoderDriver
 from calib_rig.devices.errors import DeviceError
 from calib_rig.nodes.common import (
@@ -84,8 +84,8 @@ class EncoderNode(Node):
                 counter0, counts0, omega0 = self._previous
                 periods = sample.sample_counter - counter0
                 if periods > 0:
-                    m_e = wrapped_count_difference(sample.position_counts, counts0)
-                    omega_rad_s = float(m_method_omega_rad_s(m_e, sample_period_s=self.sample_period_s * periods))
+                    m_e = wrapped_count_step(sample.position_counts, counts0)
+                    omega_rad_s = m_method_omega_step_rad_s(m_e, sample_period_s=self.sample_period_s * periods)
                     alpha_rad_s2 = (omega_rad_s - omega0) / (self.sample_period_s * periods)
             self._previous = (sample.sample_counter, sample.position_counts, omega_rad_s)
             self.publisher.publish(self.packer.pack(

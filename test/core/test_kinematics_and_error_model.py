@@ -92,3 +92,26 @@ def test_error_model_h_block_and_correction_by_hand():
     assert measurement_matrices(np.stack([a, 2 * a]))[1] == pytest.approx(measurement_matrix(2 * a))
     assert correct_reading(state, apply_errors(state, a)) == pytest.approx(a)
     assert scale_misalignment_matrix(state)[2, 0] == -0.003
+
+
+def test_scalar_encoder_steps_are_the_array_functions_bit_for_bit():
+    """The encoder node and the reference model step per sample with plain ints and floats
+    (wrapped_count_step, m_method_omega_step_rad_s): the array functions' results, across the wrap too."""
+    from calib_rig.core.kinematics import (
+        ENCODER_COUNTS_PER_REV,
+        m_method_omega_rad_s,
+        m_method_omega_step_rad_s,
+        wrapped_count_difference,
+        wrapped_count_step,
+    )
+    rng = np.random.default_rng(8)
+    later = rng.integers(0, ENCODER_COUNTS_PER_REV, 5000)
+    earlier = (later - rng.integers(-40_000, 40_000, 5000)) % ENCODER_COUNTS_PER_REV
+    for a, b in zip(later.tolist(), earlier.tolist()):
+        step = wrapped_count_step(a, b)
+        assert step == int(wrapped_count_difference(a, b))
+        for period_s in (0.001, 0.001 * 3, 1.0 / 819.2):
+            assert m_method_omega_step_rad_s(step, sample_period_s=period_s) == float(
+                m_method_omega_rad_s(step, sample_period_s=period_s))
+    assert wrapped_count_step(5, ENCODER_COUNTS_PER_REV - 5) == 10
+    assert wrapped_count_step(ENCODER_COUNTS_PER_REV - 5, 5) == -10

@@ -108,6 +108,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -238,7 +239,12 @@ class Gateway:
         # Every topic is polled, the latched and reliable ones too (their rates are low, a poll that finds
         # nothing costs one take per topic; and the executor then waits on two timers only). The timer is
         # the private node's, which the executor below spins; the factory node is never spun (it only publishes).
-        self.inputs = PolledInputs(self.private_node, period_s=POLL_PERIOD_S)
+        # Polled by the private executor's timer (PolledInputs without a thread of its own): with the poll on
+        # a thread the two-host tests' factory listener sometimes did not end within 30 s of SIGINT (4 runs
+        # of 6; not understood yet), so the gateway keeps the executor's timer, ~7 % of a core more.
+        self.inputs = PolledInputs(self.private_node, period_s=None)
+        self.private_node.create_timer(POLL_PERIOD_S, self.inputs.poll,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
         for topic, _msgtype, kind in topics:
             publisher = self.factory_node.create_publisher(classes[topic], topic, QOS_BY_KIND[kind])
             self.inputs.add(classes[topic], topic, self._forwarder(topic, publisher.publish),
@@ -246,7 +252,6 @@ class Gateway:
         self.diagnostics = Diagnostics(self.private_node, hardware_id='gateway', collect=self._status)
         self.executor = SingleThreadedExecutor(context=self.private_context)
         self.executor.add_node(self.private_node)
-        self.inputs.start()
 
     def _forwarder(self, topic: str, publish: Callable[[bytes], None]) -> Callable[[list[bytes]], None]:
         forwarded = self.forwarded

@@ -13,9 +13,10 @@ What ``ros2 bag record`` would have done, kept to what the cell needs:
   offered QoS goes into metadata.yaml.
 - Messages are stamped with the time they were received (ns since the epoch): the receive time the
   DDS layer gives each message (rmw's ``received_timestamp``), not the time the recorder read it.
-  The recorder reads its subscriptions every ``POLL_PERIOD_S`` (25 ms) in one batch per topic, outside
-  the executor (see ``Recorder._poll``); the bag's messages go in receive-time order, per topic and
-  across topics, as before.
+  The recorder reads its subscriptions every ``POLL_PERIOD_S`` (25 ms) in one batch per topic, on a
+  thread of its own, not the executor's (see ``Recorder._poll``; discovery and diagnostics, on the
+  executor, hold the same lock); the bag's messages go in receive-time order, per topic and across
+  topics, as before.
 - Parameters from core.node_params (``NODE_PARAMETERS['recorder']``): in the cell,
   the values of the run's cell configuration (``cell_config_file``, written by the
   runner); run on its own (``cell_config_file`` empty), the table's defaults, which
@@ -36,13 +37,13 @@ What ``ros2 bag record`` would have done, kept to what the cell needs:
 
 from __future__ import annotations
 
+import threading
 import time
 from bisect import bisect_left
 from operator import itemgetter
 
 import rclpy
 import rclpy.logging
-from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -133,15 +134,54 @@ class Recorder(Node):
         self.exit_status = 0
         self._closed = False
 
-        self.create_timer(params['discovery_period_s'], self._discover)
-        # Steady time, so the chunk's age bound also holds under use_sim_time with no /clock; the poll
-        # checks it too (it replaces a timer of its own at flush_period_s / 2).
-        self.create_timer(min(POLL_PERIOD_S, params['flush_period_s'] / 2), self._poll,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.diagnostics = Diagnostics(self, hardware_id=f'{params["storage"]} bag writer', collect=self._diagnose)
+        # The poll thread and the executor's callbacks (discovery, diagnostics, close) hold this lock.
+        self._lock = threading.RLock()
+        self.create_timer(params['discovery_period_s'], self._locked(self._discover))
+        self.diagnostics = Diagnostics(self, hardware_id=f'{params["storage"]} bag writer',
+                                       collect=self._locked(self._diagnose))
         what = ', '.join(sorted(self._explicit)) if self._explicit else f'every topic under {namespace}'
         self.get_logger().info(f'recording {what} into {self._writer.path}')
         self._discover()
+        # Steady time (time.monotonic), so the chunk's age bound also holds under use_sim_time with no
+        # /clock; the poll checks it too (it replaces a timer of its own at flush_period_s / 2). An
+        # executor timer this often cost ~4 % of a core with nothing to read; a thread that sleeps does not.
+        self._poll_period_s = min(POLL_PERIOD_S, params['flush_period_s'] / 2)
+        self._poll_error: BaseException | None = None
+        self._poll_failed = self.create_guard_condition(self._raise_poll_error)
+        self._stop_polling = threading.Event()
+        self._poll_thread = threading.Thread(target=self._poll_loop, name='recorder-poll', daemon=True)
+        self._poll_thread.start()
+
+    def _locked(self, callback):
+        def run_locked(*args, **kwargs):
+            with self._lock:
+                return callback(*args, **kwargs)
+        return run_locked
+
+    def _poll_loop(self) -> None:
+        next_s = time.monotonic()
+        while True:
+            next_s += self._poll_period_s
+            delay_s = next_s - time.monotonic()
+            if delay_s < 0.0:   # behind: poll now, no burst of catch-up polls
+                next_s, delay_s = time.monotonic(), 0.0
+            if self._stop_polling.wait(delay_s):
+                return
+            try:
+                with self._lock:
+                    if self._closed:
+                        return
+                    self._poll()
+            except BaseException as exc:  # noqa: BLE001 - re-raised on the executor's thread
+                if self._stop_polling.is_set() or not self.context.ok():
+                    return
+                self._poll_error = exc
+                self._poll_failed.trigger()
+                return
+
+    def _raise_poll_error(self) -> None:
+        if self._poll_error is not None:
+            raise self._poll_error
 
     def _settings(self) -> dict:
         """The recorder's settings: the run's cell configuration's, or (run on its own) the command line's."""
@@ -299,6 +339,15 @@ class Recorder(Node):
 
     def close(self) -> None:
         """Close the bag (metadata.yaml written) once spinning has stopped; a failure makes the exit status 1."""
+        stop = getattr(self, '_stop_polling', None)
+        if stop is not None:
+            stop.set()
+            if self._poll_thread.is_alive() and self._poll_thread is not threading.current_thread():
+                self._poll_thread.join(5.0)
+        with self._lock:
+            self._close()
+
+    def _close(self) -> None:
         if self._closed:
             return
         self._closed = True

@@ -323,7 +323,8 @@ class PolledInputs:
     work depends on all its inputs together (the reference model's drain, the estimator's filter
     update) does it there once per poll, not once per input.
 
-    ``period_s`` None: no thread, the owner calls poll() (the motor command's interlock loop).
+    ``period_s`` None: no thread, the owner calls poll() (the motor command's interlock loop; the
+    gateway's executor timer, see nodes.gateway).
     """
 
     # A poll takes at most this many messages per topic (what is left waits for the next poll).

@@ -5,8 +5,10 @@ so a transform published before it existed still arrives. Prints ``listening`` w
 subscribed; then, when told to stop (SIGINT / SIGTERM) or after DURATION_S, one JSON line: every message
 received (each transform's frames, stamp, translation and rotation, and the wall time it arrived), the
 publishers of /tf_static as the graph showed them when the first message arrived (node, type, type hash,
-reliability, durability), and its start time. Its node serves nothing (no parameter or type description
-services, no rosout).
+reliability, durability), and its start time. A latched message can arrive before the writer's node name
+(rmw's discovery info comes on its own topic): while a publisher's node is still unknown, the graph is
+looked at again, for up to NAME_WAIT_S after the first message. Its node serves nothing (no parameter or
+type description services, no rosout).
 
 Usage: tf_static_listener.py DURATION_S   (the domain: ROS_DOMAIN_ID)
 """
@@ -26,6 +28,11 @@ from tf2_msgs.msg import TFMessage
 # tf2_ros's StaticListenerQoS (tf2_ros/qos.hpp, tf2_ros_py's transform_listener.py).
 STATIC_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# How long after the first message an unknown publisher node name is looked up again.
+NAME_WAIT_S = 5.0
+UNKNOWN = '_NODE_NAME_UNKNOWN_'
 
 
 def _interrupt(signum, frame):
@@ -54,12 +61,16 @@ def main():
     node = Node('tf_static_listener', start_parameter_services=False, enable_rosout=False,
                 parameter_overrides=[Parameter('start_type_description_service', value=False)])
     messages: list[dict] = []
-    seen = {'publishers': None}
+    seen = {'publishers': None, 'first_s': None}
 
     def on_message(msg: TFMessage) -> None:
         messages.append({'received_s': time.time(), 'transforms': [_transform(t) for t in msg.transforms]})
         if seen['publishers'] is None:
-            seen['publishers'] = _publishers(node)
+            seen['publishers'], seen['first_s'] = _publishers(node), time.monotonic()
+
+    def names_pending() -> bool:
+        return (seen['publishers'] is not None and any(UNKNOWN in p['node'] for p in seen['publishers'])
+                and time.monotonic() - seen['first_s'] < NAME_WAIT_S)
 
     node.create_subscription(TFMessage, '/tf_static', on_message, STATIC_LISTENER_QOS)
     started_s = time.time()
@@ -69,6 +80,8 @@ def main():
         try:
             while time.monotonic() < deadline:
                 rclpy.spin_once(node, timeout_sec=0.05)
+                if names_pending():
+                    seen['publishers'] = _publishers(node)
         except KeyboardInterrupt:
             pass
         print(json.dumps({'started_s': started_s, 'messages': messages, 'publishers': seen['publishers']}),

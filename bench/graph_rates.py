@@ -57,6 +57,9 @@ DEFAULT_PARAMS = REPO / 'config' / 'cell.yaml'
 NAMESPACE = '/bench'
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 STATE_RUNNING, STATE_DONE = 1, 3
+# A run that ended with a result counts, whatever the verdict: the graph is measured, not the sensor (the
+# default truth sits near a limit, so an honest run may say INCONCLUSIVE). Aborted or failed runs do not.
+RESULT_OUTCOMES = (0, 10, 11, 12)    # calib_rig.cell.outcomes.Outcome: PASS, FAIL, INCONCLUSIVE, NOT_OBSERVABLE
 
 
 # ---------------------------------------------------------------------------------------- /proc
@@ -553,7 +556,7 @@ def summarise(records: list[dict]) -> list[dict]:
     keys = sorted({(r['rate_hz'], r['half_window_s']) for r in records})
     for rate, hw in keys:
         group = [r for r in records if r['rate_hz'] == rate and r['half_window_s'] == hw]
-        ok = [r for r in group if r.get('cell_exit') == 0]
+        ok = [r for r in group if r.get('cell_exit') in RESULT_OUTCOMES]
         row = {'rate_hz': rate, 'half_window_ms': hw * 1e3, 'runs': len(group), 'completed': len(ok)}
         for name in ('legs_produced', 'driver_lost_frames', 'bag_missing_whole_run', 'bag_missing_legs',
                      'ref_model_missing_legs', 'ref_model_no_coverage', 'ref_model_not_running_in_legs',
@@ -805,7 +808,7 @@ def main(argv=None) -> int:
     if args.write_results:
         write_results(section, REPO / 'bench' / 'RESULTS.md')
         print(f'written to {REPO / "bench" / "RESULTS.md"}')
-    return 0 if records and all(r.get('cell_exit') == 0 for r in records) else 1
+    return 0 if records and all(r.get('cell_exit') in RESULT_OUTCOMES for r in records) else 1
 
 
 if __name__ == '__main__':

@@ -115,6 +115,9 @@ class EncoderHistory:
         same stamp among many give the same bits.
         """
         n = self._n
+        if n == 0 or not len(stamps_s):   # no encoder sample yet, or nothing asked: nothing is covered
+            nothing = np.full(len(stamps_s), np.nan)
+            return np.zeros(len(stamps_s), dtype=bool), nothing, nothing.copy(), nothing.copy()
         stamps = self._stamps_s[:n]
         hw = self.half_window_s
         lo = np.searchsorted(stamps, stamps_s - hw, side='left')

@@ -64,3 +64,18 @@ def test_unwrap_counts_across_the_wrap():
     assert unwrap_counts(98, 3, counts_per_rev=100) == 103
     assert unwrap_counts(103, 97, counts_per_rev=100) == 97
     assert unwrap_counts(1003, 1, counts_per_rev=100) == 1001
+
+
+def test_motions_at_with_no_encoder_sample_yet_or_no_stamps_is_empty_not_an_error():
+    """A poll's drain can ask for no stamps before the first encoder sample (fresh-clone CI of a4cb404: the
+    reference model died with IndexError in the not-observable run)."""
+    import numpy as np
+
+    from calib_rig.core.reference import EncoderHistory
+    history = EncoderHistory(half_window_s=0.02, sample_period_s=0.001)
+    covered, angle, omega, alpha = history.motions_at(np.array([]))
+    assert covered.shape == angle.shape == omega.shape == alpha.shape == (0,)
+    covered, _, omega, _ = history.motions_at(np.array([1.0, 2.0]))
+    assert not covered.any() and np.isnan(omega).all()
+    history.append(0.0, 0.0)
+    assert history.motions_at(np.array([])).__getitem__(0).shape == (0,)

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import binascii
 import math
+import statistics
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
@@ -207,19 +209,100 @@ MAX_SLEW = 0.25
 ACQUIRE_GAP_S = 1e-3
 
 
+# The device clock's rate against the host's, from the least-latency candidate of each block.
+RATE_BLOCK_S = 1.0          # device time per block
+RATE_WINDOW_BLOCKS = 60     # the rate is fitted over the last minute
+RATE_MIN_BLOCKS = 10        # fewer: the rate is not known, the bound rises at max_drift
+RATE_MARGIN_FLOOR = 2e-6    # the least margin over the fitted rate
+RATE_MARGIN_MAX = 100e-6    # a fit less certain than this (3 standard errors: a jittery link) is not used
+# A device rate this far from its configured one stops the driver (RateCheck); the drift fit is
+# clipped to it.
+RATE_TOLERANCE = 0.01
+
+
+class DriftEstimate:
+    """The rate at which a stream's offset (t_receive − k·T_s) grows: the device crystal's error.
+
+    Each block of RATE_BLOCK_S device time contributes its least candidate, the one nearest the
+    latency floor. Over the last RATE_WINDOW_BLOCKS the drift is the Theil–Sen slope (median of
+    the pairwise slopes: a block whose reads all waited, under load, does not pull it), and
+    ``rise`` is that slope plus a margin of three standard errors (from the residuals' MAD), so
+    an envelope rising at ``rise`` does not fall behind a device clock the fit underestimates.
+    Until RATE_MIN_BLOCKS blocks are in, and while the margin would exceed RATE_MARGIN_MAX (a
+    link whose least latency itself scatters by milliseconds), ``drift`` is None and ``rise`` is
+    ``max_drift``: the envelope behaves as it did before the drift was measured.
+    """
+
+    def __init__(self, *, sample_period_s: float, max_drift: float):
+        self._period_s = sample_period_s
+        self._max_drift = max_drift
+        self._block_counts = max(1, round(RATE_BLOCK_S / sample_period_s))
+        self._blocks: deque[tuple[float, float]] = deque(maxlen=RATE_WINDOW_BLOCKS)
+        self._current: tuple[int, float, float] | None = None   # (block, device time, least candidate)
+        self.drift: float | None = None
+        self.rise = max_drift
+
+    def reset(self) -> None:
+        self._blocks.clear()
+        self._current = None
+        self.drift = None
+        self.rise = self._max_drift
+
+    def observe(self, counter: int, candidate_s: float) -> None:
+        block = counter // self._block_counts
+        current = self._current
+        if current is not None and current[0] == block:
+            if candidate_s < current[2]:
+                self._current = (block, counter * self._period_s, candidate_s)
+            return
+        if current is not None:
+            self._blocks.append((current[1], current[2]))
+            self._fit()
+        self._current = (block, counter * self._period_s, candidate_s)
+
+    def _fit(self) -> None:
+        points = list(self._blocks)
+        n = len(points)
+        if n < RATE_MIN_BLOCKS:
+            return
+        slopes = [(points[j][1] - points[i][1]) / (points[j][0] - points[i][0])
+                  for i in range(n) for j in range(i + 1, n) if points[j][0] > points[i][0]]
+        if not slopes:
+            return
+        drift = statistics.median(slopes)
+        x_mean = statistics.fmean(p[0] for p in points)
+        y_mean = statistics.fmean(p[1] for p in points)
+        residuals = [p[1] - y_mean - drift * (p[0] - x_mean) for p in points]
+        r_med = statistics.median(residuals)
+        scatter_s = 1.4826 * statistics.median(abs(r - r_med) for r in residuals)
+        spread_s2 = sum((p[0] - x_mean) ** 2 for p in points)
+        standard_error = scatter_s / math.sqrt(spread_s2) if spread_s2 > 0 else math.inf
+        margin = max(3.0 * standard_error, RATE_MARGIN_FLOOR)
+        if margin > RATE_MARGIN_MAX:
+            self.drift, self.rise = None, self._max_drift
+            return
+        self.drift = min(max(drift, -RATE_TOLERANCE), RATE_TOLERANCE)
+        self.rise = self.drift + margin
+
+
 class SampleClock:
     """Unwraps a uint32 sample counter and maps device time k·T_s to host time.
 
     offset = min over frames of (t_receive − k·T_s): the frame with the least serial latency
     bounds the offset from above, so stamps t = offset + k·T_s carry no latency jitter. The
-    bound is let rise by ``max_drift`` × elapsed device time, because a device crystal that
-    runs slow by δ makes the true offset grow by δ per second and a pure minimum would lag.
+    bound is let rise with elapsed device time, because a device crystal that runs slow by δ
+    makes the true offset grow by δ per second and a pure minimum would lag: at ``max_drift``
+    until the drift is measured (DriftEstimate, after RATE_MIN_BLOCKS seconds), then at the
+    measured drift plus its margin. Rising at max_drift (100 ppm) always, the bound stood up to
+    0.4 ms above the latency floor between two low-latency frames, differently for the IMU and
+    the encoder: live, the reference was computed up to ±0.3 ms from the IMU sample's time, which
+    moved the default plan's result by up to 0.8σ (bench/live_stamps.py).
 
     After the first ``acquire_s`` of device time, and once within ACQUIRE_GAP_S of that bound
-    (the first reads after opening a port can wait tens of ms), the offset moves towards it by at
-    most ``max_slew`` × the device time since the last read (200 ppm), and each change is
-    spread over the frames since the last read, so stamps are a continuous function of k
-    with a slope within 200 ppm of T_s. A step of even
+    (the first reads after opening a port can wait tens of ms), the offset runs on at the measured
+    drift and moves towards the bound by at most ``max_slew`` × the device time since the last
+    read (200 ppm), and each change is spread over the frames since the last read, so stamps are
+    a continuous function of k with a slope within 200 ppm of the device's period. A step of even
     0.5 ms in the encoder's stamps, which a late-found lower bound used to cause, bends the
     ±20 ms quadratic fit of the angle into an α spike of ~10 rad/s² at 4 rad/s: seen live as
     a tangential reference 45 % too large on average, while the offline pipeline (exact
@@ -240,6 +323,7 @@ class SampleClock:
         self._offset_s: float | None = None
         self._bound_s = 0.0
         self._offset_counter = 0
+        self.drift = DriftEstimate(sample_period_s=sample_period_s, max_drift=max_drift)
         self.samples = 0
         self.lost_frames = 0
         self.duplicate_frames = 0
@@ -259,6 +343,7 @@ class SampleClock:
                 self.counter_resets += 1
                 self._unwrapped = raw_counter
                 self._offset_s = None
+                self.drift.reset()
             else:
                 self.lost_frames += step - 1
                 self._unwrapped += step
@@ -268,13 +353,14 @@ class SampleClock:
 
     def observe(self, counter: int, receive_time_s: float) -> None:
         candidate = receive_time_s - counter * self.sample_period_s
+        self.drift.observe(counter, candidate)
         if self._offset_s is None:
             self._offset_s = self._bound_s = candidate
             self._first_counter = counter
         else:
             elapsed = counter - self._offset_counter
-            # The lower envelope, let rise by the largest crystal drift.
-            self._bound_s = min(self._bound_s + self._max_drift * elapsed * self.sample_period_s, candidate)
+            # The lower envelope, let rise as fast as the device clock may drift.
+            self._bound_s = min(self._bound_s + self.drift.rise * elapsed * self.sample_period_s, candidate)
             if (counter - self._first_counter < self._acquire_counts
                     or self._offset_s - self._bound_s > ACQUIRE_GAP_S):
                 # Acquiring: the first reads after opening a port wait longest; a lower bound found
@@ -283,8 +369,11 @@ class SampleClock:
                 floor = self._offset_s - MAX_SLEW * max(elapsed, 1) * self.sample_period_s
                 self._offset_s = max(self._bound_s, floor)
             else:
+                # Acquired: the offset runs on at the measured drift and is steered towards the
+                # bound by at most max_slew, so stamps keep the device's own period to within it.
+                predicted = self._offset_s + (self.drift.drift or 0.0) * elapsed * self.sample_period_s
                 step = self._max_slew * elapsed * self.sample_period_s
-                self._offset_s += min(max(self._bound_s - self._offset_s, -step), step)
+                self._offset_s = predicted + min(max(self._bound_s - predicted, -step), step)
         self._offset_counter = counter
 
     def stamp_s(self, counter: int) -> float:
@@ -356,7 +445,7 @@ class RateCheck:
     """
 
     def __init__(self, *, sample_period_s: float, span_s: float = 3.0, window_s: float = 0.5,
-                 tolerance: float = 0.01, attempts: int = 2):
+                 tolerance: float = RATE_TOLERANCE, attempts: int = 2):
         if not (sample_period_s > 0 and span_s > 2 * window_s > 0 and tolerance > 0 and attempts >= 1):
             raise ValueError('need sample_period_s > 0, span_s > 2 window_s > 0, tolerance > 0, attempts >= 1')
         self.sample_period_s = sample_period_s

@@ -265,7 +265,9 @@ def parse_devices(document: Any, *, source: str, simulated: bool) -> tuple[Sampl
         raise ParameterFileError(f'{source}: expected a mapping of ports and rates, found {type(document).__name__}')
     known = set(DEVICE_PORTS) | {'imu_sample_rate_hz', 'encoder_sample_period_s'}
     if simulated:
-        known |= {'control', 'time_scale', 'pid'}   # the simulator's announcement
+        # The simulator's announcement; system_time_at_sim_zero_s anchors its true sample times
+        # to the host clock for tools (bench/live_stamps.py), nothing in the cell uses it.
+        known |= {'control', 'time_scale', 'pid', 'system_time_at_sim_zero_s'}
     unknown = sorted(set(document) - known, key=str)
     if unknown:
         raise ParameterFileError(f'{source}: unknown key {unknown[0]}; expected {sorted(known)}')

@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         info = {**ports.as_dict(), 'encoder_sample_period_s': rig.config.encoder.sample_period_s,
                 'imu_sample_rate_hz': rig.config.imu.sample_rate_hz, 'time_scale': args.time_scale,
-                'pid': os.getpid()}
+                'system_time_at_sim_zero_s': server.system_time_at_sim_zero_s, 'pid': os.getpid()}
         text = json.dumps(info)
         if args.ports_file is not None:
             try:

@@ -22,9 +22,13 @@ Four ptys, each a device as the drivers see it through pyserial:
   command, applied or refused, is logged with the sim time, e.g.
   ``sim t=12.345 s: FAULT RUNAWAY 2.0 applied`` (to stderr unless ``log`` is given).
 
-One thread runs the loop: sim time = (wall time since start) · time_scale; every
-tick it advances the rig to that time, writes the frames that fell due, and
-answers whatever arrived. Writes never block: a reader that does not keep up
+One thread runs the loop: sim time = (wall time since start) · time_scale; on
+every tick of a fixed grid (start + n · tick_s) it advances the rig to that
+time, writes the frames that fell due (both streams encoded first, then written
+one after the other, first one, then the other, in turn), and answers whatever
+arrived. So each stream's least latency, from which a driver stamps, is the
+same: the tick's work (for sample times on the grid, as the encoder's and the
+200 Hz IMU's are, with no phase between the ticks and the samples either). Writes never block: a reader that does not keep up
 first fills the kernel buffer, then ``max_pending_bytes`` of our own queue, and
 then the oldest whole frames are dropped (counted; the next encoder frame
 carries TX_OVERRUN), as a device's UART would. A port that nobody has open
@@ -175,13 +179,16 @@ class _Pty:
         return data
 
     @overload
-    def send(self, items: list[bytes]) -> None: ...
+    def send(self, items: list[bytes], *, flush: bool = True) -> None: ...
 
     @overload
-    def send(self, items: list[_Item], encode: Callable[[_Item], bytes]) -> None: ...
+    def send(self, items: list[_Item], encode: Callable[[_Item], bytes], *, flush: bool = True) -> None: ...
 
-    def send(self, items: list[Any], encode: Callable[[Any], bytes] | None = None) -> None:
-        """Queue ``items`` (bytes, or objects ``encode`` turns into bytes, encoded only if someone listens)."""
+    def send(self, items: list[Any], encode: Callable[[Any], bytes] | None = None, *, flush: bool = True) -> None:
+        """Queue ``items`` (bytes, or objects ``encode`` turns into bytes, encoded only if someone listens).
+
+        ``flush`` False: written by the next ``flush()`` (the server writes both streams of a tick together).
+        """
         if not items:
             return
         if not self.connected:
@@ -190,7 +197,8 @@ class _Pty:
         frames = [encode(item) for item in items] if encode is not None else items
         self._queue.extend(frames)
         self._pending += sum(len(f) for f in frames)
-        self.flush()
+        if flush:
+            self.flush()
         # Over the limit: drop the oldest whole frames, never the one half written.
         first_droppable = 1 if self._head_offset else 0
         while self._pending > self._max_pending and len(self._queue) > first_droppable:
@@ -259,6 +267,9 @@ class RigPtyServer:
         self._ptys: dict[str, _Pty] = {}
         self._control_buffer = bytearray()
         self._sim_time_s = rig.time_s
+        self._wall0_s: float | None = None
+        self._writes = 0
+        self._system_time_at_sim_zero_s: float | None = None
         self.error: BaseException | None = None  # what ended the loop, if it did not end by stop()
         self.ports: RigPorts | None = None
 
@@ -275,6 +286,12 @@ class RigPtyServer:
             self._close_ptys()
             raise PtyServerError(f'cannot open a pseudo-terminal: {exc}') from None
         self.ports = RigPorts(**{name: p.path for name, p in self._ptys.items()})
+        self._wall0_s = self._clock()
+        # The host's system clock (what the drivers stamp with) at sim time 0, so that a tool can
+        # compare each sample's stamp with its true time: t_system = anchor + t_sim / time_scale.
+        # time.time() − time.monotonic() read back to back; the server's clock is monotonic.
+        self._system_time_at_sim_zero_s = (time.time() - time.monotonic() + self._wall0_s
+                                           - self.rig.time_s / self.time_scale)
         self._thread = threading.Thread(target=self._run, name='sim-rig-pty', daemon=True)
         self._thread.start()
         return self.ports
@@ -304,6 +321,13 @@ class RigPtyServer:
     def sim_time_s(self) -> float:
         return self._sim_time_s
 
+    @property
+    def system_time_at_sim_zero_s(self) -> float:
+        """time.time() at sim time 0 (only meaningful with the default monotonic clock); after start()."""
+        if self._system_time_at_sim_zero_s is None:
+            raise PtyServerError('system_time_at_sim_zero_s is known once the server has started')
+        return self._system_time_at_sim_zero_s
+
     def port_stats(self) -> dict[str, PortStats]:
         return {name: p.stats() for name, p in self._ptys.items()}
 
@@ -320,9 +344,20 @@ class RigPtyServer:
     # --- the loop ------------------------------------------------------------------------------------
 
     def _run(self) -> None:
-        wall0, sim0 = self._clock(), self.rig.time_s
+        assert self._wall0_s is not None
+        wall0, sim0 = self._wall0_s, self.rig.time_s
+        tick = 0
         try:
-            while not self._stop.wait(self._tick_s):
+            # Ticks on a fixed grid wall0 + n·tick_s, not tick_s after the last one's work: the
+            # grid holds the 200 Hz IMU's and the encoder's sample times, so a sample taken on a
+            # tick is written at once and each stream's least latency (what a driver stamps from)
+            # is the tick's work alone, the same for both. After a tick's work the phase between
+            # ticks and samples wandered, and the IMU's least latency stood 0.1-0.2 ms above the
+            # encoder's: stamps that far apart between the two streams.
+            while True:
+                tick = max(tick + 1, math.floor((self._clock() - wall0) / self._tick_s))
+                if self._stop.wait(max(wall0 + tick * self._tick_s - self._clock(), 0.0)):
+                    break
                 readable = {name: p.poll() for name, p in self._ptys.items()}
                 sim_time_s = sim0 + (self._clock() - wall0) * self.time_scale
                 # Advance first: a command or a remount acts at the present, after the samples before it.
@@ -354,8 +389,18 @@ class RigPtyServer:
             frames = [dataclasses.replace(frames[0], status=frames[0].status | EncoderStatus.TX_OVERRUN),
                       *frames[1:]]
             encoder.overrun = False
-        encoder.send(frames, encode_encoder_frame)
-        self._ptys['imu'].send(output.imu_bursts, encode_imu_frame)
+        # Both streams encoded before either is written: the samples of a tick then reach their
+        # readers microseconds apart, not one stream's encoding (~0.1 ms) after the other, which
+        # live showed as an IMU stamp 0.13-0.17 ms later than the encoder's (bench/live_stamps.py).
+        # The first stream written wakes its reader first; on two cores the other reader can then
+        # wait for a core (~0.2 ms seen). Written first in turn, each stream's least latency is
+        # the same.
+        imu = self._ptys['imu']
+        encoder.send(frames, encode_encoder_frame, flush=False)
+        imu.send(output.imu_bursts, encode_imu_frame, flush=False)
+        self._writes += 1
+        for pty in (encoder, imu) if self._writes % 2 else (imu, encoder):
+            pty.flush()
 
     def _control_lines(self, data: bytes) -> list[bytes]:
         self._control_buffer += data

@@ -51,6 +51,11 @@ def test_cli_writes_its_ports_file_serves_and_exits_0_on_sigterm(tmp_path):
         with ImuDriver(ports["imu"], sample_rate_hz=100.0, range_mps2=18.0 * 9.80665) as imu:
             samples = imu.read_samples(2.0)
         assert samples and abs(sum(a * a for a in samples[0].accel_mps2) ** 0.5 - 9.8) < 1.0  # at rest: |g|
+        # The announced anchor puts each sample's true time on the host clock (bench/live_stamps.py):
+        # a stamp comes after it, by the serial latency, never before.
+        anchor_s = ports['system_time_at_sim_zero_s']
+        late_s = [s.stamp_s - (anchor_s + s.sample_counter / 100.0) for s in samples]
+        assert 0.0 <= min(late_s) and max(late_s) < 0.05, late_s
     finally:
         status = end(proc)
     assert status == 0

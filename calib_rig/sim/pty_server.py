@@ -28,13 +28,15 @@ time, writes the frames that fell due (both streams encoded first, then written
 one after the other, first one, then the other, in turn), and answers whatever
 arrived. So each stream's least latency, from which a driver stamps, is the
 same: the tick's work (for sample times on the grid, as the encoder's and the
-200 Hz IMU's are, with no phase between the ticks and the samples either). Writes never block: a reader that does not keep up
-first fills the kernel buffer, then ``max_pending_bytes`` of our own queue, and
-then the oldest whole frames are dropped (counted; the next encoder frame
-carries TX_OVERRUN), as a device's UART would. A port that nobody has open
-(the pty master reports hang-up) discards what it would send, like a serial
-line with nothing plugged in, and what a departing reader left unread is
-flushed so the next reader starts with fresh data.
+200 Hz IMU's are, with no phase between the ticks and the samples either).
+
+Writes never block: a reader that does not keep up first fills the kernel
+buffer, then ``max_pending_bytes`` of our own queue, and then the oldest whole
+frames are dropped (counted; the next encoder frame carries TX_OVERRUN), as a
+device's UART would. A port that nobody has open (the pty master reports hang-
+up) discards what it would send, like a serial line with nothing plugged in, and
+what a departing reader left unread is flushed so the next reader starts with
+fresh data.
 """
 
 from __future__ import annotations

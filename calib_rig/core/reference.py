@@ -21,8 +21,10 @@ import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
+import numpy.typing as npt
 
 from calib_rig.core.kinematics import (
     ENCODER_COUNTS_PER_REV,
@@ -281,15 +283,12 @@ class ReferenceModel:
         k = np.searchsorted(np.asarray(self._leg_stamps_ns, dtype=np.int64), stamps_ns, side='right') - 1
         legs = np.full(len(candidates), -1)
         for j in np.unique(k[k >= 0]):
-            state, leg_index = self._leg_states[j]
-            if state == STATE_RUNNING and 0 <= leg_index < len(self.transforms):
+            leg_index = self._running_leg(int(j))
+            if leg_index is not None:
                 legs[k == j] = leg_index
         # A running sample whose window the encoder has not covered yet (motion_at's NotReady) waits,
         # and so does every one after it; one outside a running leg is decided without encoder data.
-        latest_s = self.history.latest_stamp_s
-        uncovered = (np.ones(len(candidates), dtype=bool) if latest_s is None
-                     else latest_s < stamps_ns * 1e-9 + self.history.half_window_s)
-        blocked = (legs >= 0) & uncovered
+        blocked = (legs >= 0) & ~self._encoder_covers(stamps_ns * 1e-9)
         if blocked.any():
             first = int(np.argmax(blocked))
             pending.extendleft(reversed(candidates[first:]))
@@ -335,27 +334,36 @@ class ReferenceModel:
         self.skipped['waited_too_long'] += dropped
         return dropped
 
-    def _leg_at(self, stamp_ns: int) -> int | None:
-        """The leg mounted and running at this stamp, or None (remount, idle, done, fault, unknown)."""
-        k = bisect.bisect_right(self._leg_stamps_ns, stamp_ns) - 1
-        if k < 0:
-            return None
+    def _running_leg(self, k: int) -> int | None:
+        """The leg of the k-th (state, leg) change if it runs a known leg, else None."""
         state, leg_index = self._leg_states[k]
         if state != STATE_RUNNING or not 0 <= leg_index < len(self.transforms):
             return None
         return leg_index
 
-    def _head_waits_for_encoder(self, stamp_ns: int) -> bool:
-        """The oldest waiting sample is in a running leg and its window is not covered yet: nothing is
-        decidable (the rule of drain_batch for its first sample, without numpy: most polls end here)."""
+    def _leg_at(self, stamp_ns: int) -> int | None:
+        """The leg mounted and running at this stamp, or None (remount, idle, done, fault, unknown)."""
+        k = bisect.bisect_right(self._leg_stamps_ns, stamp_ns) - 1
+        return None if k < 0 else self._running_leg(k)
+
+    @overload
+    def _encoder_covers(self, stamps_s: float) -> bool: ...
+
+    @overload
+    def _encoder_covers(self, stamps_s: npt.NDArray[np.floating]) -> npt.NDArray[np.bool_]: ...
+
+    def _encoder_covers(self, stamps_s: float | npt.NDArray[np.floating]) -> bool | npt.NDArray[np.bool_]:
+        """motion_at's rule (not NotReady): the encoder stream has reached stamp + w; per element of an array."""
         latest_s = self.history.latest_stamp_s
-        if latest_s is not None and latest_s >= stamp_ns * 1e-9 + self.history.half_window_s:
-            return False
-        j = bisect.bisect_right(self._leg_stamps_ns, stamp_ns) - 1
-        if j < 0:
-            return False
-        state, leg_index = self._leg_states[j]
-        return state == STATE_RUNNING and 0 <= leg_index < len(self.transforms)
+        if latest_s is None:
+            return np.zeros(np.shape(stamps_s), dtype=bool) if isinstance(stamps_s, np.ndarray) else False
+        covered = latest_s >= stamps_s + self.history.half_window_s
+        return covered if isinstance(covered, np.ndarray) else bool(covered)
+
+    def _head_waits_for_encoder(self, stamp_ns: int) -> bool:
+        """drain_batch's rule for its first sample, without numpy (most polls end here): it is in a
+        running leg and its window is not covered yet, so nothing is decidable."""
+        return not self._encoder_covers(stamp_ns * 1e-9) and self._leg_at(stamp_ns) is not None
 
     def _drain(self) -> list[Reference]:
         return self.drain_batch()

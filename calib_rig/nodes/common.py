@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
+import time
 import weakref
 from collections.abc import Callable, Iterable
 from dataclasses import fields, is_dataclass
@@ -302,6 +304,76 @@ class NotByTheExecutor(CallbackGroup):
         pass
 
 
+class SteadyLoop:
+    """``work()`` every ``period_s`` of steady time on a thread of its own, holding ``lock``.
+
+    What the polls off the executor (PolledInputs, the recorder) and the motor command's interlock
+    share. The first call is at once; the calls keep a grid (time.monotonic: under use_sim_time
+    it keeps going when /clock stops), and one that falls behind (a loaded machine) runs at once
+    without a burst of catch-up calls. ``work`` returning False ends the loop. An exception ends
+    it too: ``on_error(exc)`` is called (the interlock's emergency stop), and unless the node is
+    shutting down (a publisher or handle gone under the call) the exception is re-raised on the
+    executor's thread by a guard condition, where it ends spin() and the node exits saying why.
+    """
+
+    def __init__(self, node: Node, *, name: str, period_s: float, work: Callable[[], bool | None],
+                 lock: Any = None, on_error: Callable[[BaseException], None] | None = None) -> None:
+        self._node = node
+        self.period_s = period_s
+        self._work = work
+        self._on_error = on_error
+        self.lock = threading.RLock() if lock is None else lock
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._failed = node.create_guard_condition(self._raise_if_failed)
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        """``callback`` holding ``lock``: for the node's executor callbacks that share state with ``work``."""
+        def run_locked(*args, **kwargs):
+            with self.lock:
+                return callback(*args, **kwargs)
+        return run_locked
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """End the loop and join it (not from the loop's own thread); idempotent."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+
+    def _run(self) -> None:
+        next_s = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                with self.lock:
+                    if self._work() is False:
+                        return
+            except BaseException as exc:  # noqa: BLE001 - re-raised on the executor's thread
+                if self._on_error is not None:
+                    self._on_error(exc)
+                if self._stop.is_set() or not self._node.context.ok():
+                    return
+                self.error = exc
+                self._failed.trigger()
+                return
+            next_s += self.period_s
+            delay_s = next_s - time.monotonic()
+            if delay_s < 0.0:
+                next_s, delay_s = time.monotonic(), 0.0
+            self._stop.wait(delay_s)
+
+    def _raise_if_failed(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+
 class PolledInputs:
     """Raw subscriptions read by a thread of their own: everything queued at once, handed over as a list of bytes.
 
@@ -332,7 +404,6 @@ class PolledInputs:
 
     def __init__(self, node: Node, *, period_s: float | None,
                  after_poll: Callable[[], None] | None = None) -> None:
-        import threading
         self._node = node
         self._after_poll = after_poll
         self._group = NotByTheExecutor()
@@ -340,12 +411,16 @@ class PolledInputs:
         self.period_s = period_s
         self.polls = 0
         self.taken = 0
-        self.lock = threading.RLock()
-        self.error: BaseException | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._failed = node.create_guard_condition(self._raise_if_failed) if period_s is not None else None
+        self._loop = (SteadyLoop(node, name=f'{node.get_name()}-poll', period_s=period_s, work=self.poll)
+                      if period_s is not None else None)
+        self.lock = self._loop.lock if self._loop is not None else threading.RLock()
+        self._started = False
         _POLLED_INPUTS.setdefault(node, []).append(self)
+
+    @property
+    def error(self) -> BaseException | None:
+        """What ended the poll thread, re-raised on the executor's thread."""
+        return None if self._loop is None else self._loop.error
 
     def add(self, msg_type, topic: str, on_batch: Callable[[list[bytes]], None], qos=SENSOR_INPUT_QOS):
         subscription = self._node.create_subscription(msg_type, topic, _never_called, qos, raw=True,
@@ -355,11 +430,10 @@ class PolledInputs:
 
     def start(self) -> None:
         """Begin polling; call it once the node has everything its batch callbacks use."""
-        import threading
-        if self.period_s is None or self._thread is not None:
+        if self._loop is None or self._started:
             raise RuntimeError('PolledInputs.start(): no period, or started already')
-        self._thread = threading.Thread(target=self._run, name=f'{self._node.get_name()}-poll', daemon=True)
-        self._thread.start()
+        self._started = True
+        self._loop.start()
 
     def locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
         """``callback`` holding ``lock``: for the node's executor callbacks that share state with the batches."""
@@ -368,38 +442,9 @@ class PolledInputs:
                 return callback(*args, **kwargs)
         return run_locked
 
-    def _run(self) -> None:
-        import time
-        assert self.period_s is not None
-        next_s = time.monotonic()
-        while not self._stop.is_set():
-            next_s += self.period_s
-            delay_s = next_s - time.monotonic()
-            if delay_s > 0.0:
-                if self._stop.wait(delay_s):
-                    return
-            else:
-                next_s = time.monotonic()   # behind (a loaded machine): poll now, no burst of catch-up polls
-            try:
-                with self.lock:
-                    self.poll()
-            except BaseException as exc:  # noqa: BLE001 - re-raised on the executor's thread
-                if self._stop.is_set() or not self._node.context.ok():
-                    return   # shutting down: a publisher or handle went away under the poll
-                self.error = exc
-                assert self._failed is not None
-                self._failed.trigger()
-                return
-
-    def _raise_if_failed(self) -> None:
-        if self.error is not None:
-            raise self.error
-
     def stop(self, timeout_s: float = 2.0) -> None:
-        self._stop.set()
-        thread, self._thread = self._thread, None
-        if thread is not None and thread.is_alive():
-            thread.join(timeout_s)
+        if self._loop is not None:
+            self._loop.stop(timeout_s)
 
     def poll(self) -> None:
         self.polls += 1
@@ -530,7 +575,6 @@ class StreamReader:
     def __init__(self, *, read: Callable[[float], list], on_samples: Callable[[list], None],
                  name: str, poll_s: float = 0.05):
         import queue
-        import threading
         self._read = read
         self._on_samples = on_samples
         self._poll_s = poll_s
@@ -544,7 +588,6 @@ class StreamReader:
         self._thread.start()
 
     def _run(self) -> None:
-        import time
         try:
             while not self._stop.is_set():
                 try:

@@ -44,6 +44,7 @@ from calib_rig.nodes.common import (
     PolledInputs,
     PublisherGuard,
     StartupError,
+    SteadyLoop,
     device_configuration,
     key_values,
     node_configuration,
@@ -140,8 +141,6 @@ class MotorCommandNode(Node):
         # executor to publish.
         self._lock = threading.RLock()
         self._changes: collections.deque[MotorState] = collections.deque()
-        self._loop_error: BaseException | None = None
-        self._halt = threading.Event()
 
         self.state_pub = self.create_publisher(MotorState, TOPIC_MOTOR, MOTOR_STATE_QOS)
         # Both streams are read by the interlock's own thread at each tick (PolledInputs without a
@@ -162,26 +161,15 @@ class MotorCommandNode(Node):
         # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor).
         self.create_timer(0.02, self._publish_state)
         self.diagnostics = Diagnostics(self, hardware_id=f'speed controller on {ports.motor}', collect=self._diagnose)
-        self._interlock = threading.Thread(target=self._interlock_loop, name='interlock', daemon=True)
+        # _tick every TICK_S on the monotonic clock, whatever the executor does; an error ends the node.
+        self._interlock = SteadyLoop(self, name='interlock', period_s=TICK_S, work=self._tick, lock=self._lock,
+                                     on_error=self._interlock_failed)
         self._interlock.start()
 
-    def _interlock_loop(self) -> None:
-        """_tick every TICK_S on the monotonic clock, whatever the executor does; an error ends the node."""
-        next_s = time.monotonic()
-        while not self._halt.is_set():
-            try:
-                with self._lock:
-                    self._tick()
-            except BaseException as exc:  # noqa: BLE001 - re-raised on the executor's thread
-                self._loop_error = exc
-                with self._lock:
-                    self._fault(f'interlock failed: {exc!r}', emergency=True)
-                return
-            next_s += TICK_S
-            delay_s = next_s - time.monotonic()
-            if delay_s < 0:   # fell behind (a stall): tick now, and keep the grid from here
-                next_s, delay_s = time.monotonic(), 0.0
-            self._halt.wait(delay_s)
+    def _interlock_failed(self, exc: BaseException) -> None:
+        """An error in the interlock's tick stops the table; the loop re-raises it on the executor."""
+        with self._lock:
+            self._fault(f'interlock failed: {exc!r}', emergency=True)
 
     # ------------------------------------------------------------------ inputs
     def _on_table(self, batch: list[bytes]) -> None:
@@ -362,8 +350,6 @@ class MotorCommandNode(Node):
 
     def _publish_state(self) -> None:
         """50 Hz on the executor: the changes the interlock recorded, then the present state."""
-        if self._loop_error is not None:
-            raise self._loop_error
         while self._changes:
             self.state_pub.publish(self._changes.popleft())
         with self._lock:
@@ -381,8 +367,7 @@ class MotorCommandNode(Node):
                     RunState.DONE: 'plan complete'}.get(runner.state, '?'), values
 
     def close(self) -> None:
-        self._halt.set()
-        self._interlock.join(1.0)
+        self._interlock.stop(1.0)
         # Whatever ended the node, the last word to the controller is: stop.
         try:
             self.driver.stop()

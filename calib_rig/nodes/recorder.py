@@ -37,7 +37,6 @@ What ``ros2 bag record`` would have done, kept to what the cell needs:
 
 from __future__ import annotations
 
-import threading
 import time
 from bisect import bisect_left
 from operator import itemgetter
@@ -62,6 +61,7 @@ from calib_rig.nodes.common import (
     Diagnostics,
     NotByTheExecutor,
     StartupError,
+    SteadyLoop,
     declare_node_parameters,
     declare_str,
     key_values,
@@ -134,54 +134,26 @@ class Recorder(Node):
         self.exit_status = 0
         self._closed = False
 
-        # The poll thread and the executor's callbacks (discovery, diagnostics, close) hold this lock.
-        self._lock = threading.RLock()
+        # The poll thread and the executor's callbacks (discovery, diagnostics, close) hold its lock.
+        # Steady time (time.monotonic), so the chunk's age bound also holds under use_sim_time with no
+        # /clock; the poll checks it too (it replaces a timer of its own at flush_period_s / 2). An
+        # executor timer this often cost ~4 % of a core with nothing to read; a thread that sleeps does not.
+        self._poll_loop = SteadyLoop(self, name='recorder-poll', work=self._poll_unless_closed,
+                                     period_s=min(POLL_PERIOD_S, params['flush_period_s'] / 2))
+        self._locked = self._poll_loop.locked
         self.create_timer(params['discovery_period_s'], self._locked(self._discover))
         self.diagnostics = Diagnostics(self, hardware_id=f'{params["storage"]} bag writer',
                                        collect=self._locked(self._diagnose))
         what = ', '.join(sorted(self._explicit)) if self._explicit else f'every topic under {namespace}'
         self.get_logger().info(f'recording {what} into {self._writer.path}')
         self._discover()
-        # Steady time (time.monotonic), so the chunk's age bound also holds under use_sim_time with no
-        # /clock; the poll checks it too (it replaces a timer of its own at flush_period_s / 2). An
-        # executor timer this often cost ~4 % of a core with nothing to read; a thread that sleeps does not.
-        self._poll_period_s = min(POLL_PERIOD_S, params['flush_period_s'] / 2)
-        self._poll_error: BaseException | None = None
-        self._poll_failed = self.create_guard_condition(self._raise_poll_error)
-        self._stop_polling = threading.Event()
-        self._poll_thread = threading.Thread(target=self._poll_loop, name='recorder-poll', daemon=True)
-        self._poll_thread.start()
+        self._poll_loop.start()
 
-    def _locked(self, callback):
-        def run_locked(*args, **kwargs):
-            with self._lock:
-                return callback(*args, **kwargs)
-        return run_locked
-
-    def _poll_loop(self) -> None:
-        next_s = time.monotonic()
-        while True:
-            next_s += self._poll_period_s
-            delay_s = next_s - time.monotonic()
-            if delay_s < 0.0:   # behind: poll now, no burst of catch-up polls
-                next_s, delay_s = time.monotonic(), 0.0
-            if self._stop_polling.wait(delay_s):
-                return
-            try:
-                with self._lock:
-                    if self._closed:
-                        return
-                    self._poll()
-            except BaseException as exc:  # noqa: BLE001 - re-raised on the executor's thread
-                if self._stop_polling.is_set() or not self.context.ok():
-                    return
-                self._poll_error = exc
-                self._poll_failed.trigger()
-                return
-
-    def _raise_poll_error(self) -> None:
-        if self._poll_error is not None:
-            raise self._poll_error
+    def _poll_unless_closed(self) -> bool:
+        if self._closed:
+            return False
+        self._poll()
+        return True
 
     def _settings(self) -> dict:
         """The recorder's settings: the run's cell configuration's, or (run on its own) the command line's."""
@@ -339,12 +311,8 @@ class Recorder(Node):
 
     def close(self) -> None:
         """Close the bag (metadata.yaml written) once spinning has stopped; a failure makes the exit status 1."""
-        stop = getattr(self, '_stop_polling', None)
-        if stop is not None:
-            stop.set()
-            if self._poll_thread.is_alive() and self._poll_thread is not threading.current_thread():
-                self._poll_thread.join(5.0)
-        with self._lock:
+        self._poll_loop.stop(5.0)
+        with self._poll_loop.lock:
             self._close()
 
     def _close(self) -> None:

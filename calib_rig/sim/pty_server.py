@@ -33,10 +33,10 @@ same: the tick's work (for sample times on the grid, as the encoder's and the
 Writes never block: a reader that does not keep up first fills the kernel
 buffer, then ``max_pending_bytes`` of our own queue, and then the oldest whole
 frames are dropped (counted; the next encoder frame carries TX_OVERRUN), as a
-device's UART would. A port that nobody has open (the pty master reports hang-
-up) discards what it would send, like a serial line with nothing plugged in, and
-what a departing reader left unread is flushed so the next reader starts with
-fresh data.
+device's UART would. A port that nobody has open (the pty master reports
+hang-up) discards what it would send, like a serial line with nothing plugged
+in, and what a departing reader left unread is flushed so the next reader starts
+with fresh data.
 """
 
 from __future__ import annotations

@@ -289,6 +289,7 @@ class ErrorStateEstimator:
         self._batch_information: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None = None
         self._n_used = 0
         self._n_saturated = 0
+        self.last_batch_used_index: int | None = None   # in the last update_batch's pairs
 
     # ------------------------------------------------------------------ state
 
@@ -348,10 +349,6 @@ class ErrorStateEstimator:
         y = np.asarray(np.linalg.solve(g, residual), dtype=np.float64)
         s = np.linalg.solve(g, np.diag(r_var))
         return y, np.asarray(0.5 * (s + s.T), dtype=np.float64)
-
-    def is_saturated(self, measured_mps2: npt.ArrayLike) -> bool:
-        """Whether ``update`` would leave this reading out as clipped."""
-        return bool(np.any(self._is_saturated(np.asarray(measured_mps2, dtype=float).reshape(DIM_Z))))
 
     @property
     def information_matrix(self) -> npt.NDArray[np.float64]:
@@ -457,6 +454,9 @@ class ErrorStateEstimator:
             if len(flags) != len(z):
                 raise ValueError('saturated must have one flag per sample')
             skip = skip | flags
+        used_in_batch = np.flatnonzero(~skip)
+        # Which of the batch's pairs was used last (None: none was): the node's ErrorState is its.
+        self.last_batch_used_index = int(used_in_batch[-1]) if len(used_in_batch) else None
         if self.has_process_noise:
             return self._update_batch_sequential(z, a, skip, history_stride)
         used = np.flatnonzero(~skip)

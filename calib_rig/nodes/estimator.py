@@ -198,8 +198,9 @@ class EstimatorNode(Node):
         self.saturated = self.filter.n_saturated
         # One ErrorState per batch at most: when the batch passed a multiple of error_state_every_n.
         if self.filter.n_used // self.every_n > before // self.every_n:
-            last = next(p for p in reversed(pairs) if not self.filter.is_saturated(p.measured))
-            self._publish_error_state(last)
+            last = self.filter.last_batch_used_index
+            assert last is not None, 'n_used grew, so a pair of this batch was used'
+            self._publish_error_state(pairs[last])
 
     # ------------------------------------------------------------------ outputs
     def _publish_error_state(self, last) -> None:

@@ -147,6 +147,16 @@ def test_saturated_samples_are_rejected_and_counted(short_run):
     assert (est.n_saturated, est.n_used) == (2, 1)
 
 
+def test_a_batch_names_its_last_used_pair():
+    # The node stamps its ErrorState with the batch's last used pair: a clipped last reading is not it.
+    est = ErrorStateEstimator(noise_sigma_mps2=0.1, sensor_range_mps2=SENSOR_RANGE_MPS2)
+    g = [0.0, 0.0, 9.8]
+    est.update_batch(measured_mps2=[g, g, [SENSOR_RANGE_MPS2, 0.0, 9.8]], reference_mps2=[g, g, [200.0, 0.0, 9.8]])
+    assert est.last_batch_used_index == 1
+    est.update_batch(measured_mps2=[g, g], reference_mps2=[g, g], saturated=[True, True])
+    assert est.last_batch_used_index is None and est.n_used == 2
+
+
 def test_broken_covariance_raises():
     with pytest.raises(EstimatorError, match='not positive definite'):
         ErrorStateEstimator(noise_sigma_mps2=0.1, prior_covariance=-np.eye(12))

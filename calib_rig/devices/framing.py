@@ -248,17 +248,30 @@ class DriftEstimate:
         self.drift = None
         self.rise = self._max_drift
 
-    def observe(self, counter: int, candidate_s: float) -> None:
+    def observe(self, counter: int, candidate_s: float) -> bool:
+        """One candidate; True when a block closed and the drift was fitted again."""
         block = counter // self._block_counts
         current = self._current
         if current is not None and current[0] == block:
             if candidate_s < current[2]:
                 self._current = (block, counter * self._period_s, candidate_s)
-            return
-        if current is not None:
-            self._blocks.append((current[1], current[2]))
-            self._fit()
+            return False
         self._current = (block, counter * self._period_s, candidate_s)
+        if current is None:
+            return False
+        self._blocks.append((current[1], current[2]))
+        self._fit()
+        return True
+
+    def envelope_s(self, device_time_s: float) -> float | None:
+        """The least latency's bound at ``device_time_s`` from the blocks' least candidates, each let
+        rise at ``rise`` since: what the envelope would be had it risen at the measured drift all
+        along (None while the drift is not measured). A bound that rose too slowly for a slow
+        crystal before the drift was known is lifted back to it."""
+        if self.drift is None:
+            return None
+        points = list(self._blocks) + ([self._current[1:]] if self._current is not None else [])
+        return min(c + self.rise * (device_time_s - x) for x, c in points)
 
     def _fit(self) -> None:
         points = list(self._blocks)
@@ -353,7 +366,7 @@ class SampleClock:
 
     def observe(self, counter: int, receive_time_s: float) -> None:
         candidate = receive_time_s - counter * self.sample_period_s
-        self.drift.observe(counter, candidate)
+        refitted = self.drift.observe(counter, candidate)
         if self._offset_s is None:
             self._offset_s = self._bound_s = candidate
             self._first_counter = counter
@@ -361,6 +374,9 @@ class SampleClock:
             elapsed = counter - self._offset_counter
             # The lower envelope, let rise as fast as the device clock may drift.
             self._bound_s = min(self._bound_s + self.drift.rise * elapsed * self.sample_period_s, candidate)
+            envelope_s = self.drift.envelope_s(counter * self.sample_period_s) if refitted else None
+            if envelope_s is not None:
+                self._bound_s = min(envelope_s, candidate)
             if (counter - self._first_counter < self._acquire_counts
                     or self._offset_s - self._bound_s > ACQUIRE_GAP_S):
                 # Acquiring: the first reads after opening a port wait longest; a lower bound found

@@ -23,12 +23,11 @@ Four ptys, each a device as the drivers see it through pyserial:
   ``sim t=12.345 s: FAULT RUNAWAY 2.0 applied`` (to stderr unless ``log`` is given).
 
 One thread runs the loop: sim time = (wall time since start) · time_scale; on
-every tick of a fixed grid (start + n · tick_s) it advances the rig to that
-time, writes the frames that fell due (both streams encoded first, then written
-one after the other, first one, then the other, in turn), and answers whatever
-arrived. So each stream's least latency, from which a driver stamps, is the
-same: the tick's work (for sample times on the grid, as the encoder's and the
-200 Hz IMU's are, with no phase between the ticks and the samples either).
+every tick (when the IMU sends a burst, one tick per tick_s on average) it
+advances the rig to that time, writes the frames that fell due (both streams
+encoded first, then written one after the other, first one, then the other, in
+turn), and answers whatever arrived. So each stream's least latency, from which
+a driver stamps, is the same: the tick's work.
 
 Writes never block: a reader that does not keep up first fills the kernel
 buffer, then ``max_pending_bytes`` of our own queue, and then the oldest whole
@@ -348,17 +347,24 @@ class RigPtyServer:
     def _run(self) -> None:
         assert self._wall0_s is not None
         wall0, sim0 = self._wall0_s, self.rig.time_s
-        tick = 0
+        # A tick when the IMU sends, every per_tick-th burst (tick_s on average): each burst on a tick
+        # is written at once, after the tick's work alone, however fast or slow the IMU's crystal
+        # (its own schedule, k / (f_s (1 + δ)) + d). The encoder's frames fall at every phase of
+        # those ticks. That is each stream's least latency, what a driver stamps from: the same for
+        # both. Ticks tick_s after the last one's work stepped the phase by the work's time, so at
+        # 200 Hz the IMU's least latency stood 0.1-0.2 ms above the encoder's; on a grid of wall
+        # time, a crystal error moved the IMU's phase, and its latency, steadily (-200 ppm: 1 µs
+        # earlier a burst), which a driver takes for the device's clock; at a random phase the
+        # IMU's least latency was rarely met (one burst a tick) and wandered by 0.3 ms.
+        rig = self.rig
+        per_tick = max(1, round(self._tick_s * self.time_scale * rig.config.imu.true_sample_rate_hz))
+        tick = -1
         try:
-            # Ticks on a fixed grid wall0 + n·tick_s, not tick_s after the last one's work: the
-            # grid holds the 200 Hz IMU's and the encoder's sample times, so a sample taken on a
-            # tick is written at once and each stream's least latency (what a driver stamps from)
-            # is the tick's work alone, the same for both. After a tick's work the phase between
-            # ticks and samples wandered, and the IMU's least latency stood 0.1-0.2 ms above the
-            # encoder's: stamps that far apart between the two streams.
             while True:
-                tick = max(tick + 1, math.floor((self._clock() - wall0) / self._tick_s))
-                if self._stop.wait(max(wall0 + tick * self._tick_s - self._clock(), 0.0)):
+                sim_now_s = sim0 + (self._clock() - wall0) * self.time_scale
+                tick = max(tick + 1, rig.imu_bursts_sent_by(sim_now_s) // per_tick + 1)
+                due_s = wall0 + (rig.imu_send_time_s(tick * per_tick) - sim0) / self.time_scale
+                if self._stop.wait(max(due_s - self._clock(), 0.0)):
                     break
                 readable = {name: p.poll() for name, p in self._ptys.items()}
                 sim_time_s = sim0 + (self._clock() - wall0) * self.time_scale

@@ -194,6 +194,14 @@ class SimulatedRig:
     def time_s(self) -> float:
         return self._time_s
 
+    def imu_send_time_s(self, k: int) -> float:
+        """When IMU burst k goes out: k / (f_s (1 + δ)) + max(τ, 0) (module doc)."""
+        return k / self._imu.true_sample_rate_hz + self._send_delay_s
+
+    def imu_bursts_sent_by(self, time_s: float) -> int:
+        """The index of the last IMU burst sent by ``time_s`` (−1 before the first)."""
+        return math.floor((time_s - self._send_delay_s) * self._imu.true_sample_rate_hz + 1e-9)
+
     @property
     def transform(self) -> npt.NDArray[np.float64]:
         """The present mounting as the operator set it, T = R3(φ) R1(ψ) R2(θ) (a copy)."""

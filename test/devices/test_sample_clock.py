@@ -64,13 +64,14 @@ def _clean_link_errors(*, drift: float, seconds: float = 60.0, seed: int = 8):
     return np.arange(n) * period, stamps - true_s, clock
 
 
-@pytest.mark.parametrize('drift', [0.0, 40e-6, -150e-6])
+@pytest.mark.parametrize('drift', [0.0, 40e-6, -150e-6, 250e-6])
 def test_on_a_clean_link_the_measured_drift_keeps_the_stamps_steady(drift):
     # Rising at the largest drift (100 ppm) between two least-latency frames, the envelope stood
     # up to 0.4 ms above the floor, and the IMU's and the encoder's stamps wandered apart by that
     # much (bench/live_stamps.py). Rising at the measured drift, they stay at the floor: within
-    # 30 µs over the last 30 s, also for a crystal 150 ppm off, beyond the 100 ppm allowed before
-    # the drift is measured.
+    # 30 µs over the last 30 s, also for crystals 150 ppm fast and 250 ppm slow, beyond the 100 ppm
+    # the envelope may rise before the drift is measured (the slow one's bound, left behind in the
+    # first 10 s, is lifted back once the drift is known).
     t, error, clock = _clean_link_errors(drift=drift)
     assert clock.drift.drift == pytest.approx(drift, abs=2e-6)
     settled = error[t >= 30.0]

@@ -282,6 +282,28 @@ def test_clock_error_live_the_driver_measures_the_true_rate_and_passes_the_one_p
     assert abs(period_s * F_S - 1.0) > 3e-3
 
 
+def test_clock_error_live_the_stamps_follow_a_slow_crystal():
+    # 200 ppm slow (the rig tolerance of issue 11): the true offset grows 0.2 ms/s, twice what the
+    # envelope may rise before the drift is measured; once it is, the stamps follow the device.
+    ppm = -200.0
+    config = config_from_mapping({'imu': {'clock_error_ppm': ppm}})
+    with RigPtyServer(SimulatedRig(config=config, truth=NOISELESS, seed=1)) as server:
+        anchor_s = server.system_time_at_sim_zero_s
+        with ImuDriver(server.ports.imu, sample_rate_hz=F_S, range_mps2=18.0 * G0) as imu:
+            samples = []
+            end = time.monotonic() + 25.0
+            while time.monotonic() < end:
+                samples += imu.read_samples(0.05)
+    assert server.error is None
+    k = np.array([s.sample_counter for s in samples])
+    late_s = np.array([s.stamp_s for s in samples]) - (anchor_s + k / (F_S * (1 + ppm * 1e-6)))
+    settled = late_s[k / F_S >= k[0] / F_S + 18.0]
+    assert len(settled) > 500
+    # After the true time by the least latency (a sample is never stamped before it was taken), and
+    # steady: the old envelope, rising at 100 ppm at most, fell 0.1 ms/s behind and stamped early.
+    assert settled.min() >= 0.0 and settled.max() - settled.min() < 0.5e-3, (settled.min(), settled.max())
+
+
 def test_clock_error_live_beyond_one_percent_is_refused_by_the_driver():
     config = config_from_mapping({'imu': {'clock_error_ppm': 20000.0}})
     with RigPtyServer(SimulatedRig(config=config, truth=NOISELESS, seed=1)) as server:

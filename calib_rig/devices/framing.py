@@ -201,6 +201,9 @@ class StreamStats:
     lost_frames: int
     duplicate_frames: int
     counter_resets: int
+    # How fast the stamp offset grows, ppm of device time: > 0 for a device clock slow against the
+    # host's (DriftEstimate); None until measured.
+    clock_drift_ppm: float | None = None
 
 
 # Fraction of a sample period by which the stamp offset may fall per read (SampleClock.observe).
@@ -438,7 +441,9 @@ class SampleClock:
         return [(k, offset0 + slope * (k - k0) + k * self.sample_period_s, f) for k, f in segment]
 
     def stats(self, decoder: DecoderStats) -> StreamStats:
-        return StreamStats(**vars(decoder), samples=self.samples, lost_frames=self.lost_frames,
+        drift = self.drift.drift
+        return StreamStats(**vars(decoder), clock_drift_ppm=None if drift is None else drift * 1e6,
+                           samples=self.samples, lost_frames=self.lost_frames,
                            duplicate_frames=self.duplicate_frames, counter_resets=self.counter_resets)
 
 

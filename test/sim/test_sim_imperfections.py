@@ -294,7 +294,10 @@ def test_clock_error_live_the_stamps_follow_a_slow_crystal():
             end = time.monotonic() + 25.0
             while time.monotonic() < end:
                 samples += imu.read_samples(0.05)
+            drift_ppm = imu.stats.clock_drift_ppm
     assert server.error is None
+    # The offset grows at 200 ppm (the device slow), as the driver's diagnostics report it.
+    assert drift_ppm is not None and drift_ppm == pytest.approx(-ppm, abs=20.0)
     k = np.array([s.sample_counter for s in samples])
     late_s = np.array([s.stamp_s for s in samples]) - (anchor_s + k / (F_S * (1 + ppm * 1e-6)))
     settled = late_s[k / F_S >= k[0] / F_S + 18.0]

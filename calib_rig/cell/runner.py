@@ -236,8 +236,11 @@ class OperatorConsole:
 def _mounting_text(config: CellConfig, leg_index: int) -> str:
     leg = config.plan.legs[leg_index]
     m = leg.mounting
+    # A turned leg places the sensor in the block the other way (core.plan): the person must be told.
+    turned = (', the sensor turned 180° in the block about the block\'s normal (its z axis)'
+              if leg.sensor_turned_180 else '')
     return (f'leg {leg_index + 1}/{len(config.plan.legs)} ({leg.name}): '
-            f'φ {m.phi_deg:g}°, ψ {m.psi_deg:g}°, θ {m.theta_deg:g}°')
+            f'φ {m.phi_deg:g}°, ψ {m.psi_deg:g}°, θ {m.theta_deg:g}°{turned}')
 
 
 def _serve_operator(console: OperatorConsole | None, monitor: CellMonitor, motor, config: CellConfig,

@@ -56,7 +56,7 @@ from calib_rig_msgs.msg import MotorState, TableState
 
 
 class SimMountClient:
-    """The simulator's control port: ``MOUNT φ ψ θ`` (rad) → ``OK``; what an operator does by hand."""
+    """The simulator's control port: ``MOUNT φ ψ θ [TURNED]`` (rad) → ``OK``; what an operator does by hand."""
 
     def __init__(self, url: str):
         self._link = SerialLink(url, baudrate=115_200)
@@ -65,7 +65,7 @@ class SimMountClient:
     def mount(self, leg: Leg, *, timeout_s: float = 2.0) -> None:
         m = leg.mounting
         line = (f'MOUNT {math.radians(m.phi_deg):.12g} {math.radians(m.psi_deg):.12g} '
-                f'{math.radians(m.theta_deg):.12g}\n')
+                f'{math.radians(m.theta_deg):.12g}{" TURNED" if leg.sensor_turned_180 else ""}\n')
         self._link.write(line.encode('ascii'))
         reply = b''
         deadline = time.monotonic() + timeout_s

@@ -6,7 +6,8 @@ Four ptys, each a device as the drivers see it through pyserial:
 - encoder: stream of encoder frames, one per k·T_s (devices.encoder_protocol)
 - imu:     stream of ADIS16400 bursts, one per k/f_s (devices.imu_protocol)
 - control: what only exists in simulation, one ASCII line each way (docs/protocols/sim_control.md):
-      ``MOUNT <phi_rad> <psi_rad> <theta_rad>`` → ``OK``   (the operator remounts the block)
+      ``MOUNT <phi_rad> <psi_rad> <theta_rad> [TURNED]`` → ``OK``   (the operator remounts the block;
+                                                          TURNED: the sensor turned 180° in it)
       ``TIME?``                                 → ``TIME <sim_time_s>``
       ``STATE?``                                → ``OK t=<sim_s> omega=<rad/s> angle=<rad> faults=<list|none>``
       ``FAULT RUNAWAY <alpha_rad_s2>``          → ``OK``   (drive ignores SET_SPEED/SET_RAMP/STOP/DISABLE,
@@ -442,12 +443,13 @@ class RigPtyServer:
             self._log(f'{when} {applied}' if reply == 'OK' else f'{when} refused: {reply.removeprefix("ERR ")}')
             return reply
         if word == 'MOUNT':
+            turned = len(args) == 4 and args[3] == 'TURNED'
             try:
-                phi, psi, theta = (float(a) for a in args)
+                phi, psi, theta = (float(a) for a in (args[:3] if turned else args))
             except ValueError:
-                return 'ERR MOUNT needs 3 numbers: <phi_rad> <psi_rad> <theta_rad>'
+                return 'ERR MOUNT needs 3 numbers: <phi_rad> <psi_rad> <theta_rad> [TURNED]'
             try:
-                self.rig.mount(phi_rad=phi, psi_rad=psi, theta_rad=theta)
+                self.rig.mount(phi_rad=phi, psi_rad=psi, theta_rad=theta, sensor_turned_180=turned)
             except SimError as exc:
                 return f'ERR {exc}'
             return 'OK'

@@ -50,6 +50,7 @@ import numpy.typing as npt
 
 from calib_rig.core.kinematics import mounting_transform
 from calib_rig.core.parameters import SensorTruth
+from calib_rig.core.rig_model import TURNED_180
 from calib_rig.devices.encoder_protocol import EncoderFrame, encode_encoder_frame
 from calib_rig.devices.framing import DecoderStats
 from calib_rig.devices.imu_protocol import ImuBurst, encode_imu_frame
@@ -273,16 +274,25 @@ class SimulatedRig:
         gain, anchor_true_rad, anchor_reported_rad = self._encoder_gain
         return anchor_reported_rad + gain * (angle_rad - anchor_true_rad)
 
-    def mount(self, *, phi_rad: float, psi_rad: float, theta_rad: float) -> None:
-        """The operator remounts the block (between legs of a run)."""
+    def mount(self, *, phi_rad: float, psi_rad: float, theta_rad: float, sensor_turned_180: bool = False) -> None:
+        """The operator remounts the block (between legs of a run).
+
+        ``sensor_turned_180``: the sensor sits in the block turned 180° about the block's normal (z),
+        the block placed so that the sensor has the same φ, ψ, θ on the table (core.plan). The
+        block's own error R_err then acts in the sensor's axes as C R_err Cᵀ, C = diag(−1, −1, 1)
+        (core.rig_model): what separates the block's x and y angle from the sensor's misalignment.
+        """
         angles = (float(phi_rad), float(psi_rad), float(theta_rad))
         if not all(math.isfinite(a) for a in angles):
             raise SimError(f'mount angles must be finite, got {angles}')
         self._mount_angles_rad = angles
+        self.sensor_turned_180 = bool(sensor_turned_180)
         self._transform = mounting_transform(phi_rad=angles[0], psi_rad=angles[1], theta_rad=angles[2])
         # The block's own error turns the sensor about the block's (= sensor) axes: on the left of T.
-        self._true_transform = (self._transform if self._block_error is None
-                                else self._block_error @ self._transform)
+        block_error = self._block_error
+        if block_error is not None and self.sensor_turned_180:
+            block_error = TURNED_180 @ block_error @ TURNED_180.T
+        self._true_transform = self._transform if block_error is None else block_error @ self._transform
 
     # --- the speed controller ------------------------------------------------------------------------
 

@@ -167,6 +167,28 @@ def test_block_angle_error_turns_the_sensor_about_the_block_axes_on_every_mounti
     assert np.allclose(remounted, r_err @ mounting_transform(**angles) @ g_table, rtol=0, atol=1e-12)
 
 
+def test_a_sensor_turned_in_the_block_sees_the_block_error_as_c_r_c():
+    # Turned 180° about the block's normal (a plan leg's sensor_turned_180; MOUNT ... TURNED), at
+    # the same φ, ψ, θ: the block's error acts in the sensor's axes as C R_err Cᵀ (core.rig_model),
+    # δx and δy with their signs flipped, δz as it was.
+    dx, dy, dz = 0.01, -0.02, 0.015
+    config = config_from_mapping({'geometry': {'block_angle_error_rad': [dx, dy, dz]}})
+    rig = SimulatedRig(config=config, truth=NOISELESS, seed=1)
+    c = np.diag([-1.0, -1.0, 1.0])
+    r_err = frame_rotation(2, dz) @ frame_rotation(1, dy) @ frame_rotation(0, dx)
+    angles = dict(phi_rad=0.3, psi_rad=math.pi, theta_rad=-0.2)
+    rig.mount(**angles, sensor_turned_180=True)
+    nominal = mounting_transform(**angles)
+    assert np.allclose(rig.true_transform, c @ r_err @ c.T @ nominal, rtol=0, atol=1e-15)
+    flipped = frame_rotation(2, dz) @ frame_rotation(1, -dy) @ frame_rotation(0, -dx)
+    assert np.allclose(c @ r_err @ c.T, flipped, atol=1e-15)
+    g_table = np.array([0.0, 0.0, G0])
+    assert np.allclose(rig.advance(1.0).imu_specific_force_sensor_mps2, c @ r_err @ c.T @ nominal @ g_table,
+                       rtol=0, atol=1e-12)
+    rig.mount(**angles)     # placed the first way again: R_err
+    assert np.allclose(rig.true_transform, r_err @ nominal, rtol=0, atol=1e-15) and not rig.sensor_turned_180
+
+
 def test_block_angle_error_reaches_the_gyro_and_the_lever_arm_directions():
     delta = [0.03, 0.02, -0.04]
     config = config_from_mapping({'geometry': {'block_angle_error_rad': delta, 'lever_arms_m': LEVER_ARMS,

@@ -106,11 +106,13 @@ def test_mount_via_the_control_pty(server):
         control.write(b'TIME?\n')
         word, value = control.readline().decode().split()
         assert word == 'TIME' and 0.0 <= float(value) <= server.sim_time_s + 0.1
-        for bad in (b'MOUNT 1 2\n', b'MOUNT a b c\n', b'SPIN 3\n', b'MOUNT nan 0 0\n'):
+        for bad in (b'MOUNT 1 2\n', b'MOUNT a b c\n', b'SPIN 3\n', b'MOUNT nan 0 0\n', b'MOUNT 0 0 0 SIDEWAYS\n'):
             control.write(bad)
             assert control.readline().startswith(b'ERR '), bad
         _, before = collect(None, imu, seconds=0.3)
         angles = dict(phi_rad=0.0, psi_rad=math.pi, theta_rad=0.1)  # the block inverted, slightly pitched
+        control.write(b'MOUNT 0 0 0 TURNED\n')     # the sensor turned in the block: accepted
+        assert control.readline() == b'OK\n'
         control.write(b'MOUNT %r %r %r\n' % (angles['phi_rad'], angles['psi_rad'], angles['theta_rad']))
         assert control.readline() == b'OK\n'
         control.write(b'TIME?\n')

@@ -304,6 +304,14 @@ class NotByTheExecutor(CallbackGroup):
         pass
 
 
+def holding(lock: Any, callback: Callable[..., Any]) -> Callable[..., Any]:
+    """``callback`` run with ``lock`` held."""
+    def run_locked(*args, **kwargs):
+        with lock:
+            return callback(*args, **kwargs)
+    return run_locked
+
+
 class SteadyLoop:
     """``work()`` every ``period_s`` of steady time on a thread of its own, holding ``lock``.
 
@@ -337,10 +345,7 @@ class SteadyLoop:
 
     def locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
         """``callback`` holding ``lock``: for the node's executor callbacks that share state with ``work``."""
-        def run_locked(*args, **kwargs):
-            with self.lock:
-                return callback(*args, **kwargs)
-        return run_locked
+        return holding(self.lock, callback)
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """End the loop and join it (not from the loop's own thread); idempotent."""
@@ -437,10 +442,7 @@ class PolledInputs:
 
     def locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
         """``callback`` holding ``lock``: for the node's executor callbacks that share state with the batches."""
-        def run_locked(*args, **kwargs):
-            with self.lock:
-                return callback(*args, **kwargs)
-        return run_locked
+        return holding(self.lock, callback)
 
     def stop(self, timeout_s: float = 2.0) -> None:
         if self._loop is not None:

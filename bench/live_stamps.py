@@ -172,13 +172,16 @@ def _true_stamp_ns(true_s: float, anchor_ns: int) -> int:
     return anchor_ns + round(true_s * 1e9)
 
 
-def restamp(run_dir: Path, rig: RigConfig, out_bag: Path, *, true_stamps: bool = True) -> None:
+def restamp(run_dir: Path, rig: RigConfig, out_bag: Path, *, true_stamps: bool = True,
+            imu_shift_s: float = 0.0) -> None:
     """A copy of the run's bag with each IMU and encoder sample stamped at its true time.
 
     The references are computed again from the restamped streams (core.reference.ReferenceModel,
     configured as the run's node was), in the recorder's order, as the node would have.
     ``true_stamps`` False keeps the stamps: the references computed again must then give the
-    live result (the check that this copy is faithful).
+    live result (the check that this copy is faithful). ``imu_shift_s``: the IMU's true stamps
+    that much later, the encoder's true (a constant offset between the two streams' latencies,
+    as a real rig has: a 34-byte burst takes 0.74 ms on a 460 800 Bd line, a 12-byte frame 0.26 ms).
     """
     config = load_cell_config(run_dir / 'cell_config.yaml')
     assert config.sampling is not None
@@ -218,7 +221,8 @@ def restamp(run_dir: Path, rig: RigConfig, out_bag: Path, *, true_stamps: bool =
                     counter = int(np.frombuffer(data, _U64, 1, _after_header(data, 8))[0])
                     true_s = counter * period_s / scale
                 if true_stamps:
-                    sec, nsec = divmod(_true_stamp_ns(true_s, anchor_ns), 1_000_000_000)
+                    shift_s = imu_shift_s if raw.topic == imu_topic else 0.0
+                    sec, nsec = divmod(_true_stamp_ns(true_s + shift_s, anchor_ns), 1_000_000_000)
                     patched = bytearray(data)
                     _STAMP.pack_into(patched, 4, sec, nsec)
                     data = bytes(patched)
@@ -241,10 +245,13 @@ def _parameters(calibration_yaml: Path) -> dict[str, tuple[float, float]]:
             if p.get('value') is not None}
 
 
-def _replayed(run_dir: Path, rig: RigConfig, work: Path, *, true_stamps: bool) -> dict[str, tuple[float, float]]:
-    label = 'true_stamps' if true_stamps else 'same_stamps'
+def _replayed(run_dir: Path, rig: RigConfig, work: Path, *, true_stamps: bool,
+              imu_shift_s: float = 0.0) -> dict[str, tuple[float, float]]:
+    label = ('true_stamps' if true_stamps else 'same_stamps') + (f'_imu{imu_shift_s * 1e3:+g}ms' if imu_shift_s else '')
     bag, out = work / f'bag_{label}', work / f'replay_{label}'
-    restamp(run_dir, rig, bag, true_stamps=true_stamps)
+    if (out / 'calibration.yaml').exists():   # done already in this work folder
+        return _parameters(out / 'calibration.yaml')
+    restamp(run_dir, rig, bag, true_stamps=true_stamps, imu_shift_s=imu_shift_s)
     done = subprocess.run([sys.executable, '-m', 'calib_rig.replay', '--as-live', '--out', str(out), '--no-report',
                            str(bag)], capture_output=True, text=True)
     if not (out / 'calibration.yaml').exists():
@@ -283,6 +290,14 @@ def restamp_effect(run_dir: Path, rig: RigConfig, work: Path) -> RestampEffect:
         stamps_sigma={n: (live[n][0] - true[n][0]) / live[n][1] for n in names},
         live_error_sigma={n: (live[n][0] - truth.value(n)) / live[n][1] for n in names},
         true_stamps_error_sigma={n: (true[n][0] - truth.value(n)) / live[n][1] for n in names})
+
+
+def shift_effect(run_dir: Path, rig: RigConfig, work: Path, imu_shift_s: float) -> dict[str, float]:
+    """(replay with the IMU's true stamps shifted − replay with true stamps) / live σ, per parameter."""
+    live = _parameters(run_dir / 'calibration.yaml')
+    true = _replayed(run_dir, rig, work, true_stamps=True)
+    shifted = _replayed(run_dir, rig, work, true_stamps=True, imu_shift_s=imu_shift_s)
+    return {n: (shifted[n][0] - true[n][0]) / live[n][1] for n in PARAMETER_NAMES if n in true and n in shifted}
 
 
 def table(rows: list[RunStamps]) -> str:
@@ -329,8 +344,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--json', type=Path, default=None, help='also write the figures as JSON here')
     parser.add_argument('--restamp', type=Path, default=None, metavar='WORK_DIR',
                         help='also replay each bag with true stamps (written under WORK_DIR/<run>/)')
+    parser.add_argument('--imu-shift-ms', type=float, default=None,
+                        help='with --restamp: also the effect of the IMU stamped this much late against the encoder')
     args = parser.parse_args(argv)
     effects: dict[str, RestampEffect] = {}
+    shifts: dict[str, dict[str, float]] = {}
     try:
         rig = load_rig_config(args.sim_rig)
         rows = [run_stamps(run, rig) for run in args.runs]
@@ -339,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
                 work = args.restamp / run.name
                 work.mkdir(parents=True, exist_ok=False)
                 effects[str(run)] = restamp_effect(run, rig, work)
+                if args.imu_shift_ms is not None:
+                    shifts[str(run)] = shift_effect(run, rig, work, args.imu_shift_ms * 1e-3)
     except (StampsError, FileExistsError) as exc:
         print(f'live_stamps: {exc}', file=sys.stderr)
         return 2
@@ -346,6 +366,12 @@ def main(argv: list[str] | None = None) -> int:
     if effects:
         print()
         print(effect_table(effects))
+    if shifts:
+        print(f'\nIMU stamped {args.imu_shift_ms:g} ms late against the encoder: (shifted − true stamps) / σ')
+        print('| run | ' + ' | '.join(PARAMETER_NAMES) + ' |')
+        print('|---|' + '---|' * len(PARAMETER_NAMES))
+        for run, shift in shifts.items():
+            print(f'| {Path(run).name} | ' + ' | '.join(f'{shift[n]:+.2f}' for n in PARAMETER_NAMES) + ' |')
     if args.json is not None:
         args.json.write_text(json.dumps([{**vars(r), **{k: vars(getattr(r, k)) for k in
                                                          ('imu', 'encoder', 'relative', 'relative_running')}}

@@ -133,6 +133,28 @@ def _running_mask(stamps_ns: npt.NDArray[np.int64], motor: list[tuple[int, int]]
     return (idx >= 0) & running[order][np.maximum(idx, 0)]
 
 
+SETTLED_AFTER_S = 10.0   # the drivers' clocks have acquired (SampleClock): stamps within a fraction of a period
+
+
+def imu_sample_indices(run_dir: Path, imu_s: npt.NDArray[np.float64], *, true_rate_hz: float, offset_s: float,
+                       scale: float) -> npt.NDArray[np.float64]:
+    """Each IMU stamp's sample index k: by the steps between consecutive stamps (the driver's offset
+    changes by at most a fraction of a period from one sample to the next), anchored where the
+    stamps have settled, so the first seconds' acquisition (stamps off by ms) names no wrong k."""
+    steps = np.maximum(np.rint(np.diff(imu_s) * scale * true_rate_hz), 1.0)
+    k_rel = np.concatenate([[0.0], np.cumsum(steps)])
+    settled = imu_s >= imu_s[0] + SETTLED_AFTER_S
+    if not settled.any():
+        settled = np.ones(len(imu_s), bool)
+    fraction = (imu_s[settled] * scale - offset_s) * true_rate_hz - k_rel[settled]
+    k = k_rel + np.rint(np.median(fraction))
+    error_periods = (imu_s[settled] * scale - offset_s) * true_rate_hz - k[settled]
+    if np.max(np.abs(error_periods)) > 0.4:
+        raise StampsError(f'{run_dir}: a settled IMU stamp is {np.max(np.abs(error_periods)):.2f} periods from '
+                          'its sample time, too near half a period to name its sample')
+    return k
+
+
 def run_stamps(run_dir: Path, rig: RigConfig) -> RunStamps:
     info = _announcement(run_dir)
     anchor_s = float(info['system_time_at_sim_zero_s'])
@@ -147,12 +169,9 @@ def run_stamps(run_dir: Path, rig: RigConfig) -> RunStamps:
     # Seconds since the anchor on the host clock: float64 keeps 0.1 µs over a day from the anchor.
     imu_s = (imu_ns - round(anchor_s * 1e9)).astype(np.float64) * 1e-9
     table_s = (table_ns - round(anchor_s * 1e9)).astype(np.float64) * 1e-9
-    k = np.rint((imu_s * scale - offset_s) * true_rate_hz)
+    k = imu_sample_indices(run_dir, imu_s, true_rate_hz=true_rate_hz, offset_s=offset_s, scale=scale)
     imu_true_s = (k / true_rate_hz + offset_s) / scale
     imu_err = imu_s - imu_true_s
-    if np.max(np.abs(imu_err)) > 0.4 / (true_rate_hz / scale):
-        raise StampsError(f'{run_dir}: an IMU stamp is {np.max(np.abs(imu_err)) * 1e3:.2f} ms from the nearest '
-                          'sample time, too near half a period to name its sample')
     table_err = table_s - counter.astype(np.float64) * period_s / scale
     order = np.argsort(table_s, kind='stable')
     encoder_err_at_imu = np.interp(imu_s, table_s[order], table_err[order])
@@ -195,6 +214,10 @@ def restamp(run_dir: Path, rig: RigConfig, out_bag: Path, *, true_stamps: bool =
     true_rate_hz = float(info['imu_sample_rate_hz']) * (1.0 + rig.imu.clock_error_ppm * 1e-6)
     period_s = float(info['encoder_sample_period_s'])
     offset_s = rig.imu.time_offset_s
+    imu_ns = np.sort(_streams(run_dir / 'bag')[0])
+    imu_k = imu_sample_indices(run_dir, (imu_ns - anchor_ns).astype(np.float64) * 1e-9, true_rate_hz=true_rate_hz,
+                               offset_s=offset_s, scale=scale)
+    k_of_stamp = dict(zip(imu_ns.tolist(), imu_k.tolist()))
     with BagReader(run_dir / 'bag') as bag, BagWriter(out_bag, fsync=False) as out:
         imu_topic, table_topic = bag.resolve(TOPIC_IMU), bag.resolve(TOPIC_TABLE)
         motor_topic, reference_topic = bag.resolve(TOPIC_MOTOR), bag.resolve(TOPIC_REFERENCE)
@@ -213,9 +236,8 @@ def restamp(run_dir: Path, rig: RigConfig, out_bag: Path, *, true_stamps: bool =
                 references = model.add_motor_state(stamp_ns=stamp_ns, state=state, leg_index=leg_index)
             if raw.topic in (imu_topic, table_topic):
                 sec, nsec, _ = HEAD.unpack_from(data, 4)
-                stamp_s = (sec * 1_000_000_000 + nsec - anchor_ns) * 1e-9
                 if raw.topic == imu_topic:
-                    k = round((stamp_s * scale - offset_s) * true_rate_hz)
+                    k = k_of_stamp[sec * 1_000_000_000 + nsec]
                     true_s = (k / true_rate_hz + offset_s) / scale
                 else:
                     counter = int(np.frombuffer(data, _U64, 1, _after_header(data, 8))[0])

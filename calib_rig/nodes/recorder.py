@@ -69,8 +69,12 @@ from calib_rig.nodes.common import (
     run_node,
 )
 
-# Deep enough to ride out a GIL pause at 819 Hz (≈ 1.2 s) without the middleware dropping samples.
-SUBSCRIPTION_DEPTH = 1000
+# Deep enough to ride out a stall of 5 s at 819 Hz without the middleware dropping samples (a
+# best-effort reader keeps only this many): with 1000 (1.2 s) the bag of an 819.2 Hz run on a machine
+# loaded beyond its two cores (two busy loops, the test suite and a second cell) lacked 21 IMU samples
+# the estimator had, in stretches of ~0.1 s, and its replay differed from the live result. Memory is
+# spent only while a backlog lasts (~1.3 MB a stream at 4096 Imu messages).
+SUBSCRIPTION_DEPTH = 4096
 _GRAPH_TOPICS = ('/rosout', '/parameter_events')
 # Every subscription is read this often, in one batch per topic (Recorder._poll), not woken per message by
 # the executor: rclpy's executor costs ~0.1-0.3 ms of Python per wakeup, ~3000 a second at 819.2 Hz, which

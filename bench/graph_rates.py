@@ -360,11 +360,16 @@ def analyse(run_dir: Path, probe_out: Path, *, rate_hz: float, half_window_s: fl
     except Exception as exc:  # noqa: BLE001 - a run without a readable bag is reported, not fatal
         out['bag_error'] = f'{type(exc).__name__}: {exc}'
     out['bag_counts'] = bag_counts
-    # IMU counter from the stamps: stamp = offset + k/f_s, so k = round((stamp - first) * f_s).
+    # IMU counter steps from the stamps: stamp = offset + k/f_s, each step k' - k = round(Δstamp · f_s).
+    # Step by step, not from the first stamp: the driver's offset may slew by up to 200 ppm
+    # (devices.framing.SampleClock), which over a leg is a few samples at 819.2 Hz, and counting the
+    # leg's samples from the first stamp then found up to 2 more in the bag than it had produced.
     gaps = {'imu_in_bag': len(imu_stamps)}
     if imu_stamps:
-        k = [round((s - imu_stamps[0]) / period_ns) for s in imu_stamps]
-        steps = [b - a for a, b in zip(k, k[1:])]
+        steps = [max(round((b - a) / period_ns), 0) for a, b in zip(imu_stamps, imu_stamps[1:])]
+        k = [0]
+        for step in steps:
+            k.append(k[-1] + step)
         gaps.update(imu_counter_range=k[-1] + 1, imu_missing_in_bag=sum(s - 1 for s in steps if s > 1),
                     imu_gap_events=sum(1 for s in steps if s > 1), imu_largest_gap=max([s - 1 for s in steps] + [0]),
                     imu_not_increasing=sum(1 for s in steps if s < 1))
@@ -383,9 +388,16 @@ def analyse(run_dir: Path, probe_out: Path, *, rate_hz: float, half_window_s: fl
                 start = None
         produced = in_bag = 0
         for a, b in intervals:
-            ka, kb = math.ceil((a - imu_stamps[0]) / period_ns), math.floor((b - imu_stamps[0]) / period_ns)
-            produced += max(0, kb - ka + 1)
-            in_bag += sum(1 for s in imu_stamps if a <= s <= b)
+            inside = [i for i, stamp in enumerate(imu_stamps) if a <= stamp <= b]
+            in_bag += len(inside)
+            if inside:
+                first, last = inside[0], inside[-1]
+                # The counters of the leg's first and last sample in the bag, and the samples the
+                # bag misses before the first and after the last (stamp distance to the interval's ends).
+                produced += (k[last] - k[first] + 1 + max(0, math.floor((imu_stamps[first] - a) / period_ns))
+                             + max(0, math.floor((b - imu_stamps[last]) / period_ns)))
+            else:
+                produced += max(0, math.floor((b - a) / period_ns))
         gaps.update(legs_imu_produced=produced, legs_imu_in_bag=in_bag, legs_s=sum(b - a for a, b in intervals) * 1e-9)
     out['imu'] = gaps
     # -------------------------------------------------------------- diagnostics (last seen by the probe)

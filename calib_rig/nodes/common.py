@@ -339,10 +339,6 @@ class SteadyLoop:
     def start(self) -> None:
         self._thread.start()
 
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
     def locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
         """``callback`` holding ``lock``: for the node's executor callbacks that share state with ``work``."""
         return holding(self.lock, callback)

@@ -55,7 +55,7 @@ assert qos_profile_sensor_data.reliability == SENSOR_QOS.reliability
 SENSOR_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4096,
                               reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
-# A reader that wants only the newest sample of a stream and whether one came (the interlock): the
+# A reader that wants only the newest sample of a stream and whether one came (the interlock, the runner): the
 # middleware keeps one, so each poll takes one message, not the hundreds that came since the last.
 NEWEST_ONLY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
@@ -426,8 +426,15 @@ class PolledInputs:
     def add(self, msg_type, topic: str, on_batch: Callable[[list[bytes]], None], qos=SENSOR_INPUT_QOS):
         subscription = self._node.create_subscription(msg_type, topic, _never_called, qos, raw=True,
                                                       callback_group=self._group)
-        self._inputs.append((subscription, on_batch))
+        with self.lock:   # a new list, never changed in place: a running poll keeps the one it has
+            self._inputs = [*self._inputs, (subscription, on_batch)]
         return subscription
+
+    def remove(self, subscription) -> None:
+        """Stop reading ``subscription`` and destroy it (what it still holds is dropped)."""
+        with self.lock:
+            self._inputs = [item for item in self._inputs if item[0] is not subscription]
+        self._node.destroy_subscription(subscription)
 
     def start(self) -> None:
         """Begin polling; call it once the node has everything its batch callbacks use."""

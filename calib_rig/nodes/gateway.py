@@ -14,11 +14,15 @@ Two domains
 The gateway is one process with one rclpy Context per domain. On the private one it subscribes
 (raw CDR bytes, no deserialization) to the fixed list ``calib_rig.topics.GATEWAY_TOPICS`` under
 the cell's namespace, and reads them every 10 ms in one batch per topic (``nodes.common.PolledInputs``:
-no executor wakeup per message; a message crosses at most that much later); on the factory one it
+no executor wakeup per message; a message crosses at most that much later; every 50 ms while no stream
+is read, below); on the factory one it
 publishes the same bytes under the same names, types and QoS (sensor data best effort for the
 streams, reliable for states and diagnostics, reliable and transient local for ``calibration/result``
 so a late integrator still gets the last result, and for ``/tf_static``, tf2's static QoS, so a late
-tf2 listener still gets ``table`` → ``imu_link``).
+tf2 listener still gets ``table`` → ``imu_link``). The streams (QoS kind ``sensor``: the IMU, the
+reference, the encoder) are read on the private side only while the factory side has a subscriber to
+them, checked every 0.5 s (``DEMAND_CHECK_PERIOD_S``): a private reader of an 819.2 Hz stream costs
+Fast DDS's delivery on both ends whether or not anyone hears the result (topic_tools' lazy relay).
 A topic of ``GATEWAY_OPTIONAL_TOPICS`` whose type is not importable here (``/tf_static`` without
 ``tf2_msgs``: scripts/setup.sh builds it where no real one is installed) is left out, said on the
 startup line and in the diagnostics; any other topic's type missing is a startup error.
@@ -144,6 +148,18 @@ REQUEST_QOS_BY_KIND = QOS_BY_KIND | {'sensor': SENSOR_INPUT_QOS}
 # woken per message by the executor (~0.1-0.3 ms of Python each: at 819.2 Hz on three streams that was most
 # of the gateway's CPU). A forwarded message is that much later at most: 10 ms, about 8 IMU samples.
 POLL_PERIOD_S = 0.01
+# While no stream is read (nobody on the factory side wants one), the states, the result and the diagnostics
+# are read this often: each executor timer wakeup costs ~0.7 ms of Python (a 100 Hz timer alone is 7 % of a
+# core, bench/RESULTS.md), and 50 ms is 4 ErrorStates at 819.2 Hz in a reader queue of 50 (RELIABLE_QOS).
+STATES_POLL_PERIOD_S = 0.05
+# A stream (QoS kind 'sensor': the IMU, the reference, the encoder) is read on the private side only while
+# someone on the factory domain subscribes to it, checked this often: each private reader of an 819.2 Hz
+# stream costs its writer and the gateway ~4.5 % of a core in Fast DDS's delivery alone, whether or not
+# its messages go anywhere (bench/RESULTS.md). A new factory subscriber hears the stream from at most this
+# much after it matched (a best-effort stream has no history to give it anyway); the states, the result,
+# the diagnostics and /tf_static are always forwarded, the latched ones need it.
+DEMAND_CHECK_PERIOD_S = 0.5
+ON_DEMAND_KINDS = frozenset({'sensor'})
 
 PRIVATE_TRANSPORTS = tuple(PRIVATE_ENVIRONMENTS)
 # The factory side: discovery across the subnet, over --factory-transports; static peers as the process has them.
@@ -212,6 +228,9 @@ class Gateway:
                 self.not_forwarded[topic] = f'{msgtype} is not importable here ({exc})'
         topics = tuple(item for item in topics if item[0] in classes)
         self.forwarded = {topic: 0 for topic, _, _ in topics}
+        # topic -> (factory publisher, message class, request QoS, private subscription or None): the streams
+        # forwarded on demand (_follow_demand).
+        self._on_demand: dict[str, list] = {}
         self.private_context = Context()
         self.factory_context = Context()
         self.private_node: Node | None = None
@@ -243,12 +262,18 @@ class Gateway:
         # a thread the two-host tests' factory listener sometimes did not end within 30 s of SIGINT (4 runs
         # of 6; not understood yet), so the gateway keeps the executor's timer, ~7 % of a core more.
         self.inputs = PolledInputs(self.private_node, period_s=None)
-        self.private_node.create_timer(POLL_PERIOD_S, self.inputs.poll,
-                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._poll_timer = None
         for topic, _msgtype, kind in topics:
             publisher = self.factory_node.create_publisher(classes[topic], topic, QOS_BY_KIND[kind])
-            self.inputs.add(classes[topic], topic, self._forwarder(topic, publisher.publish),
-                            qos=REQUEST_QOS_BY_KIND[kind])
+            if kind in ON_DEMAND_KINDS:
+                self._on_demand[topic] = [publisher, classes[topic], REQUEST_QOS_BY_KIND[kind], None]
+            else:
+                self.inputs.add(classes[topic], topic, self._forwarder(topic, publisher.publish),
+                                qos=REQUEST_QOS_BY_KIND[kind])
+        # On the executor's thread, as the poll: a subscription is never added or destroyed mid-poll.
+        self.private_node.create_timer(DEMAND_CHECK_PERIOD_S, self._follow_demand,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._follow_demand()
         self.diagnostics = Diagnostics(self.private_node, hardware_id='gateway', collect=self._status)
         self.executor = SingleThreadedExecutor(context=self.private_context)
         self.executor.add_node(self.private_node)
@@ -262,17 +287,48 @@ class Gateway:
                 forwarded[topic] += 1   # per message: a publish that raises leaves the count of those that went
         return forward
 
+    def _follow_demand(self) -> None:
+        """Each on-demand stream read on the private side exactly while the factory side has a subscriber."""
+        for topic, entry in self._on_demand.items():
+            publisher, msg_class, qos, subscription = entry
+            wanted = publisher.get_subscription_count() > 0
+            if wanted and subscription is None:
+                entry[3] = self.inputs.add(msg_class, topic, self._forwarder(topic, publisher.publish), qos=qos)
+            elif not wanted and subscription is not None:
+                self.inputs.remove(subscription)
+                entry[3] = None
+        period_s = POLL_PERIOD_S if any(self.on_demand_topics().values()) else STATES_POLL_PERIOD_S
+        if self._poll_timer is None or self._poll_timer.timer_period_ns != round(period_s * 1e9):
+            if self._poll_timer is not None:
+                self.private_node.destroy_timer(self._poll_timer)
+            self._poll_timer = self.private_node.create_timer(period_s, self.inputs.poll,
+                                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    @property
+    def poll_period_s(self) -> float:
+        """How often the private side is read now: POLL_PERIOD_S while a stream is, else STATES_POLL_PERIOD_S."""
+        assert self._poll_timer is not None
+        return self._poll_timer.timer_period_ns * 1e-9
+
+    def on_demand_topics(self) -> dict[str, bool]:
+        """Each on-demand stream: whether it is being read (a factory subscriber wants it) now."""
+        return {topic: entry[3] is not None for topic, entry in self._on_demand.items()}
+
     def _status(self):
-        # A topic nobody in the cell offers (imu/data without the correction node) is not a fault;
-        # one that is offered but never arrives is.
+        # A topic nobody in the cell offers (imu/data without the correction node) is not a fault, nor is an
+        # on-demand stream nobody on the factory side wants; one that is offered and wanted but never arrives is.
+        reading = self.on_demand_topics()
         idle = [topic for topic, count in self.forwarded.items()
-                if count == 0 and self.private_node.count_publishers(topic) > 0]
+                if count == 0 and reading.get(topic, True) and self.private_node.count_publishers(topic) > 0]
         level, message = (OK, 'forwarding') if not idle else (WARN, f'nothing yet on {len(idle)} offered topic(s): '
                                                                      f'{", ".join(sorted(idle))}')
         counts = {f'forwarded {topic}': count for topic, count in self.forwarded.items()}
+        counts |= {f'on demand {topic}': 'read: a factory subscriber' if read else 'not read: no factory subscriber'
+                   for topic, read in reading.items()}
         counts |= {f'not forwarded {topic}': why for topic, why in self.not_forwarded.items()}
         return level, message, key_values(private_domain=self.private_domain, factory_domain=self.factory_domain,
-                                          private_transport=self.private_transport, **counts)
+                                          private_transport=self.private_transport, poll_period_s=self.poll_period_s,
+                                          **counts)
 
     def spin(self) -> None:
         """Forward until the private context shuts down (or KeyboardInterrupt)."""
@@ -336,7 +392,9 @@ def main(argv=None) -> int:
                           factory_transports=args.factory_transports)
         left_out = ''.join(f'; not forwarded: {topic}, {why}' for topic, why in gateway.not_forwarded.items())
         print(f'gateway: {gateway.namespace} private domain {private_domain} ({args.private_transport}) '
-              f'-> factory domain {args.factory_domain}: {len(gateway.forwarded)} topics{left_out}', flush=True)
+              f'-> factory domain {args.factory_domain}: {len(gateway.forwarded)} topics, '
+              f'{len(gateway.on_demand_topics())} of them read while a factory subscriber wants them{left_out}',
+              flush=True)
         gateway.spin()
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):

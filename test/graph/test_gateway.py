@@ -541,3 +541,85 @@ def test_across_hosts_the_real_cell_serves_the_factory_and_a_hostile_sweep_gets_
         assert _close(p.value, by_name[p.name].value) and _close(p.sigma, by_name[p.name].sigma), p.name
     if comparison is not None:
         assert comparison.agrees, (comparison.line(), comparison.explanation)
+
+
+def test_streams_are_read_on_the_private_side_only_while_a_factory_subscriber_wants_them(
+        tmp_path, ros_domain_id, factory_domain, processes):
+    """The gateway in this process, the stand-in cell in another: with nobody on the factory domain the
+    streams have no private reader (each costs Fast DDS's delivery on both ends) and the states are read
+    every 50 ms; a factory subscriber makes the gateway read its stream within a demand check and hear it,
+    and once it leaves, the private reader goes again. The states and the latched topics are read throughout."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from calib_rig.nodes.gateway import (
+        DEMAND_CHECK_PERIOD_S,
+        POLL_PERIOD_S,
+        STATES_POLL_PERIOD_S,
+        Gateway,
+        _environment,
+    )
+    from calib_rig.topics import IMU_TYPE, MOTOR_TYPE, TOPIC_MOTOR, TOPIC_TABLE
+
+    source = processes.start('source', SOURCE, env=_env(ros_domain_id, SHM_ONLY), log_path=str(tmp_path / 'source.log'))
+    _wait_for_line(tmp_path / 'source.log', 'ready', source)
+    streams = {(topic, kind) for topic, _, kind in GATEWAY_TOPICS if kind == 'sensor'}
+    assert {TOPIC_IMU, TOPIC_TABLE} <= {topic for topic, _ in streams}
+    gateway = Gateway(namespace=NAMESPACE, private_domain=ros_domain_id, factory_domain=factory_domain,
+                      factory_transports='SHM', topics=[(TOPIC_IMU, IMU_TYPE, 'sensor'),
+                                                        (TOPIC_MOTOR, MOTOR_TYPE, 'reliable')])
+    context = Context()
+    try:
+        def private_readers() -> set[str]:
+            names = gateway.private_node.get_subscriber_names_and_types_by_node('gateway', NAMESPACE)
+            return {name for name, _ in names}
+
+        def spin_until(condition, timeout_s: float) -> bool:
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                gateway.executor.spin_once(timeout_sec=0.01)
+                if condition():
+                    return True
+            return False
+
+        imu, motor = f'{NAMESPACE}/{TOPIC_IMU}', f'{NAMESPACE}/{TOPIC_MOTOR}'
+        # Nobody wants the stream: no private reader of it, the states read at the slow period.
+        assert spin_until(lambda: gateway.forwarded[TOPIC_MOTOR] > 0, 10.0), gateway.forwarded
+        spin_until(lambda: False, 3 * DEMAND_CHECK_PERIOD_S)
+        assert gateway.on_demand_topics() == {TOPIC_IMU: False}
+        assert private_readers() == {motor} and gateway.forwarded[TOPIC_IMU] == 0
+        assert gateway.poll_period_s == pytest.approx(STATES_POLL_PERIOD_S)
+        _, _, values = gateway._status()
+        status = {kv.key: kv.value for kv in values}
+        assert status[f'on demand {TOPIC_IMU}'] == 'not read: no factory subscriber', status
+
+        # An integrator subscribes on the factory domain: the stream is read and reaches it.
+        with _environment({'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}):
+            rclpy.init(args=[], context=context, domain_id=factory_domain)
+            integrator = Node('integrator', context=context, start_parameter_services=False)
+        integrator_executor = SingleThreadedExecutor(context=context)
+        integrator_executor.add_node(integrator)
+        heard: list[bytes] = []
+        best_effort = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+        subscription = integrator.create_subscription(message_class(IMU_TYPE), imu, heard.append, best_effort, raw=True)
+
+        def integrator_heard() -> bool:
+            integrator_executor.spin_once(timeout_sec=0.0)
+            return len(heard) >= 10
+        assert spin_until(integrator_heard, 10.0), (gateway.on_demand_topics(), gateway.forwarded)
+        assert gateway.on_demand_topics() == {TOPIC_IMU: True} and private_readers() == {imu, motor}
+        assert gateway.poll_period_s == pytest.approx(POLL_PERIOD_S)
+
+        # It leaves: the private reader goes with it, the states go on.
+        integrator.destroy_subscription(subscription)
+        assert spin_until(lambda: not gateway.on_demand_topics()[TOPIC_IMU], 10.0)
+        assert spin_until(lambda: private_readers() == {motor}, 5.0), private_readers()
+        forwarded_motor = gateway.forwarded[TOPIC_MOTOR]
+        assert spin_until(lambda: gateway.forwarded[TOPIC_MOTOR] > forwarded_motor, 5.0)
+        assert gateway.poll_period_s == pytest.approx(STATES_POLL_PERIOD_S)
+    finally:
+        gateway.close()
+        context.try_shutdown()

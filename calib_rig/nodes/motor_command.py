@@ -104,6 +104,11 @@ class OperatorChannel:
         return legs
 
 
+# The motor state's period (MotorState, 50 Hz): a state newer than each IMU sample reaches the reference model
+# within it, under its 20 ms encoder window.
+STATE_PERIOD_S = 0.02
+
+
 class MotorCommandNode(Node):
 
     def __init__(self):
@@ -158,13 +163,16 @@ class MotorCommandNode(Node):
         self.operator = OperatorChannel(sys.stdin) if self.mount_client is None else None
         # The interlock trusts one encoder and one IMU: a second writer on either stops the table.
         self.guard = PublisherGuard(self, (TOPIC_TABLE, TOPIC_IMU), on_foreign=self._on_foreign_publisher)
-        # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor).
-        self.create_timer(0.02, self._publish_state)
+        # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor). On a
+        # thread of its own (an executor timer at 50 Hz costs ~3 % of a core in rclpy's wait-set rebuild alone,
+        # bench/RESULTS.md), with its own lock: a publish that blocks never holds the interlock's.
+        self._state_loop = SteadyLoop(self, name='motor-state', period_s=STATE_PERIOD_S, work=self._publish_state)
         self.diagnostics = Diagnostics(self, hardware_id=f'speed controller on {ports.motor}', collect=self._diagnose)
         # _tick every TICK_S on the monotonic clock, whatever the executor does; an error ends the node.
         self._interlock = SteadyLoop(self, name='interlock', period_s=TICK_S, work=self._tick, lock=self._lock,
                                      on_error=self._interlock_failed)
         self._interlock.start()
+        self._state_loop.start()
 
     def _interlock_failed(self, exc: BaseException) -> None:
         """An error in the interlock's tick stops the table; the loop re-raises it on the executor."""
@@ -349,7 +357,7 @@ class MotorCommandNode(Node):
         self._changes.append(self._state_message())
 
     def _publish_state(self) -> None:
-        """50 Hz on the executor: the changes the interlock recorded, then the present state."""
+        """Every STATE_PERIOD_S on its thread: the changes the interlock recorded, then the present state."""
         while self._changes:
             self.state_pub.publish(self._changes.popleft())
         with self._lock:
@@ -368,6 +376,7 @@ class MotorCommandNode(Node):
 
     def close(self) -> None:
         self._interlock.stop(1.0)
+        self._state_loop.stop(1.0)
         # Whatever ended the node, the last word to the controller is: stop.
         try:
             self.driver.stop()

@@ -12,7 +12,7 @@ from std_srvs.srv import Trigger
 
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.spec import SensorSpec
-from calib_rig.nodes.common import LATCHED_QOS, RELIABLE_QOS, PolledInputs, PublisherGuard
+from calib_rig.nodes.common import LATCHED_QOS, NEWEST_ONLY_QOS, RELIABLE_QOS, PolledInputs, PublisherGuard
 from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, TOPIC_TABLE
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState, TableState
 
@@ -48,7 +48,8 @@ class CellMonitor(Node):
         self._error_state_cdr: bytes | None = None
         if progress:
             self.inputs.add(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, qos=RELIABLE_QOS)
-        self.inputs.add(TableState, TOPIC_TABLE, self._on_table)
+        # Of the encoder only the newest ω matters: the middleware keeps one (one take a poll, not ten).
+        self.inputs.add(TableState, TOPIC_TABLE, self._on_table, qos=NEWEST_ONLY_QOS)
         self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
         # Every control-relevant stream has one writer; a second one ends the run (runner: ABORTED).
         self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_TABLE, TOPIC_MOTOR),

@@ -210,13 +210,14 @@ class EstimatorNode(Node):
         msg = ErrorState()
         msg.header.stamp = TimeMsg(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
         msg.header.frame_id = self.frame_id
-        msg.state = self.filter.state.tolist()
-        msg.sigma = np.sqrt(np.diag(covariance)).tolist()
-        msg.covariance = covariance.reshape(-1).tolist()
+        # Fixed-size float64 fields take float64 arrays as they are (a list is checked element by element).
+        msg.state = np.array(self.filter.state, dtype=np.float64)
+        msg.sigma = np.sqrt(np.diag(covariance)).astype(np.float64)
+        msg.covariance = np.array(covariance, dtype=np.float64).reshape(144)
         innovation, innovation_covariance = self.filter.last_innovation(measured_mps2=last.measured,
                                                                         reference_mps2=last.reference.accel_mps2)
-        msg.innovation = innovation.tolist()
-        msg.innovation_covariance = innovation_covariance.reshape(9).tolist()
+        msg.innovation = np.array(innovation, dtype=np.float64).reshape(3)
+        msg.innovation_covariance = np.array(innovation_covariance, dtype=np.float64).reshape(9)
         msg.samples_used = self.filter.n_used
         msg.samples_rejected = self.pairer.stats.rejected + self.saturated
         # Information only accumulates (a sum of PSD terms): once full, the rank stays 12, skip the SVD.

@@ -210,22 +210,26 @@ class _Pty:
             self.overrun = True
 
     def flush(self) -> None:
-        while self._queue:
-            head = self._queue[0]
-            try:
-                n = os.write(self.fd, memoryview(head)[self._head_offset:])
-            except BlockingIOError:
-                return  # kernel buffer full: the reader is behind
-            except OSError as exc:
-                if exc.errno == errno.EIO:
-                    return
-                raise
-            self.bytes_written += n
-            self._pending -= n
-            self._head_offset += n
-            if self._head_offset == len(head):
-                self._queue.popleft()
-                self._head_offset = 0
+        """Everything queued in one write (a tick's frames together: one wakeup of the reader, not one a frame);
+        what the kernel's buffer does not take stays queued, the frame half written at the head."""
+        queue = self._queue
+        if not queue:
+            return
+        data = queue[0] if len(queue) == 1 else b''.join(queue)
+        try:
+            n = os.write(self.fd, memoryview(data)[self._head_offset:])
+        except BlockingIOError:
+            return  # kernel buffer full: the reader is behind
+        except OSError as exc:
+            if exc.errno == errno.EIO:
+                return
+            raise
+        self.bytes_written += n
+        self._pending -= n
+        offset = self._head_offset + n
+        while queue and offset >= len(queue[0]):
+            offset -= len(queue.popleft())
+        self._head_offset = offset
 
     def stats(self) -> PortStats:
         return PortStats(bytes_written=self.bytes_written, bytes_read=self.bytes_read,

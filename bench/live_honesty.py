@@ -34,6 +34,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import live_stamps  # noqa: E402
+from calib_rig.core.cell_config import load_cell_config  # noqa: E402
 from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_NAMES, nominal_state  # noqa: E402
 from calib_rig.core.results import read_calibration  # noqa: E402
 from calib_rig.core.spec import load_spec  # noqa: E402
@@ -52,6 +53,18 @@ def truth_document(spec, rng: np.random.Generator) -> dict:
     return {'description': 'drawn by bench/live_honesty.py',
             'parameters': {name: float(v) for name, v in zip(PARAMETER_NAMES, state)},
             'noise': {'density_mps2_per_sqrt_hz': float(density), 'bandwidth_hz': float(spec.bandwidth_hz)}}
+
+
+def _what_ran(rows: list[dict]) -> str:
+    """The plan and IMU rate the runs used, from their own configuration (not this invocation's options)."""
+    seen = set()
+    for row in rows:
+        path = Path(row['run']) / 'cell_config.yaml'
+        if path.is_file():
+            config = load_cell_config(path)
+            rate = config.sampling.imu_rate_hz if config.sampling is not None else math.nan
+            seen.add(f'plan {config.plan.name}, IMU {rate:g} Hz')
+    return '; '.join(sorted(seen)) or 'no run configuration found'
 
 
 def run_cell(run_dir: Path, *, truth_file: Path, seed: int, plan: Path, sim_rig: Path | None,
@@ -207,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
         exits[r.get('exit', -1)] = exits.get(r.get('exit', -1), 0) + 1
     lines = summary(rows) + stamp_lines(rows) + restamp_lines(rows)
     lines.insert(0, f'- exit codes: {", ".join(f"{code}: {n}" for code, n in sorted(exits.items()))}; '
-                    f'plan {args.plan.name}; wall per run median '
+                    f'{_what_ran(rows)}; wall per run median '
                     f'{np.median([r.get("wall_s", math.nan) for r in rows]):.0f} s')
     text = '\n'.join(lines)
     print(text)

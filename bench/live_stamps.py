@@ -136,22 +136,41 @@ def _running_mask(stamps_ns: npt.NDArray[np.int64], motor: list[tuple[int, int]]
 SETTLED_AFTER_S = 10.0   # the drivers' clocks have acquired (SampleClock): stamps within a fraction of a period
 
 
+def encoder_common_error_s(table_s: npt.NDArray[np.float64], counter: npt.NDArray[np.uint64], *,
+                           period_s: float, scale: float) -> float:
+    """The settled encoder stamps' median error, s: what both streams share (the anchor's own error,
+    the host's wakeup); the encoder's counter names each frame, so this needs no guess."""
+    error_s = table_s - counter.astype(np.float64) * period_s / scale
+    settled = table_s >= table_s[0] + SETTLED_AFTER_S
+    return float(np.median(error_s[settled] if settled.any() else error_s))
+
+
 def imu_sample_indices(run_dir: Path, imu_s: npt.NDArray[np.float64], *, true_rate_hz: float, offset_s: float,
-                       scale: float) -> npt.NDArray[np.float64]:
+                       scale: float, common_error_s: float = 0.0) -> npt.NDArray[np.float64]:
     """Each IMU stamp's sample index k: by the steps between consecutive stamps (the driver's offset
     changes by at most a fraction of a period from one sample to the next), anchored where the
-    stamps have settled, so the first seconds' acquisition (stamps off by ms) names no wrong k."""
+    stamps have settled, so the first seconds' acquisition (stamps off by ms) names no wrong k.
+
+    The anchor takes the IMU stamps' error nearest the encoder's (``common_error_s``): the IMU frames
+    carry no counter into the bag, so k is known up to whole periods, and at 819.2 Hz (1.22 ms) the
+    error both streams share (0.6 ms seen) is near half a period."""
     steps = np.maximum(np.rint(np.diff(imu_s) * scale * true_rate_hz), 1.0)
     k_rel = np.concatenate([[0.0], np.cumsum(steps)])
     settled = imu_s >= imu_s[0] + SETTLED_AFTER_S
     if not settled.any():
         settled = np.ones(len(imu_s), bool)
-    fraction = (imu_s[settled] * scale - offset_s) * true_rate_hz - k_rel[settled]
+    shifted_s = (imu_s - common_error_s) * scale
+    fraction = (shifted_s[settled] - offset_s) * true_rate_hz - k_rel[settled]
     k = k_rel + np.rint(np.median(fraction))
-    error_periods = (imu_s[settled] * scale - offset_s) * true_rate_hz - k[settled]
-    if np.max(np.abs(error_periods)) > 0.4:
-        raise StampsError(f'{run_dir}: a settled IMU stamp is {np.max(np.abs(error_periods)):.2f} periods from '
-                          'its sample time, too near half a period to name its sample')
+    error_periods = (shifted_s[settled] - offset_s) * true_rate_hz - k[settled]
+    # The steps name each stamp's sample whatever its own error; a step misjudged would move every later
+    # stamp by a whole period. A few stamps beyond half a period (at 819.2 Hz 0.61 ms: a loaded moment)
+    # are real errors of those stamps; many would be a wrong naming.
+    beyond = np.abs(error_periods) > 0.5
+    if np.mean(beyond) > 0.01:
+        raise StampsError(f'{run_dir}: {np.mean(beyond):.1%} of the settled IMU stamps are more than half a period '
+                          f'from their sample time (largest {np.max(np.abs(error_periods)):.2f}): '
+                          'their samples cannot be named')
     return k
 
 
@@ -169,7 +188,9 @@ def run_stamps(run_dir: Path, rig: RigConfig) -> RunStamps:
     # Seconds since the anchor on the host clock: float64 keeps 0.1 µs over a day from the anchor.
     imu_s = (imu_ns - round(anchor_s * 1e9)).astype(np.float64) * 1e-9
     table_s = (table_ns - round(anchor_s * 1e9)).astype(np.float64) * 1e-9
-    k = imu_sample_indices(run_dir, imu_s, true_rate_hz=true_rate_hz, offset_s=offset_s, scale=scale)
+    common_s = encoder_common_error_s(table_s, counter, period_s=period_s, scale=scale)
+    k = imu_sample_indices(run_dir, imu_s, true_rate_hz=true_rate_hz, offset_s=offset_s, scale=scale,
+                           common_error_s=common_s)
     imu_true_s = (k / true_rate_hz + offset_s) / scale
     imu_err = imu_s - imu_true_s
     table_err = table_s - counter.astype(np.float64) * period_s / scale
@@ -214,9 +235,12 @@ def restamp(run_dir: Path, rig: RigConfig, out_bag: Path, *, true_stamps: bool =
     true_rate_hz = float(info['imu_sample_rate_hz']) * (1.0 + rig.imu.clock_error_ppm * 1e-6)
     period_s = float(info['encoder_sample_period_s'])
     offset_s = rig.imu.time_offset_s
-    imu_ns = np.sort(_streams(run_dir / 'bag')[0])
+    imu_ns, table_ns, counter, _ = _streams(run_dir / 'bag')
+    imu_ns = np.sort(imu_ns)
+    common_s = encoder_common_error_s((table_ns - anchor_ns).astype(np.float64) * 1e-9, counter, period_s=period_s,
+                                      scale=scale)
     imu_k = imu_sample_indices(run_dir, (imu_ns - anchor_ns).astype(np.float64) * 1e-9, true_rate_hz=true_rate_hz,
-                               offset_s=offset_s, scale=scale)
+                               offset_s=offset_s, scale=scale, common_error_s=common_s)
     k_of_stamp = dict(zip(imu_ns.tolist(), imu_k.tolist()))
     with BagReader(run_dir / 'bag') as bag, BagWriter(out_bag, fsync=False) as out:
         imu_topic, table_topic = bag.resolve(TOPIC_IMU), bag.resolve(TOPIC_TABLE)

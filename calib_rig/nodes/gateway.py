@@ -260,7 +260,8 @@ class Gateway:
         # the private node's, which the executor below spins; the factory node is never spun (it only publishes).
         # Polled by the private executor's timer (PolledInputs without a thread of its own): with the poll on
         # a thread the two-host tests' factory listener sometimes did not end within 30 s of SIGINT (4 runs
-        # of 6; not understood yet), so the gateway keeps the executor's timer, ~7 % of a core more.
+        # of 6; not understood yet), so the gateway keeps the executor's timer: ~7 % of a core at 10 ms, ~1.5 % at
+        # STATES_POLL_PERIOD_S, which is what it runs at while no factory subscriber wants a stream (_follow_demand).
         self.inputs = PolledInputs(self.private_node, period_s=None)
         self._poll_timer = None
         for topic, _msgtype, kind in topics:

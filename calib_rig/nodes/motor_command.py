@@ -140,10 +140,10 @@ class MotorCommandNode(Node):
         self._last_omega_rad_s = 0.0
         self._published_state = (self.runner.state, self.runner.leg_index)
         self.exit_status = 0
-        # The interlock runs on a thread of its own (InterlockLoop): a publish that blocks (a DDS peer
+        # The interlock runs on a thread of its own (a SteadyLoop): a publish that blocks (a DDS peer
         # killed mid-write holds a writer for up to a second) or a busy executor never delays a
         # check or a command. State changes it makes wait here, stamped when they happened, for the
-        # executor to publish.
+        # state thread (_state_loop) to publish.
         self._lock = threading.RLock()
         self._changes: collections.deque[MotorState] = collections.deque()
 

@@ -211,7 +211,12 @@ def main(argv: list[str] | None = None) -> int:
                 restamp_dir.mkdir(parents=True, exist_ok=True)
                 for old in restamp_dir.glob('*'):
                     subprocess.run(['rm', '-rf', str(old)], check=True)
-                effect = live_stamps.restamp_effect(run_dir, rig, restamp_dir)
+                try:
+                    effect = live_stamps.restamp_effect(run_dir, rig, restamp_dir)
+                except live_stamps.StampsError as exc:   # that run's effect is unknown; the others still count
+                    print(f'{run_dir.name}: no restamp effect: {exc}', file=sys.stderr)
+                    row['restamp'] = None
+                    continue
                 (restamp_dir / 'effect.json').write_text(json.dumps(effect.stamps_sigma))
             row['restamp'] = json.loads((restamp_dir / 'effect.json').read_text())
     (work / 'analysis.json').write_text(json.dumps(rows, indent=1))

@@ -245,6 +245,11 @@ class Diagnostics:
         namespace = node.get_namespace().rstrip('/')
         self.name = f'{namespace}/{node.get_name()}'.lstrip('/') if namespace else node.get_name()
 
+    def force_update(self) -> None:
+        """Publish now, not at the next period (diagnostic_updater's force_update): for a fault that the
+        bag must hold even when the run is ended within the period (a foreign publisher)."""
+        self.publish()
+
     def publish(self) -> None:
         level, message, values = self._collect()
         status = DiagnosticStatus(level=bytes([level]), name=self.name, message=message,

@@ -130,6 +130,7 @@ class EstimatorNode(Node):
     def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
         self.get_logger().error(f'a second publisher on {topic}: {", ".join(names)}; '
                                 'this run\'s result cannot pass')
+        self.diagnostics.force_update()
 
     def _on_motor_batch(self, batch: list[bytes]) -> None:
         for raw in batch:

@@ -205,6 +205,8 @@ class MotorCommandNode(Node):
     def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
         with self._lock:
             self._fault(f'a second publisher on {topic}: {", ".join(names)}', emergency=False)
+        # At once, not at the next second: the runner may end the run before then, and the bag must say why.
+        self.diagnostics.force_update()
 
     def _on_stop_request(self, _request, response):
         with self._lock:

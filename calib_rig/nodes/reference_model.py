@@ -125,6 +125,7 @@ class ReferenceModelNode(Node):
     def _on_foreign_publisher(self, topic: str, names: list[str]) -> None:
         self.get_logger().error(f'a second publisher on {topic}: {", ".join(names)}; its samples may be in the '
                                 'reference from now on')
+        self.diagnostics.force_update()   # the guard has recorded it: the status names the publishers
 
     def _on_motor_batch(self, batch: list[bytes]) -> None:
         for raw in batch:

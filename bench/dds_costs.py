@@ -50,13 +50,13 @@ def _node(name: str):
     import rclpy
     from rclpy.node import Node
     rclpy.init()
-    return rclpy, Node(name)
+    return Node(name)
 
 
 def wakeup(mode: str, hz: float, seconds: float) -> dict:
     """One idle node's CPU: executor only, an executor timer at ``hz``, or a sleeping thread at ``hz``."""
     from rclpy.executors import SingleThreadedExecutor
-    _rclpy, node = _node('wakeup')
+    node = _node('wakeup')
     if mode == 'timer':
         node.create_timer(1.0 / hz, lambda: None)
     elif mode == 'thread':
@@ -82,7 +82,7 @@ def _imu_qos():
 def subscriber(seconds: float) -> None:
     """Takes everything every READ_PERIOD_S until SIGINT; prints its take CPU and process CPU."""
     from sensor_msgs.msg import Imu
-    _rclpy, node = _node('reader')
+    node = _node('reader')
     sub = node.create_subscription(Imu, 'bench_imu', lambda _m: None, _imu_qos(), raw=True)
     taken, take_cpu_s = 0, 0.0
     stop: list[int] = []
@@ -111,7 +111,7 @@ def publisher(readers: int, seconds: float) -> dict:
     procs = [subprocess.Popen([sys.executable, __file__, '--role', 'subscriber', '--seconds', str(seconds)],
                               stdout=subprocess.PIPE, env=os.environ.copy()) for _ in range(readers)]
     try:
-        _rclpy, node = _node('writer')
+        node = _node('writer')
         pub = node.create_publisher(Imu, 'bench_imu', _imu_qos())
         msg = Imu()
         msg.header.frame_id = 'imu_link'

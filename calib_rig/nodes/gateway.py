@@ -110,6 +110,8 @@ import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -118,6 +120,7 @@ from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 
 from calib_rig.nodes.common import (
     LATCHED_QOS,
@@ -191,6 +194,16 @@ def _check_domain(domain: int, what: str) -> int:
     return domain
 
 
+@dataclass
+class _OnDemandStream:
+    """A stream forwarded only while the factory side wants it: its private subscription while it is read."""
+
+    factory_publisher: Any
+    msg_class: Any
+    qos: Any
+    subscription: Any = None
+
+
 class Gateway:
     """One private context that subscribes, one factory context that publishes, the bytes passed on unchanged."""
 
@@ -228,9 +241,8 @@ class Gateway:
                 self.not_forwarded[topic] = f'{msgtype} is not importable here ({exc})'
         topics = tuple(item for item in topics if item[0] in classes)
         self.forwarded = {topic: 0 for topic, _, _ in topics}
-        # topic -> (factory publisher, message class, request QoS, private subscription or None): the streams
-        # forwarded on demand (_follow_demand).
-        self._on_demand: dict[str, list] = {}
+        # The streams forwarded on demand (_follow_demand), by topic.
+        self._on_demand: dict[str, _OnDemandStream] = {}
         self.private_context = Context()
         self.factory_context = Context()
         self.private_node: Node | None = None
@@ -263,11 +275,11 @@ class Gateway:
         # of 6; not understood yet), so the gateway keeps the executor's timer: ~7 % of a core at 10 ms, ~1.5 % at
         # STATES_POLL_PERIOD_S, which is what it runs at while no factory subscriber wants a stream (_follow_demand).
         self.inputs = PolledInputs(self.private_node, period_s=None)
-        self._poll_timer = None
+        self._poll_timer: Timer | None = None
         for topic, _msgtype, kind in topics:
             publisher = self.factory_node.create_publisher(classes[topic], topic, QOS_BY_KIND[kind])
             if kind in ON_DEMAND_KINDS:
-                self._on_demand[topic] = [publisher, classes[topic], REQUEST_QOS_BY_KIND[kind], None]
+                self._on_demand[topic] = _OnDemandStream(publisher, classes[topic], REQUEST_QOS_BY_KIND[kind])
             else:
                 self.inputs.add(classes[topic], topic, self._forwarder(topic, publisher.publish),
                                 qos=REQUEST_QOS_BY_KIND[kind])
@@ -290,20 +302,23 @@ class Gateway:
 
     def _follow_demand(self) -> None:
         """Each on-demand stream read on the private side exactly while the factory side has a subscriber."""
-        for topic, entry in self._on_demand.items():
-            publisher, msg_class, qos, subscription = entry
-            wanted = publisher.get_subscription_count() > 0
-            if wanted and subscription is None:
-                entry[3] = self.inputs.add(msg_class, topic, self._forwarder(topic, publisher.publish), qos=qos)
-            elif not wanted and subscription is not None:
-                self.inputs.remove(subscription)
-                entry[3] = None
+        for topic, stream in self._on_demand.items():
+            wanted = stream.factory_publisher.get_subscription_count() > 0
+            if wanted and stream.subscription is None:
+                stream.subscription = self.inputs.add(stream.msg_class, topic,
+                                                      self._forwarder(topic, stream.factory_publisher.publish),
+                                                      qos=stream.qos)
+            elif not wanted and stream.subscription is not None:
+                self.inputs.remove(stream.subscription)
+                stream.subscription = None
         period_s = POLL_PERIOD_S if any(self.on_demand_topics().values()) else STATES_POLL_PERIOD_S
+        node = self.private_node
+        assert node is not None, 'the private node exists from __init__ on'
         if self._poll_timer is None or self._poll_timer.timer_period_ns != round(period_s * 1e9):
             if self._poll_timer is not None:
-                self.private_node.destroy_timer(self._poll_timer)
-            self._poll_timer = self.private_node.create_timer(period_s, self.inputs.poll,
-                                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+                node.destroy_timer(self._poll_timer)
+            self._poll_timer = node.create_timer(period_s, self.inputs.poll,
+                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def poll_period_s(self) -> float:
@@ -313,7 +328,7 @@ class Gateway:
 
     def on_demand_topics(self) -> dict[str, bool]:
         """Each on-demand stream: whether it is being read (a factory subscriber wants it) now."""
-        return {topic: entry[3] is not None for topic, entry in self._on_demand.items()}
+        return {topic: stream.subscription is not None for topic, stream in self._on_demand.items()}
 
     def _status(self):
         # A topic nobody in the cell offers (imu/data without the correction node) is not a fault, nor is an

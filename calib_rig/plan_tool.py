@@ -129,15 +129,19 @@ def _print_extended(config: CellConfig, *, rate_hz: float, noise_sigma_mps2: flo
     inseparable = [t for t in RIG_TERMS if t not in ALWAYS_TYPE_B and not extended.separable[t]]
     weak = [t.name for t in extended.type_b if t.name not in inseparable and t.name not in ALWAYS_TYPE_B]
     turned = [leg.name for leg in plan.legs if leg.sensor_turned_180]
+    determined = [t for t in estimated if extended.determined[t]]
     print(f'extended state (rig tolerances {rig.source}): rank {report.rank}/{report.n_parameters}; '
           f'estimated with the 12: {", ".join(estimated) or "no rig term"}'
           + (f'; sensor turned 180° in the block on {", ".join(turned)}' if turned else ''))
+    print(f'  determined 10x below their tolerance: {", ".join(determined) or "none"}; the others stay near '
+          'their prior (the tolerance), which the 12\'s u_A carries')
     if inseparable:
         # One line naming the plan's file and key: these rig terms are not observable with this plan.
         print(f'{plan.source}: legs: {", ".join(inseparable)} cannot be separated from the sensor parameters by '
               f'these mountings; they enter as type-B terms ({rig.source})')
     if weak:
-        print(f'  separable but not determined 10x below their tolerance (type-B): {", ".join(weak)}')
+        print(f'  separable, but estimating them would leave a sensor parameter undetermined (type-B): '
+              f'{", ".join(weak)}')
     print(f'  always type-B: gravity_mps2 (site u = {config.site.gravity_uncertainty_mps2:.2g} m/s^2, '
           f'{config.site.how}), encoder_rate')
     print(f'  {"parameter":<12} {"u_A":>10} {"u_c":>10} {"U (k=2)":>10} {"tolerance":>10}  largest type-B term')

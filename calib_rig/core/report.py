@@ -164,23 +164,30 @@ def _budget_lines(calibration: CalibrationResult) -> list[str]:
     lines.append('')
     rig = calibration.rig
     if rig is not None:
+        estimated = rig['estimated']
+        determined = [n for n in estimated if rig['parameters'][n].get('observable')]
+        weak = [n for n in estimated if n not in determined]
         lines += ['## Rig terms', '',
                   f'Estimated with the 12 (rank {rig["observability"]["rank"]} of '
-                  f'{rig["observability"]["n_parameters"]}): {", ".join(rig["estimated"]) or "none"}. Not determined '
-                  'by this run, so in the budget above with their tolerance: '
-                  f'{", ".join(rig["observability"]["not_determined"]) or "none"}. Of these, no amount of this '
-                  'plan\'s data separates from the sensor parameters: '
+                  f'{rig["observability"]["n_parameters"]}), each with its tolerance as its prior: '
+                  f'{", ".join(estimated) or "none"}. Determined by this run (1σ 10x below the prior): '
+                  f'{", ".join(determined) or "none"}. Not determined, so near 0 ± their prior, which u_A '
+                  f'carries: {", ".join(weak) or "none"}. In the budget above with their tolerance (type-B): '
+                  f'{", ".join(rig["type_b"]) or "none"}. Of these, no amount of this plan\'s data separates '
+                  'from the sensor parameters: '
                   + (', '.join(name for name, ok in rig['observability'].get('separable_from_sensor', {}).items()
                                if not ok) or 'none')
-                  + ' (a block angle needs the sensor placed in the block two ways, legs with sensor_turned_180).',
+                  + ' (a block angle about x or y needs the sensor placed in the block two ways, legs with '
+                  'sensor_turned_180; g needs a surveyed site).',
                   '']
         sim = rig.get('simulation') or {}
-        header = '| rig term | unit | value | 1σ | u_c |' + (' truth | error/u_c |' if sim else '')
-        lines += [header, '|---|---|---:|---:|---:|' + ('---:|---:|' if sim else '')]
-        for name, entry in rig['parameters'].items():
-            if not entry.get('observable'):
-                continue
+        header = ('| rig term | unit | value | 1σ | prior 1σ | determined | u_c |'
+                  + (' truth | error/u_c |' if sim else ''))
+        lines += [header, '|---|---|---:|---:|---:|---|---:|' + ('---:|---:|' if sim else '')]
+        for name in estimated:
+            entry = rig['parameters'][name]
             row = (f'| {name} | {rig["units"].get(name, "")} | {entry["value"]:.4g} | {entry["sigma"]:.2g} | '
+                   f'{entry.get("prior_sigma", float("nan")):.2g} | {"yes" if entry.get("observable") else "no"} | '
                    f'{entry["combined"]:.2g} |')
             if sim:
                 truth = sim.get(name) or {}

@@ -380,13 +380,17 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
                       sensor_prior_sigma: npt.ArrayLike) -> ExtendedEstimate:
     """Which rig terms this run determines, the estimate of the extended state, and the type-B rest.
 
-    Candidates are tried one at a time in TRY_ORDER (radius, time offset, clock, block angles, lever
-    arms): a term is kept if it is determined by core.observability's rules (σ 10× below its prior,
-    not in an unobservable direction) and every parameter determined without it still is; otherwise
-    it is a type-B term with its tolerance. So the data decide, a term the data cannot separate is
-    never estimated from its prior's echo, none is silently fixed at zero, and a plan that leaves
-    some of the 12 undetermined (one mounting) still gets the rig terms it does determine.
-    g and the encoder's scale are always type-B (ALWAYS_TYPE_B).
+    Every rig term the plan's data can separate from the 12 (``separable_terms``) is estimated with
+    them, its tolerance's standard uncertainty as its prior: that is the same knowledge a type-B term
+    carries, and what the data add to it is used, so the 12's marginal σ is never larger than the
+    type-B budget would make it (a term the run informs little stays near its prior and carries its
+    uncertainty into the 12's σ). Candidates are tried one at a time in TRY_ORDER (radius, time
+    offset, clock, block angles, lever arms); a separable term is left out only if with it a sensor
+    parameter that was determined (core.observability: σ 10× below its prior) no longer is. A term
+    the data cannot separate at all is never estimated from its prior's echo: it is a type-B term with
+    its tolerance, as are g and the encoder's scale (ALWAYS_TYPE_B). None is silently fixed at zero,
+    and a plan that leaves some of the 12 undetermined (one mounting) still gets the rig terms it
+    separates. ``determined`` says which estimated rig terms the data fix 10× better than their prior.
     """
     if gravity_uncertainty_mps2 < 0 or not math.isfinite(gravity_uncertainty_mps2):
         raise ValueError(f'gravity uncertainty must be finite and >= 0, got {gravity_uncertainty_mps2!r}')
@@ -403,9 +407,11 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
 
     determined = determined_of(names)
     for term in TRY_ORDER:
-        trial = [*names, term]
-        with_term = determined_of(trial)
-        keep = with_term[term] and all(with_term[n] for n in names if determined[n])
+        keep = separable[term]
+        if keep:
+            trial = [*names, term]
+            with_term = determined_of(trial)
+            keep = all(with_term[n] for n in PARAMETER_NAMES if determined[n])
         tried.append((term, keep))
         if keep:
             names, determined = trial, with_term
@@ -417,8 +423,8 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     x0 = np.r_[nominal_state(), np.zeros(len(names) - N_PARAMETERS)]
     type_b = tuple(
         [_type_b_term(t, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
-                      why=('separable from the sensor parameters, but this run does not determine it 10x better '
-                           'than its tolerance: its tolerance' if separable[t] else
+                      why=('separable from the sensor parameters, but estimating it would leave a sensor '
+                           'parameter undetermined: its tolerance' if separable[t] else
                            'looks exactly like the sensor parameters in this plan (no amount of its data '
                            'separates it): its tolerance'))
          for t in dropped]
@@ -464,16 +470,22 @@ BUDGET_METHOD = ('GUM (JCGM 100:2008): u_c = sqrt(u_A^2 + sum_j (c_j u_j)^2), in
 
 
 def rig_section(extended: ExtendedEstimate, *, truth: Mapping[str, float] | None = None) -> dict[str, Any]:
-    """calibration.yaml's ``rig:``: every rig term with value, sigma, observable (null where not estimated)."""
+    """calibration.yaml's ``rig:``: every rig term with value, sigma, observable (null where not estimated).
+
+    An estimated term has its value and σ whether or not the run determined it; ``observable`` says
+    whether it did (σ 10× below ``prior_sigma``, its tolerance's u): one that is not stays near 0 ± u.
+    """
     sigma, combined = extended.statistical_sigma, extended.combined_sigma
+    prior = np.sqrt(np.diag(extended.prior_covariance))
     determined = extended.determined
     terms: dict[str, dict[str, Any]] = {}
     for name in RIG_TERMS:
-        if name in extended.names and determined[name]:
+        if name in extended.names:
             k = extended.names.index(name)
             # sigma: statistical (the contract's 1σ); combined: with the type-B terms, as for the 12
-            terms[name] = {'value': float(extended.state[k]), 'sigma': float(sigma[k]), 'observable': True,
-                           'combined': float(combined[k])}
+            terms[name] = {'value': float(extended.state[k]), 'sigma': float(sigma[k]),
+                           'observable': bool(determined[name]), 'combined': float(combined[k]),
+                           'prior_sigma': float(prior[k])}
         else:
             terms[name] = {'value': None, 'sigma': None, 'observable': False}
     kept = set(extended.estimated_rig_terms)
@@ -488,7 +500,7 @@ def rig_section(extended: ExtendedEstimate, *, truth: Mapping[str, float] | None
             'rank': extended.observability.rank, 'n_parameters': extended.observability.n_parameters,
             'condition_number': (None if math.isinf(extended.observability.condition_number)
                                  else float(extended.observability.condition_number)),
-            'not_determined': [name for name in RIG_TERMS if name not in kept],
+            'not_determined': [name for name in RIG_TERMS if name not in kept or not determined[name]],
             # False: no amount of this plan's data separates it from the 12 (core.rig_model.separable_terms)
             'separable_from_sensor': dict(extended.separable),
         },

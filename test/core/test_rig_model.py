@@ -17,6 +17,7 @@ from calib_rig.core.parameters import N_PARAMETERS, nominal_state
 from calib_rig.core.plan import load_plan
 from calib_rig.core.rig_model import (
     COLUMN_NAMES,
+    LEVER_ARM_TERMS,
     RIG_INDEX,
     RIG_TERMS,
     TURNED_180,
@@ -177,7 +178,10 @@ def test_the_batch_solution_equals_the_sequential_kalman_filter_over_the_extende
     rig = load_rig_description()
     prior = np.sqrt(np.diag(PriorSigma().covariance()))
     result = estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=1e-4, sensor_prior_sigma=prior)
-    assert result.estimated_rig_terms == ('time_offset_s', 'clock_error_ppm')
+    # The ramps determine the timing; the lever arms, separable but barely informed on two mountings,
+    # are estimated too, from their tolerance as prior.
+    assert set(result.estimated_rig_terms) == {'time_offset_s', 'clock_error_ppm', *LEVER_ARM_TERMS}
+    assert [n for n in result.estimated_rig_terms if result.determined[n]] == ['time_offset_s', 'clock_error_ppm']
     # filterpy, one pair at a time (Q = 0, Joseph form), over the same state and prior.
     cols = [COLUMN_NAMES.index(n) for n in result.names]
     kf = KalmanFilter(dim_x=len(cols), dim_z=3)
@@ -192,7 +196,7 @@ def test_the_batch_solution_equals_the_sequential_kalman_filter_over_the_extende
     # 26 401 sequential updates round at ~1e-5 σ; the two paths agree far inside the noise
     assert np.all(np.abs(kf.x[:, 0] - result.state) <= 1e-4 * result.statistical_sigma)
     # and both find the truth
-    truth = np.r_[x_true, rho[RIG_INDEX['time_offset_s']], rho[RIG_INDEX['clock_error_ppm']]]
+    truth = np.r_[x_true, [rho[RIG_INDEX[n]] for n in result.estimated_rig_terms]]
     assert np.all(np.abs(result.state - truth) <= 4 * result.statistical_sigma)
 
 

@@ -65,11 +65,13 @@ def test_the_extended_estimate_covers_the_truth_and_says_what_the_plan_cannot_de
     outcome = imperfect_default.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED, out_dir=tmp_path)
     extended = outcome.extended
     assert extended is not None
-    # Two mountings with gravity along one line: the radius and the lever arms look exactly like an
-    # anisotropic scale (rank-deficient); the time offset and the clock are determined by the ramps.
-    assert extended.estimated_rig_terms == ('time_offset_s', 'clock_error_ppm')
+    # Two mountings with gravity along one line: the radius looks exactly like an anisotropic scale;
+    # the lever arms are separable but barely informed, so they are estimated from their tolerance as
+    # prior and stay undetermined; the time offset and the clock are determined by the ramps.
+    assert set(extended.estimated_rig_terms) == {'time_offset_s', 'clock_error_ppm', *LEVER_ARM_TERMS}
+    assert [n for n in extended.estimated_rig_terms if extended.determined[n]] == ['time_offset_s', 'clock_error_ppm']
     type_b = [t.name for t in extended.type_b]
-    assert {'radius_error_m', *LEVER_ARM_TERMS, 'gravity_mps2', 'encoder_rate'} <= set(type_b)
+    assert {'radius_error_m', 'gravity_mps2', 'encoder_rate'} <= set(type_b)
     error = outcome.estimate.state - truth.state
     combined = extended.combined_sigma[:12]
     assert np.all(np.abs(error / combined) <= 3.0), error / combined
@@ -83,6 +85,13 @@ def test_the_extended_estimate_covers_the_truth_and_says_what_the_plan_cannot_de
     # Undetermined rig terms are said to be so, never a number.
     assert rig_doc['parameters']['radius_error_m'] == {'value': None, 'sigma': None, 'observable': False}
     assert 'radius_error_m' in rig_doc['observability']['not_determined']
+    # An estimated but undetermined term has its number, near 0 ± its prior, and is said to be undetermined.
+    for name in LEVER_ARM_TERMS:
+        entry, sim = rig_doc['parameters'][name], rig_doc['simulation'][name]
+        assert entry['observable'] is False and name in rig_doc['observability']['not_determined']
+        assert entry['prior_sigma'] == pytest.approx(0.001 / np.sqrt(3))
+        assert 0.5 * entry['prior_sigma'] < entry['sigma'] <= entry['prior_sigma']
+        assert abs(sim['error_over_combined']) <= 3.0, (name, entry, sim)
     # The 12 keep their contract; σ is the statistical one, the verdict the combined one.
     budget = document['uncertainty']['parameters']
     for name in PARAMETER_NAMES:
@@ -122,7 +131,8 @@ def test_a_block_angle_error_inside_its_tolerance_is_covered_by_the_type_b_budge
     assert not any(name.startswith('block_angle') for name in extended.estimated_rig_terms)
     error = outcome.estimate.state - truth.state
     misalign = slice(0, 6)
-    assert np.max(np.abs(error[misalign] / extended.statistical_sigma[misalign])) > 4.0
+    # (u_A carries the lever arms' priors, so the block's error stands out of it by 3σ, not more.)
+    assert np.max(np.abs(error[misalign] / extended.statistical_sigma[misalign])) > 3.0
     assert np.all(np.abs(error / extended.combined_sigma[:12]) <= 3.0), error / extended.combined_sigma[:12]
 
 

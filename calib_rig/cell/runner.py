@@ -43,6 +43,7 @@ from calib_rig.core.cell_config import CellConfig, Ports, Sampling, build_cell_c
 from calib_rig.core.certificate import certificate_markdown
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
+from calib_rig.core.rig_model import DEFAULT_RIG_DESCRIPTION
 from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.process import (
     PRIVATE_ENVIRONMENTS,
@@ -63,6 +64,7 @@ DEFAULTS = {
     'truth': CONFIG / 'truth' / 'default.yaml',
     'params': CONFIG / 'cell.yaml',
     'rig': CONFIG / 'rig' / 'sim_rig.yaml',
+    'rig_tolerances': DEFAULT_RIG_DESCRIPTION,
     'sensor': CONFIG / 'sensors' / 'adis16400.yaml',
     'site': CONFIG / 'site.yaml',
 }
@@ -116,6 +118,11 @@ def parse_args(argv):
     parser.add_argument('--bag-version', type=int, choices=(8, 9), default=None,
                         help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the params file\'s) '
                              'or 8 (for consumers on older ROS 2)')
+    parser.add_argument('--rig-terms', action='store_true',
+                        help='estimate the rig terms (radius, lever arms, timing, block) with the 12 and state the '
+                             'GUM budget; the same as the estimator\'s estimate_rig_terms: true in --params')
+    parser.add_argument('--rig-tolerances', type=Path, default=DEFAULTS['rig_tolerances'],
+                        help='the tolerance of each rig term, what the cell knows of its rig (cell_rig.yaml)')
     parser.add_argument('--operator', default='', help='who runs the calibration (on the certificate)')
     parser.add_argument('--factory-domain', type=int, default=None,
                         help='the factory ROS domain the gateway publishes the read-only topics on (default: '
@@ -154,7 +161,9 @@ def prepare(args) -> tuple[CellConfig, Path, RigConfig | None, tuple[Sampling, P
                         'IMU is configured to (imu_sample_rate_hz), and the driver verifies it')
     config = build_cell_config(plan_file=args.plan, sensor_spec_file=args.sensor_spec, params_file=args.params,
                                truth_file=args.truth if simulated else None, simulated=simulated,
-                               run_id=run_dir.name, site_file=args.site)
+                               run_id=run_dir.name, site_file=args.site, rig_tolerances_file=args.rig_tolerances)
+    if args.rig_terms:
+        config = config.with_override('estimator', 'estimate_rig_terms', True)
     if args.bag_version is not None:
         config = config.with_override('recorder', 'bag_version', args.bag_version)
     rig = devices = None

@@ -14,10 +14,13 @@ anywhere, or recovered after a crash, still says how its run was computed::
     imu_rate_hz: 200.0
     pair_memory_s: 60.0
     finish_grace_s: 2.0
+    estimate_rig_terms: false             # true: the extended estimate with the rig file and the site below
     files:
       plan: {path: /abs/config/plans/short.yaml, text: "name: short ..."}
       sensor_spec: {path: ..., text: ...}
       truth: {path: ..., text: ...}         # simulation only
+      site: {path: ..., text: ...}          # local g and its uncertainty (core.site)
+      rig_tolerances: {path: ..., text: ...}   # the rig file (core.rig_model)
       cell_config: {path: ..., text: ...}   # the run's whole core.cell_config document
 """
 
@@ -34,7 +37,7 @@ from calib_rig.core.node_params import defaults
 
 FORMAT = 'calib_rig.estimator_config/1'
 DEFAULT_PAIR_MEMORY_S = float(defaults('estimator')['pair_memory_s'])
-FILE_KINDS = ('plan', 'sensor_spec', 'truth', 'cell_config')
+FILE_KINDS = ('plan', 'sensor_spec', 'truth', 'site', 'rig_tolerances', 'cell_config')
 
 
 @dataclass(frozen=True)
@@ -51,12 +54,14 @@ class EstimatorConfig:
     finish_grace_s: float
     run_id: str = ''
     leg_end_guard_s: float = 0.0     # 0: what a bag recorded before the guard existed used
+    estimate_rig_terms: bool = False   # False: what a bag recorded before the extended estimate was live used
     files: dict[str, RecordedFile] = field(default_factory=dict)   # kind (FILE_KINDS) → file
 
     def to_yaml(self) -> str:
         document = {'format': FORMAT, 'run_id': self.run_id, 'noise_model': self.noise_model,
                     'imu_rate_hz': float(self.imu_rate_hz), 'pair_memory_s': float(self.pair_memory_s),
                     'finish_grace_s': float(self.finish_grace_s), 'leg_end_guard_s': float(self.leg_end_guard_s),
+                    'estimate_rig_terms': bool(self.estimate_rig_terms),
                     'files': {kind: {'path': f.path, 'text': f.text} for kind, f in self.files.items()}}
         return yaml.safe_dump(document, sort_keys=False, width=100)
 
@@ -73,18 +78,20 @@ class EstimatorConfig:
 
 
 def estimator_config(cell: CellConfig, *, noise_model: str, pair_memory_s: float,
-                     finish_grace_s: float, leg_end_guard_s: float) -> EstimatorConfig:
+                     finish_grace_s: float, leg_end_guard_s: float,
+                     estimate_rig_terms: bool = False) -> EstimatorConfig:
     """The estimator's document for this run, from the texts the runner read (nothing is read again).
 
     The whole cell configuration goes along as ``cell_config``: the evidence of what the run was.
     """
     sampling, _ = cell.require_devices()
     files = {kind: RecordedFile(cell.files[kind].path, cell.files[kind].text)
-             for kind in ('plan', 'sensor_spec', 'truth') if kind in cell.files}
+             for kind in ('plan', 'sensor_spec', 'truth', 'site', 'rig_tolerances') if kind in cell.files}
     files['cell_config'] = RecordedFile(cell.source, cell.to_yaml())
     return EstimatorConfig(noise_model=noise_model, imu_rate_hz=float(sampling.imu_rate_hz),
                            pair_memory_s=float(pair_memory_s), finish_grace_s=float(finish_grace_s),
-                           leg_end_guard_s=float(leg_end_guard_s), run_id=cell.run_id, files=files)
+                           leg_end_guard_s=float(leg_end_guard_s), estimate_rig_terms=bool(estimate_rig_terms),
+                           run_id=cell.run_id, files=files)
 
 
 def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:
@@ -107,6 +114,14 @@ def parse_estimator_config(text: str, *, source: str) -> EstimatorConfig:
                                finish_grace_s=float(document['finish_grace_s']),
                                # Bags before the leg-end guard left no pair out: replayed as they ran.
                                leg_end_guard_s=float(document.get('leg_end_guard_s', 0.0)),
+                               estimate_rig_terms=_flag(document.get('estimate_rig_terms', False),
+                                                        key='estimate_rig_terms', source=source),
                                run_id=str(document.get('run_id') or ''), files=files)
     except (KeyError, TypeError, ValueError) as exc:
         raise ParameterFileError(f'{source}: estimator config lacks or mangles {exc}') from None
+
+
+def _flag(value: object, *, key: str, source: str) -> bool:
+    if not isinstance(value, bool):
+        raise ParameterFileError(f'{source}: estimator config {key} is {value!r}, expected true or false')
+    return value

@@ -28,9 +28,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from calib_rig.core.errors import ParameterFileError
+from calib_rig.core.yaml_files import load_yaml_file
 
 # WGS 84 (NIMA TR8350.2): equatorial normal gravity, Somigliana's constant, first eccentricity squared.
 WGS84_GRAVITY_EQUATOR_MPS2 = 9.7803253359
@@ -100,3 +102,8 @@ def site_from_mapping(document: Any, *, source: str) -> Site:
                     how=f'normal gravity (WGS 84) at latitude {latitude:g}°, height {height:g} m', source=source)
     raise ParameterFileError(f'{source}: no local gravity: give gravity_mps2 and gravity_uncertainty_mps2 '
                              '(measured) or latitude_deg and height_m (normal gravity)')
+
+
+def load_site(path: str | Path) -> Site:
+    """A site file (module doc); ParameterFileError naming the file and the key when it is not one."""
+    return site_from_mapping(load_yaml_file(path, what='site file'), source=str(path))

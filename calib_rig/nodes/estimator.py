@@ -83,6 +83,11 @@ class EstimatorNode(Node):
         self.spec = config.spec
         self.plan = config.plan
         self.truth_state = config.truth.state if config.truth is not None else None
+        # The extended estimate (core.rig_model) of the final result: the run's rig file and site.
+        self.rig = config.rig_tolerances if params['estimate_rig_terms'] else None
+        if params['estimate_rig_terms'] and self.rig is None:
+            raise StartupError('estimator: estimate_rig_terms is true but the cell configuration has no rig file')
+        self.site = config.site
         try:
             self.filter = ErrorStateEstimator(noise_sigma_mps2=self.spec.noise_sigma_mps2,
                                               sensor_range_mps2=self.spec.range_mps2)
@@ -90,7 +95,8 @@ class EstimatorNode(Node):
             raise StartupError(f'estimator: {exc}') from None
         # What the result depends on besides the pairs, into the bag: the replay re-estimates from it.
         recorded = estimator_config(config, noise_model=self.noise_model, pair_memory_s=pair_memory_s,
-                                    finish_grace_s=self.finish_grace_s, leg_end_guard_s=params['leg_end_guard_s'])
+                                    finish_grace_s=self.finish_grace_s, leg_end_guard_s=params['leg_end_guard_s'],
+                                    estimate_rig_terms=self.rig is not None)
         # Every pair, for the final result (≈ 100 B a pair: 819.2 Hz for 10 min is 50 MB).
         self.collector = PairCollector(imu_rate_hz=sampling.imu_rate_hz, pair_memory_s=pair_memory_s,
                                        leg_end_guard_s=recorded.leg_end_guard_s)
@@ -258,7 +264,8 @@ class EstimatorNode(Node):
                                 # Finishing only follows DONE; a foreign sample may be in the pairs
                                 # once a second publisher was seen: then the result is never PASS.
                                 run_complete=self.done_at is not None and not self.guard.foreign,
-                                incomplete_reason=self.guard.summary)
+                                incomplete_reason=self.guard.summary,
+                                rig=self.rig, site=self.site if self.rig is not None else None)
         except (CalibRigError, ValueError) as exc:
             self._fail(f'final estimate failed: {exc}')
             return

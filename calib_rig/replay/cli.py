@@ -42,6 +42,12 @@ def summary_lines(result: ReplayResult) -> list[str]:
              f'({result.real_time_factor:.0f}x real time)',
              f'calibration {calibration.verdict.upper()}; rank {calibration.observability.get("rank")}/12; '
              f'written to {result.out_dir / "calibration.yaml"}']
+    extended = result.outcome.extended
+    if extended is not None and s.rig is not None and s.site is not None:
+        determined = [n for n in extended.estimated_rig_terms if extended.determined[n]]
+        lines.append(f'rig terms ({s.rig.source}; g {s.site.gravity_mps2:.5f} ± {s.site.gravity_uncertainty_mps2:.2g} '
+                     f'm/s², {s.site.how}): estimated {len(extended.estimated_rig_terms)}, determined '
+                     f'{", ".join(determined) or "none"}; type-B {", ".join(t.name for t in extended.type_b)}')
     if not calibration.run_complete:
         lines.append(f'run INCOMPLETE: {calibration.incomplete_reason}. Overall verdict inconclusive, never pass; '
                      f'{"; ".join(calibration.verdict_reasons[1:])}')
@@ -76,11 +82,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--as-live', action='store_true',
                         help='leave out the first pairs the live estimator did not hear (when its ErrorState says so)')
     parser.add_argument('--no-report', action='store_true', help='calibration.yaml only: no report.md, no plots')
+    rig = parser.add_mutually_exclusive_group()
+    rig.add_argument('--rig-terms', dest='rig_terms', action='store_true', default=None,
+                     help='estimate the rig terms with the 12 and state the GUM budget (default: as the live run)')
+    rig.add_argument('--no-rig-terms', dest='rig_terms', action='store_false',
+                     help='the 12-state result, whatever the live run did')
+    parser.add_argument('--rig-tolerances', type=Path, default=None,
+                        help='the rig file for the rig terms (default: as recorded)')
+    parser.add_argument('--site', type=Path, default=None, help='the site, local g (default: as recorded)')
     args = parser.parse_args(argv)
     try:
         result = replay(args.bag, out_dir=args.out, noise_model=args.noise_model, legs=args.legs,
                         sensor_spec=args.sensor_spec, plan=args.plan, truth=args.truth,
-                        pair_memory_s=args.pair_memory_s, as_live=args.as_live, report=not args.no_report)
+                        pair_memory_s=args.pair_memory_s, as_live=args.as_live, report=not args.no_report,
+                        rig_terms=args.rig_terms, rig_tolerances=args.rig_tolerances, site=args.site)
     except (CalibRigError, ValueError) as exc:
         print(f'replay: {" ".join(str(exc).split())}', file=sys.stderr)
         return 1

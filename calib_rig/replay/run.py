@@ -38,8 +38,11 @@ from calib_rig.core.parameters import SensorTruth, load_truth, parse_truth
 from calib_rig.core.plan import Plan, load_plan, parse_plan
 from calib_rig.core.plan_runner import RunState
 from calib_rig.core.results import write_calibration
+from calib_rig.core.rig_model import RigDescription, load_rig_description, parse_rig_description
 from calib_rig.core.run_config import DEFAULT_PAIR_MEMORY_S, EstimatorConfig, parse_estimator_config
+from calib_rig.core.site import Site, load_site, site_from_mapping
 from calib_rig.core.spec import SensorSpec, load_spec, parse_spec
+from calib_rig.core.yaml_files import parse_yaml_text
 from calib_rig.replay.cdr import EXPECTED_TYPES, make_decoder, stamp_ns
 from calib_rig.replay.compare import LiveComparison, compare_with_live, explain
 from calib_rig.replay.errors import ReplayError
@@ -59,6 +62,9 @@ class ReplaySettings:
     spec: SensorSpec
     plan: Plan | None
     truth: SensorTruth | None
+    # The extended estimate (core.rig_model): the rig file and the site, or None for the 12-state result.
+    rig: RigDescription | None
+    site: Site | None
     # Where a person finds each text: the option's file, or the copy of the recorded one in DIR/config/.
     spec_file: Path
     plan_file: Path | None
@@ -120,7 +126,9 @@ def recorded_config(bag: BagReader) -> EstimatorConfig | None:
 
 def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
                       sensor_spec: Path | str | None, plan: Path | str | None, truth: Path | str | None,
-                      pair_memory_s: float | None, config: EstimatorConfig | None) -> ReplaySettings:
+                      pair_memory_s: float | None, config: EstimatorConfig | None,
+                      rig_terms: bool | None = None, rig_tolerances: Path | str | None = None,
+                      site: Path | str | None = None) -> ReplaySettings:
     """Each setting from its option, else as recorded, else the node's default; the files parsed."""
     recorded = config.files if config is not None else {}
     copies = config.write_files(out_dir / 'config') if config is not None else {}
@@ -138,7 +146,27 @@ def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None,
                 parse_plan(recorded['plan'].text, source=source('plan')) if 'plan' in recorded else None)
     truth_obj = (load_truth(truth) if truth else
                  parse_truth(recorded['truth'].text, source=source('truth')) if 'truth' in recorded else None)
+    # The rig terms as the live run had them, unless told (rig_terms); the files as recorded, unless given.
+    extended = rig_terms if rig_terms is not None else bool(config is not None and config.estimate_rig_terms)
+    rig_obj = site_obj = None
+    if extended:
+        if rig_tolerances:
+            rig_obj = load_rig_description(rig_tolerances)
+        elif 'rig_tolerances' in recorded:
+            rig_obj = parse_rig_description(recorded['rig_tolerances'].text, source=source('rig_tolerances'))
+        else:
+            raise ReplayError(f'{bag.path}: the rig terms need the rig file, and the bag recorded none: '
+                              'give --rig-tolerances FILE')
+        if site:
+            site_obj = load_site(site)
+        elif 'site' in recorded:
+            site_obj = site_from_mapping(parse_yaml_text(recorded['site'].text, source=source('site'),
+                                                         what='site file'), source=source('site'))
+        else:
+            raise ReplayError(f'{bag.path}: the rig terms need the site (its g\'s uncertainty), and the bag '
+                              'recorded none: give --site FILE')
     return ReplaySettings(
+        rig=rig_obj, site=site_obj,
         noise_model=noise_model or (config.noise_model if config else DEFAULT_NOISE_MODEL),
         pair_memory_s=pair_memory_s if pair_memory_s is not None else (
             config.pair_memory_s if config else DEFAULT_PAIR_MEMORY_S),
@@ -188,8 +216,12 @@ def _check_out_dir(bag_path: Path, out_dir: Path) -> None:
 def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None = None,
            legs: Sequence[int] | None = None, sensor_spec: Path | str | None = None, plan: Path | str | None = None,
            truth: Path | str | None = None, pair_memory_s: float | None = None, as_live: bool = False,
-           report: bool = True, compare: bool = True) -> ReplayResult:
+           report: bool = True, compare: bool = True, rig_terms: bool | None = None,
+           rig_tolerances: Path | str | None = None, site: Path | str | None = None) -> ReplayResult:
     """Re-estimate the run of ``bag_path`` into ``out_dir`` (package doc). Raises BagError/CalibRigError.
+
+    ``rig_terms``: the extended estimate on (True) or off (False); None: as the live run recorded it.
+    ``rig_tolerances``, ``site``: files in place of the recorded ones.
 
     A replay that fails leaves no output folder behind (if it made it).
     """
@@ -200,7 +232,8 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
     made = not out_dir.exists()
     try:
         return _replay(bag_path, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec, plan=plan,
-                       truth=truth, pair_memory_s=pair_memory_s, as_live=as_live, report=report, compare=compare)
+                       truth=truth, pair_memory_s=pair_memory_s, as_live=as_live, report=report, compare=compare,
+                       rig_terms=rig_terms, rig_tolerances=rig_tolerances, site=site)
     except BaseException:
         if made:
             shutil.rmtree(out_dir, ignore_errors=True)
@@ -209,7 +242,8 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
 
 def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
             sensor_spec: Path | str | None, plan: Path | str | None, truth: Path | str | None,
-            pair_memory_s: float | None, as_live: bool, report: bool, compare: bool) -> ReplayResult:
+            pair_memory_s: float | None, as_live: bool, report: bool, compare: bool, rig_terms: bool | None = None,
+            rig_tolerances: Path | str | None = None, site: Path | str | None = None) -> ReplayResult:
     started = time.perf_counter()
     with BagReader(bag_path, required_topics=()) as bag:
         missing = [t for t in EXPECTED_TYPES if _optional(bag, t) is None]
@@ -223,7 +257,8 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
         config = recorded_config(bag)
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = _resolve_settings(bag, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec,
-                                     plan=plan, truth=truth, pair_memory_s=pair_memory_s, config=config)
+                                     plan=plan, truth=truth, pair_memory_s=pair_memory_s, config=config,
+                                     rig_terms=rig_terms, rig_tolerances=rig_tolerances, site=site)
         spec, plan_obj = settings.spec, settings.plan
         truth_state = settings.truth.state if settings.truth is not None else None
         if settings.imu_rate_hz is None:
@@ -297,7 +332,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
             outcome = calibrate(spool, spec=spec, plan=plan_obj, noise_model=settings.noise_model,
                                 imu_rate_hz=settings.imu_rate_hz, truth_state=truth_state,
                                 out_dir=out_dir if report else None, rejected=rejected, run_complete=complete,
-                                incomplete_reason=reason)
+                                incomplete_reason=reason, rig=settings.rig, site=settings.site)
             live = compare_with_live(outcome, live_msg) if live_msg is not None else None
             if live is not None and not live.agrees and settings.legs is None:
                 explain(live, error_states=_error_states(bag, _optional(bag, TOPIC_ERROR_STATE)),
@@ -312,7 +347,8 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                     outcome = calibrate(spool, spec=spec, plan=plan_obj, noise_model=settings.noise_model,
                                         imu_rate_hz=settings.imu_rate_hz, truth_state=truth_state,
                                         out_dir=out_dir if report else None, rejected=rejected,
-                                        run_complete=complete, incomplete_reason=reason)
+                                        run_complete=complete, incomplete_reason=reason, rig=settings.rig,
+                                        site=settings.site)
                     explanation = live.explanation
                     live = compare_with_live(outcome, live_msg)
                     live.explanation = explanation + [f'with the first {spool.skip} pairs left out (--as-live)']

@@ -172,9 +172,11 @@ def simulate_plan(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: in
         for action in runner.tick(time_s, controller_omega_rad_s=omega_rad_s, encoder_omega_rad_s=omega_rad_s,
                                   stale_stream=''):
             if isinstance(action, Mount):
-                m = plan.legs[action.leg_index].mounting
+                leg = plan.legs[action.leg_index]
+                m = leg.mounting
+                # As the motor command node's MOUNT φ ψ θ [TURNED] to the live simulator.
                 rig.mount(phi_rad=math.radians(m.phi_deg), psi_rad=math.radians(m.psi_deg),
-                          theta_rad=math.radians(m.theta_deg))
+                          theta_rad=math.radians(m.theta_deg), sensor_turned_180=leg.sensor_turned_180)
                 runner.mounted()
             elif isinstance(action, SetSpeed):
                 schedule.append((time_s, command(MotorCommandKind.SET_SPEED, action.omega_rad_s)))

@@ -2,6 +2,7 @@
 
     python -m calib_rig.plan_tool config/plans/default.yaml
     python -m calib_rig.plan_tool config/plans/default.yaml --shortest holds --write /tmp/fast.yaml
+    python -m calib_rig.plan_tool config/plans/rig.yaml --site SITE --shortest speed --rig-terms
 
 The prediction is the Cramér–Rao bound of the eq. 2.57 model over the plan's
 idealised trajectory at the IMU rate (calib_rig.core.crb), with the sensor's
@@ -52,6 +53,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--shortest', choices=('holds', 'speed'), default=None,
                    help='find the shortest plan reaching the target by scaling the holds or the speeds')
     p.add_argument('--write', type=Path, default=None, help='write the --shortest plan here')
+    p.add_argument('--rig-terms', action='store_true',
+                   help='--shortest judges the extended model\'s combined u_c (rig terms estimated, the type-B '
+                        'rest, the site\'s g), not the 12-state σ')
     p.add_argument('--rig-tolerances', type=Path, default=DEFAULT_RIG_DESCRIPTION,
                    help='the rig\'s tolerances (default: config/rig/cell_rig.yaml)')
     p.add_argument('--site', type=Path, default=DEFAULT_SITE_FILE, help='the site: local g and its uncertainty')
@@ -106,12 +110,16 @@ def main(argv: list[str] | None = None) -> int:
     if config.rig_tolerances is not None:
         _print_extended(config, rate_hz=args.rate_hz, noise_sigma_mps2=sigma_noise, prior=prior)
     if args.shortest:
+        extended = args.rig_terms and config.rig_tolerances is not None
         found = shortest_plan(plan, rate_hz=args.rate_hz, noise_sigma_mps2=sigma_noise, target_sigma=target,
-                              knob=args.shortest, max_speed_rad_s=limit, prior_sigma=prior)
-        worst = np.max(found.prediction.sigma / target)
+                              knob=args.shortest, max_speed_rad_s=limit, prior_sigma=prior,
+                              rig=config.rig_tolerances if extended else None,
+                              gravity_uncertainty_mps2=config.site.gravity_uncertainty_mps2 if extended else None)
+        ratio = found.judged_sigma / target
         status = 'reaches' if found.reached else 'does NOT reach'
-        print(f'shortest by {args.shortest}: factor {found.factor:.3g} -> {found.plan.duration_s:.1f} s, '
-              f'{status} the target (worst σ/target {worst:.2f})')
+        print(f'shortest by {args.shortest}{" (u_c of the extended model)" if extended else ""}: factor '
+              f'{found.factor:.3g} -> {found.plan.duration_s:.1f} s, {status} the target (worst '
+              f'{"u_c" if extended else "σ"}/target {np.max(ratio):.2f}, {PARAMETER_NAMES[int(np.argmax(ratio))]})')
         if args.write:
             dump_plan(found.plan, args.write)
             print(f'  written to {args.write}')

@@ -156,14 +156,27 @@ class ShortestPlan:
     factor: float
     knob: str
     reached: bool            # False when even the largest factor tried misses the target
+    extended: ExtendedEstimate | None = None   # with ``rig``: the prediction whose u_c was judged
+
+    @property
+    def judged_sigma(self) -> npt.NDArray[np.float64]:
+        """What met (or missed) the target: u_c of the 12 with ``rig``, else the 12-state CRB σ."""
+        if self.extended is not None:
+            out: npt.NDArray[np.float64] = self.extended.combined_sigma[:N_PARAMETERS]
+            return out
+        return self.prediction.sigma
 
 
 def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
                   target_sigma: npt.ArrayLike, knob: Literal['holds', 'speed'] = 'holds',
                   max_factor: float = 20.0, max_speed_rad_s: float | None = None,
                   min_static_hold_s: float = 2.0, prior_sigma: PriorSigma = PriorSigma(),
-                  rel_tol: float = 1e-3) -> ShortestPlan:
+                  rel_tol: float = 1e-3, rig: RigDescription | None = None,
+                  gravity_uncertainty_mps2: float | None = None) -> ShortestPlan:
     """The shortest plan, by scaling the holds (or the speeds), whose CRB meets ``target_sigma`` everywhere.
+
+    With ``rig`` (and the site's ``gravity_uncertainty_mps2``) the judged σ is the extended model's
+    combined u_c of the 12 (predict_extended): the rig terms estimated with them and the type-B rest.
 
     σ falls monotonically with either factor (more data; or, for speed,
     inputs ∝ ω² with the ramps lengthening), so a bisection on the factor
@@ -183,24 +196,35 @@ def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
     else:
         raise ValueError(f'knob must be "holds" or "speed", not {knob!r}')
 
-    def meets(f: float) -> tuple[bool, CrbPrediction]:
-        prediction = predict(build(f), rate_hz=rate_hz, noise_sigma_mps2=noise_sigma_mps2, prior_sigma=prior_sigma)
-        return bool(np.all(prediction.sigma <= target)), prediction
+    if rig is not None and gravity_uncertainty_mps2 is None:
+        raise ValueError('the extended criterion (rig=) needs the site\'s gravity_uncertainty_mps2')
+
+    def meets(f: float) -> tuple[bool, ShortestPlan]:
+        candidate = build(f)
+        prediction = predict(candidate, rate_hz=rate_hz, noise_sigma_mps2=noise_sigma_mps2, prior_sigma=prior_sigma)
+        extended = None
+        if rig is not None:
+            assert gravity_uncertainty_mps2 is not None
+            extended = predict_extended(candidate, rate_hz=rate_hz, noise_sigma_mps2=noise_sigma_mps2, rig=rig,
+                                        gravity_uncertainty_mps2=gravity_uncertainty_mps2, prior_sigma=prior_sigma)
+        found = ShortestPlan(plan=candidate, prediction=prediction, factor=f, knob=knob, reached=True,
+                             extended=extended)
+        return bool(np.all(found.judged_sigma <= target)), found
 
     ok, best = meets(high)
     if not ok:
-        return ShortestPlan(plan=build(high), prediction=best, factor=high, knob=knob, reached=False)
+        return replace(best, reached=False)
     ok_low, at_low = meets(low)
     if ok_low:
-        return ShortestPlan(plan=build(low), prediction=at_low, factor=low, knob=knob, reached=True)
+        return at_low
     while high - low > rel_tol * high:
         mid = 0.5 * (low + high)
-        ok, prediction = meets(mid)
+        ok, found = meets(mid)
         if ok:
-            high, best = mid, prediction
+            high, best = mid, found
         else:
             low = mid
-    return ShortestPlan(plan=build(high), prediction=best, factor=high, knob=knob, reached=True)
+    return best
 
 
 def ramp_time_s(plan: Plan) -> float:

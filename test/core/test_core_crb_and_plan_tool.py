@@ -54,3 +54,28 @@ def test_plan_tool_cli(tmp_path, capsys):
     out = capsys.readouterr().out
     assert 'rank 9/12' in out and out.count('unobservable:') == 3
     assert plan_tool.main([str(tmp_path / 'missing.yaml')]) == 2
+
+
+def test_shortest_plan_by_the_extended_u_c_is_longer_than_by_the_12_state_sigma():
+    """With the rig terms the judged σ is u_c; the rig plan reaches spec/10 with a surveyed site, not without."""
+    from pathlib import Path
+
+    from calib_rig.core.rig_model import load_rig_description
+
+    repo = Path(__file__).resolve().parents[2]
+    plan = load_plan(repo / 'config/plans/rig.yaml')
+    rig = load_rig_description()
+    target = np.r_[np.full(6, 3.4e-4), np.full(3, 1e-3), np.full(3, 0.049)]
+    by_sigma = shortest_plan(plan, rate_hz=200.0, noise_sigma_mps2=NOISE_SIGMA_MPS2, target_sigma=target, knob='speed')
+    by_u_c = shortest_plan(plan, rate_hz=200.0, noise_sigma_mps2=NOISE_SIGMA_MPS2, target_sigma=target, knob='speed',
+                           rig=rig, gravity_uncertainty_mps2=5e-4)
+    assert by_sigma.extended is None and by_u_c.extended is not None
+    assert by_u_c.reached and np.all(by_u_c.judged_sigma <= target)
+    assert by_u_c.plan.duration_s > by_sigma.plan.duration_s
+    # misalign_xy carries the block's rotation about its normal (type-B, no mounting separates it)
+    assert np.argmax(by_u_c.judged_sigma / target) in (0, 2)
+    unsurveyed = shortest_plan(plan, rate_hz=200.0, noise_sigma_mps2=NOISE_SIGMA_MPS2, target_sigma=target,
+                               knob='speed', rig=rig, gravity_uncertainty_mps2=0.026)
+    assert not unsurveyed.reached
+    with pytest.raises(ValueError, match='gravity_uncertainty_mps2'):
+        shortest_plan(plan, rate_hz=200.0, noise_sigma_mps2=NOISE_SIGMA_MPS2, target_sigma=target, rig=rig)

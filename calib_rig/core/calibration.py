@@ -290,7 +290,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
             single_axis_chunks.append(chunk)
         if sums is not None:
             sums.add(stamp_ns=chunk.stamp_ns, measured_mps2=chunk.measured_mps2,
-                     reference_mps2=chunk.reference_mps2, leg_index=chunk.leg_index)
+                     reference_mps2=chunk.reference_mps2, leg_index=chunk.leg_index,
+                     table_omega_rad_s=chunk.table_omega_rad_s)
         history = estimator.update_batch(measured_mps2=chunk.measured_mps2, reference_mps2=chunk.reference_mps2,
                                          history_stride=stride if series is not None else 0)
         n_rest += int(np.count_nonzero(chunk.at_rest))

@@ -116,12 +116,13 @@ def predict_extended(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma
     in_leg = trajectory.leg_index >= 0
     reference, legs = plan_reference_mps2(plan, rate_hz=rate_hz)
     stamps = np.rint(trajectory.time_s[in_leg] * 1e9).astype(np.int64)
+    omega = np.abs(trajectory.omega_rad_s[in_leg])
     sums = ExtendedSums(plan=plan, noise_sigma_mps2=noise_sigma_mps2)
     for start in range(0, len(reference), _PIECE):
         piece = slice(start, start + _PIECE)
         # z = the reference: the model's noiseless reading at nominal; the sums' values do not matter here.
         sums.add(stamp_ns=stamps[piece], measured_mps2=reference[piece], reference_mps2=reference[piece],
-                 leg_index=legs[piece])
+                 leg_index=legs[piece], table_omega_rad_s=omega[piece])
     return estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
                              sensor_prior_sigma=np.sqrt(np.diag(prior_sigma.covariance())))
 

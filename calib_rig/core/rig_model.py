@@ -29,6 +29,13 @@ Columns (each a (3,) sensor-frame vector per pair; ``RIG_TERMS`` order):
   turned 180° about the block's normal (its z axis), C = diag(−1, −1, 1), sees C R_err Cᵀ: δ' = C δ,
   so on such a leg the x and y columns change sign. That is what separates them from the sensor's
   misalignment (which stays with the sensor); δ_z stays exactly a misalignment.
+- ``tilt_<x|y>_rad`` t: the spin axis tilted by λ towards azimuth ψ_t, t = λ (cos ψ_t, sin ψ_t) in the
+  frame of the table's angle at the run's first pair. Gravity in the table frame is then
+  g (sin λ cos(θ − ψ_t), −sin λ sin(θ − ψ_t), cos λ) ≈ g (t_x cos θ + t_y sin θ, −t_x sin θ + t_y cos θ, 1),
+  θ the table's angle since the first pair: ∂a/∂t_x = g T (cos θ, −sin θ, 0), ∂a/∂t_y = g T (sin θ, cos θ, 0).
+  θ is the integral of the table's speed over the pairs (ExtendedSums: |ω| from the reference, its
+  sign from the integral of α within the leg, the table at rest between legs); at rest the tilt is a
+  bias, turning it is a once-per-revolution signal, so the speed separates it.
 - ``gravity_mps2`` δg: ∂a/∂g = T e₃ (no tilt).
 - ``encoder_rate``: an encoder whose angle scale is off by ε reports ω/(1 + ε), α/(1 + ε); the true
   input is (α (1 + ε) r, ω² (1 + ε)² r, g): ∂a/∂ε = T (α r, 2 ω² r, 0).
@@ -57,8 +64,9 @@ from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
 AXES = ('x', 'y', 'z')
 LEVER_ARM_TERMS: tuple[str, ...] = tuple(f'lever_arm_{i}{c}_m' for i in AXES for c in AXES)
 BLOCK_ANGLE_TERMS: tuple[str, ...] = tuple(f'block_angle_{k}_rad' for k in AXES)
+TILT_TERMS: tuple[str, ...] = ('tilt_x_rad', 'tilt_y_rad')
 RIG_TERMS: tuple[str, ...] = ('radius_error_m', *LEVER_ARM_TERMS, 'time_offset_s', 'clock_error_ppm',
-                              *BLOCK_ANGLE_TERMS, 'gravity_mps2', 'encoder_rate')
+                              *BLOCK_ANGLE_TERMS, *TILT_TERMS, 'gravity_mps2', 'encoder_rate')
 RIG_INDEX: dict[str, int] = {name: k for k, name in enumerate(RIG_TERMS)}
 RIG_UNITS: dict[str, str] = {name: ('m' if name.endswith('_m') else 's' if name.endswith('_s') else
                                     'ppm' if name.endswith('_ppm') else 'rad' if name.endswith('_rad') else
@@ -90,11 +98,13 @@ def reference_rate_mps3(stamp_s: npt.ArrayLike, reference_mps2: npt.ArrayLike,
 
 def rig_jacobians(*, reference_mps2: npt.ArrayLike, transforms: npt.ArrayLike, radius_m: float,
                   reference_rate_mps3: npt.ArrayLike, elapsed_s: npt.ArrayLike,
-                  turned: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+                  turned: npt.ArrayLike | None = None,
+                  table_angle_rad: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
     """J = ∂a/∂ρ for every pair, shape (N, 3, N_RIG_TERMS), columns in RIG_TERMS order (module doc).
 
     ``transforms`` (N, 3, 3): each pair's T; ``elapsed_s``: stamp − the first pair's stamp;
-    ``turned`` (N,) bool: the pair's leg has the sensor turned 180° in the block.
+    ``turned`` (N,) bool: the pair's leg has the sensor turned 180° in the block;
+    ``table_angle_rad`` (N,): the table's angle since the first pair (the tilt's columns; 0 if not given).
     """
     a = np.asarray(reference_mps2, dtype=float).reshape(-1, 3)
     t_mat = np.asarray(transforms, dtype=float).reshape(-1, 3, 3)
@@ -129,6 +139,11 @@ def rig_jacobians(*, reference_mps2: npt.ArrayLike, transforms: npt.ArrayLike, r
         e_k = np.zeros(3)
         e_k[k] = 1.0
         j[:, :, RIG_INDEX[name]] = np.cross(a, e_k) * sign[:, k:k + 1]   # a × (C e_k)
+    theta = np.zeros(n) if table_angle_rad is None else np.asarray(table_angle_rad, dtype=float).reshape(-1)
+    cos, sin = np.cos(theta), np.sin(theta)
+    g = f[:, 2]
+    j[:, :, RIG_INDEX['tilt_x_rad']] = sensor(np.stack([g * cos, -g * sin, zero], axis=1))
+    j[:, :, RIG_INDEX['tilt_y_rad']] = sensor(np.stack([g * sin, g * cos, zero], axis=1))
     j[:, :, RIG_INDEX['gravity_mps2']] = t_mat[:, :, 2]                       # T e₃
     j[:, :, RIG_INDEX['encoder_rate']] = sensor(np.stack([f[:, 0], 2.0 * f[:, 1], zero], axis=1))
     return j
@@ -151,6 +166,7 @@ TOLERANCE_TERMS: dict[str, tuple[str, ...]] = {
     'time_offset_s': ('time_offset_s',),
     'clock_error_ppm': ('clock_error_ppm',),
     'block_angle_rad': BLOCK_ANGLE_TERMS,
+    'tilt_rad': TILT_TERMS,
     'encoder_rate': ('encoder_rate',),
 }
 # Terms never tried as estimated states. g: with the radius free the data fix only ratios of lengths
@@ -159,8 +175,8 @@ TOLERANCE_TERMS: dict[str, tuple[str, ...]] = {
 ALWAYS_TYPE_B = ('gravity_mps2', 'encoder_rate')
 # The order candidates are tried in: the terms that act on every axis first (the radius, the timing,
 # the block), then the per-axis lever arms, so a lever arm never takes the place of a common term.
-TRY_ORDER: tuple[str, ...] = ('radius_error_m', 'time_offset_s', 'clock_error_ppm', *BLOCK_ANGLE_TERMS,
-                              *LEVER_ARM_TERMS)
+TRY_ORDER: tuple[str, ...] = ('radius_error_m', 'time_offset_s', 'clock_error_ppm', *TILT_TERMS,
+                              *BLOCK_ANGLE_TERMS, *LEVER_ARM_TERMS)
 DEFAULT_RIG_DESCRIPTION = Path(__file__).resolve().parents[2] / 'config' / 'rig' / 'cell_rig.yaml'
 SQRT3 = math.sqrt(3.0)
 
@@ -246,13 +262,46 @@ class ExtendedSums:
         self.n_used = 0
         self.first_stamp_ns: int | None = None
         self._tail: tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.int64]] | None = None
+        # The table's angle since the first pair, carried from piece to piece (module doc, tilt):
+        # (stamp ns, signed ω, leg, ∫α within the leg, θ) of the last pair seen.
+        self._spin: tuple[int, float, int, float, float] | None = None
+
+    def _table_angle_rad(self, stamp_ns: npt.NDArray[np.int64], reference_mps2: npt.NDArray[np.float64],
+                         table_omega_rad_s: npt.NDArray[np.float64],
+                         leg_index: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+        """θ per pair: the trapezoid integral of the signed speed; the sign of |ω| is that of ∫α dt in the leg."""
+        legs = np.asarray(leg_index, dtype=int)
+        t_mat = self.transforms[legs]
+        alpha = np.einsum('nji,nj->ni', t_mat, reference_mps2)[:, 0] / self.radius_m   # f₁ = α r
+        t = np.asarray(stamp_ns, dtype=np.int64)
+        last_t, last_w, last_leg, last_int, last_theta = self._spin or (int(t[0]), 0.0, int(legs[0]), 0.0, 0.0)
+        dt = np.diff(np.r_[last_t, t]) * 1e-9
+        new_leg = legs != np.r_[last_leg, legs[:-1]]
+        # ∫α dt, restarting at 0 where a leg starts (the table is at rest between legs).
+        increments = alpha * dt
+        increments[new_leg] = 0.0
+        total = np.cumsum(increments)
+        starts = np.flatnonzero(new_leg)
+        base = np.full(len(t), last_int)
+        for k, start in enumerate(starts):
+            end = starts[k + 1] if k + 1 < len(starts) else len(t)
+            base[start:end] = -total[start]
+        integral = base + total
+        omega = np.abs(np.asarray(table_omega_rad_s, dtype=float)) * np.sign(integral)
+        theta = last_theta + np.cumsum(0.5 * (np.r_[last_w, omega[:-1]] + omega) * dt)
+        self._spin = (int(t[-1]), float(omega[-1]), int(legs[-1]), float(integral[-1]), float(theta[-1]))
+        out: npt.NDArray[np.float64] = theta
+        return out
 
     def add(self, *, stamp_ns: npt.NDArray[np.int64], measured_mps2: npt.NDArray[np.float64],
-            reference_mps2: npt.NDArray[np.float64], leg_index: npt.NDArray[np.int64]) -> None:
+            reference_mps2: npt.NDArray[np.float64], leg_index: npt.NDArray[np.int64],
+            table_omega_rad_s: npt.NDArray[np.float64]) -> None:
+        """One piece of pairs, in time order; ``table_omega_rad_s`` the table's |ω| (for its angle, the tilt)."""
         if not len(stamp_ns):
             return
         if self.first_stamp_ns is None:
             self.first_stamp_ns = int(stamp_ns[0])
+        theta = self._table_angle_rad(stamp_ns, reference_mps2, table_omega_rad_s, leg_index)
         # ȧ at a piece's first pair is the central difference across the cut (with the previous piece's last).
         if self._tail is not None:
             s_all = np.r_[self._tail[0], stamp_ns]
@@ -273,7 +322,7 @@ class ExtendedSums:
         a = reference_mps2[used]
         j = rig_jacobians(reference_mps2=a, transforms=self.transforms[legs], radius_m=self.radius_m,
                           reference_rate_mps3=rate[used], elapsed_s=elapsed_all[skip:][used],
-                          turned=self.turned[legs])
+                          turned=self.turned[legs], table_angle_rad=theta[used])
         h = measurement_matrices(a)
         rows = (np.concatenate([h, j], axis=2) * self.weight[None, :, None]).reshape(-1, N_COLUMNS)
         r = ((measured_mps2[used] - h @ nominal_state()) * self.weight[None, :]).reshape(-1)   # R^{-1/2}(z − H x0)

@@ -329,11 +329,13 @@ def pair_output(output: RigOutput, *, plan: Plan, motor_states: tuple[MotorState
     return samples, output.imu_specific_force_sensor_mps2[keep], dict(stream.skipped)
 
 
-def rig_truth(config: RigConfig, *, first_stamp_s: float) -> dict[str, float]:
+def rig_truth(config: RigConfig, *, first_stamp_s: float, first_angle_rad: float = 0.0) -> dict[str, float]:
     """The rig terms of core.rig_model as the simulated rig has them (docs/rig_imperfections.md).
 
     The time offset is the one at the first pair's stamp s0 (the estimate's convention): the true
     time minus the stamp is τ − δ·1e-6·s for a host stamping k / f_s, so at s0 it is τ − δ·1e-6·s0.
+    The tilt is in the frame of the table's angle at the first pair, ``first_angle_rad`` (the
+    estimate's): t = λ (cos(ψ_t − θ0), sin(ψ_t − θ0)).
     """
     geometry, imu = config.geometry, config.imu
     truth = {'radius_error_m': geometry.radius_error_m}
@@ -344,6 +346,9 @@ def rig_truth(config: RigConfig, *, first_stamp_s: float) -> dict[str, float]:
     truth['clock_error_ppm'] = imu.clock_error_ppm
     for axis, value in zip(AXES, geometry.block_angle_error_rad):
         truth[f'block_angle_{axis}_rad'] = float(value)
+    azimuth = geometry.tilt_azimuth_rad - first_angle_rad
+    truth['tilt_x_rad'] = geometry.tilt_rad * math.cos(azimuth)
+    truth['tilt_y_rad'] = geometry.tilt_rad * math.sin(azimuth)
     return truth
 
 
@@ -364,7 +369,10 @@ def run_offline(plan: Plan, *, config: RigConfig, truth: SensorTruth, seed: int,
     if len(samples) == 0:
         raise SimError(f'plan {plan.name}: no IMU sample could be paired with a reference')
     windows = leg_windows(states)
+    first_s = float(samples.stamp_ns[0]) * 1e-9     # the first pair: the table at rest in the first hold
     return OfflineRun(samples=samples, true_input_mps2=true_input, leg_windows_s=windows, end_time_s=windows[-1][1],
                       skipped=skipped, imu_rate_hz=config.imu.sample_rate_hz, truth=truth, motor_states=states,
                       output=output if keep_output else None,
-                      rig_truth=rig_truth(config, first_stamp_s=float(samples.stamp_ns[0]) * 1e-9))
+                      rig_truth=rig_truth(config, first_stamp_s=first_s,
+                                          first_angle_rad=float(np.interp(first_s, output.imu_motion.time_s,
+                                                                          output.imu_motion.angle_rad))))

@@ -13,4 +13,5 @@ tolerances:
   time_offset_s: 0.005      # IMU and encoder stamps agree to +-5 ms
   clock_error_ppm: 100.0    # the IMU's crystal within +-100 ppm
   block_angle_rad: 0.0005   # the block's faces within +-0.5 mrad (0.03 deg) of nominal, about each block axis
+  tilt_rad: 0.0015          # the spin axis within 1.5 mrad of vertical, per component (the thesis measured up to 0.0015 rad)
   encoder_rate: 1.0e-4      # the encoder's angle scale within +-1e-4 (its integral nonlinearity, taken as a scale error)

@@ -20,6 +20,7 @@ from calib_rig.core.rig_model import (
     LEVER_ARM_TERMS,
     RIG_INDEX,
     RIG_TERMS,
+    TILT_TERMS,
     TURNED_180,
     ExtendedSums,
     estimate_extended,
@@ -119,6 +120,7 @@ GOOD = """tolerances:
   time_offset_s: 0.005
   clock_error_ppm: 100.0
   block_angle_rad: 0.0005
+  tilt_rad: 0.0015
   encoder_rate: 1.0e-4
 """
 
@@ -158,15 +160,20 @@ def _synthetic_sums(plan, *, rho, sigma_mps2=0.11, seed=5, rate_hz=100.0):
     stamps = np.rint(t * 1e9).astype(np.int64)
     transforms = np.array([leg.transform() for leg in plan.legs])[legs]
     turned = np.array([leg.sensor_turned_180 for leg in plan.legs])[legs]
+    omega = np.abs(trajectory.omega_rad_s[trajectory.leg_index >= 0])
+    # The table's angle as the sums integrate it (|ω| signed by ∫α): the tilt's columns depend on it.
+    theta = ExtendedSums(plan=plan, noise_sigma_mps2=sigma_mps2)._table_angle_rad(stamps, a, omega, legs)
     j = rig_jacobians(reference_mps2=a, transforms=transforms, radius_m=plan.radius_m,
-                      reference_rate_mps3=reference_rate_mps3(t, a, legs), elapsed_s=t - t[0], turned=turned)
+                      reference_rate_mps3=reference_rate_mps3(t, a, legs), elapsed_s=t - t[0], turned=turned,
+                      table_angle_rad=theta)
     x = nominal_state() + np.r_[np.full(6, 1e-3), np.full(3, 2e-3), np.full(3, 0.1)]
     rng = np.random.default_rng(seed)
     z = measurement_matrices(a) @ x + j @ rho + rng.normal(0.0, sigma_mps2, a.shape)
     sums = ExtendedSums(plan=plan, noise_sigma_mps2=sigma_mps2)
     for start in range(0, len(a), 5000):       # in pieces, as calibrate feeds it
         sl = slice(start, start + 5000)
-        sums.add(stamp_ns=stamps[sl], measured_mps2=z[sl], reference_mps2=a[sl], leg_index=legs[sl])
+        sums.add(stamp_ns=stamps[sl], measured_mps2=z[sl], reference_mps2=a[sl], leg_index=legs[sl],
+                 table_omega_rad_s=omega[sl])
     return sums, x, (a, z, j, legs)
 
 
@@ -178,10 +185,11 @@ def test_the_batch_solution_equals_the_sequential_kalman_filter_over_the_extende
     rig = load_rig_description()
     prior = np.sqrt(np.diag(PriorSigma().covariance()))
     result = estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=1e-4, sensor_prior_sigma=prior)
-    # The ramps determine the timing; the lever arms, separable but barely informed on two mountings,
-    # are estimated too, from their tolerance as prior.
-    assert set(result.estimated_rig_terms) == {'time_offset_s', 'clock_error_ppm', *LEVER_ARM_TERMS}
-    assert [n for n in result.estimated_rig_terms if result.determined[n]] == ['time_offset_s', 'clock_error_ppm']
+    # The ramps determine the timing, the turning table the tilt; the lever arms, separable but barely
+    # informed on two mountings, are estimated too, from their tolerance as prior.
+    assert set(result.estimated_rig_terms) == {'time_offset_s', 'clock_error_ppm', *TILT_TERMS, *LEVER_ARM_TERMS}
+    assert [n for n in result.estimated_rig_terms if result.determined[n]] == ['time_offset_s', 'clock_error_ppm',
+                                                                                *TILT_TERMS]
     # filterpy, one pair at a time (Q = 0, Joseph form), over the same state and prior.
     cols = [COLUMN_NAMES.index(n) for n in result.names]
     kf = KalmanFilter(dim_x=len(cols), dim_z=3)
@@ -245,7 +253,8 @@ def _exact_two_way_data(plan, *, block_rad, rate_hz=100.0, sigma_mps2=0.11, seed
     rng = np.random.default_rng(seed)
     z = measurement_matrices(true_input) @ x + rng.normal(0.0, sigma_mps2, a.shape)
     sums = ExtendedSums(plan=plan, noise_sigma_mps2=sigma_mps2)
-    sums.add(stamp_ns=np.rint(t * 1e9).astype(np.int64), measured_mps2=z, reference_mps2=a, leg_index=legs)
+    sums.add(stamp_ns=np.rint(t * 1e9).astype(np.int64), measured_mps2=z, reference_mps2=a, leg_index=legs,
+             table_omega_rad_s=np.abs(trajectory.omega_rad_s[trajectory.leg_index >= 0]))
     return sums, x
 
 
@@ -339,3 +348,42 @@ def test_the_cell_configuration_reads_the_rig_file_once_and_refuses_a_bad_one(tm
     bad = _write(tmp_path, GOOD + 'extra: 1\n')
     with pytest.raises(ParameterFileError, match=f'{bad}: unknown key extra'):
         build_cell_config(**kwargs, rig_tolerances_file=bad)
+
+
+def test_the_tilt_columns_are_the_first_order_change_of_the_tilted_gravity():
+    """Gravity in the table frame g (sin λ cos(θ − ψ), −sin λ sin(θ − ψ), cos λ) at t = λ (cos ψ, sin ψ)."""
+    rng = np.random.default_rng(4)
+    transform = mounting_transform(phi_rad=0.4, psi_rad=-0.7, theta_rad=1.3)
+    theta = rng.uniform(-20.0, 20.0, 5)
+    a = np.repeat((transform @ np.array([0.0, 0.0, G_MPS2]))[None], len(theta), 0)
+    j = rig_jacobians(reference_mps2=a, transforms=np.repeat(transform[None], len(theta), 0), radius_m=RADIUS_M,
+                      reference_rate_mps3=np.zeros_like(a), elapsed_s=np.zeros(len(theta)), table_angle_rad=theta)
+
+    def tilted(tx, ty):
+        lam, psi = math.hypot(tx, ty), math.atan2(ty, tx)
+        g = G_MPS2 * np.stack([np.sin(lam) * np.cos(theta - psi), -np.sin(lam) * np.sin(theta - psi),
+                               np.full_like(theta, np.cos(lam))], axis=1)
+        return g @ transform.T
+
+    h = 1e-7
+    for name, (tx, ty) in (('tilt_x_rad', (h, 0.0)), ('tilt_y_rad', (0.0, h))):
+        numeric = (tilted(tx, ty) - a) / h
+        np.testing.assert_allclose(j[:, :, RIG_INDEX[name]], numeric, atol=1e-5, err_msg=name)
+
+
+def test_the_sums_follow_the_table_angle_through_both_directions_and_a_remount():
+    """θ from |ω| signed by ∫α, piece by piece: the idealised trajectory's own angle, to the trapezoid's error."""
+    from calib_rig.core.crb import plan_reference_mps2
+    from calib_rig.core.plan import sample_trajectory
+
+    plan = load_plan(REPO / 'config/plans/default.yaml')
+    a, legs = plan_reference_mps2(plan, rate_hz=200.0)
+    trajectory = sample_trajectory(plan, rate_hz=200.0)
+    in_leg = trajectory.leg_index >= 0
+    stamps = np.rint(trajectory.time_s[in_leg] * 1e9).astype(np.int64)
+    omega = np.abs(trajectory.omega_rad_s[in_leg])
+    sums = ExtendedSums(plan=plan, noise_sigma_mps2=0.11)
+    theta = np.concatenate([sums._table_angle_rad(stamps[k:k + 3000], a[k:k + 3000], omega[k:k + 3000],
+                                                  legs[k:k + 3000]) for k in range(0, len(a), 3000)])
+    true = trajectory.angle_rad[in_leg] - trajectory.angle_rad[in_leg][0]
+    assert np.max(np.abs(theta - true)) < 0.01, np.max(np.abs(theta - true))

@@ -4,6 +4,7 @@ simulator, the cell's own reference fit and calibrate(rig=...)."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from calib_rig.core.observability import candidate_mountings
 from calib_rig.core.parameters import PARAMETER_NAMES, load_truth
 from calib_rig.core.plan import Leg, load_plan, with_extra_leg
 from calib_rig.core.results import read_calibration
-from calib_rig.core.rig_model import LEVER_ARM_TERMS, load_rig_description
+from calib_rig.core.rig_model import LEVER_ARM_TERMS, TILT_TERMS, load_rig_description
 from calib_rig.core.site import Site
 from calib_rig.core.spec import load_spec
 from calib_rig.sim.config import LeverArmsConfig, load_rig_config
@@ -68,8 +69,10 @@ def test_the_extended_estimate_covers_the_truth_and_says_what_the_plan_cannot_de
     # Two mountings with gravity along one line: the radius looks exactly like an anisotropic scale;
     # the lever arms are separable but barely informed, so they are estimated from their tolerance as
     # prior and stay undetermined; the time offset and the clock are determined by the ramps.
-    assert set(extended.estimated_rig_terms) == {'time_offset_s', 'clock_error_ppm', *LEVER_ARM_TERMS}
-    assert [n for n in extended.estimated_rig_terms if extended.determined[n]] == ['time_offset_s', 'clock_error_ppm']
+    # (The tilt, none here, is determined by the turning table: a once-per-revolution signal.)
+    assert set(extended.estimated_rig_terms) == {'time_offset_s', 'clock_error_ppm', *TILT_TERMS, *LEVER_ARM_TERMS}
+    assert [n for n in extended.estimated_rig_terms if extended.determined[n]] == ['time_offset_s', 'clock_error_ppm',
+                                                                                  *TILT_TERMS]
     type_b = [t.name for t in extended.type_b]
     assert {'radius_error_m', 'gravity_mps2', 'encoder_rate'} <= set(type_b)
     error = outcome.estimate.state - truth.state
@@ -79,7 +82,7 @@ def test_the_extended_estimate_covers_the_truth_and_says_what_the_plan_cannot_de
     assert np.max(np.abs(error / extended.statistical_sigma[:12])) > 5.0
     document = yaml.safe_load((tmp_path / 'calibration.yaml').read_text())
     rig_doc = document['rig']
-    for name in ('time_offset_s', 'clock_error_ppm'):
+    for name in ('time_offset_s', 'clock_error_ppm', *TILT_TERMS):
         entry, sim = rig_doc['parameters'][name], rig_doc['simulation'][name]
         assert entry['observable'] and abs(sim['error_over_sigma']) <= 3.0, (name, entry, sim)
     # Undetermined rig terms are said to be so, never a number.
@@ -227,3 +230,22 @@ def test_alpha_omega_and_the_reference_rate_taken_from_the_pairs_match_the_simul
     assert abs(slope - 1.0) < 0.01, slope
     rms = float(np.sqrt(np.mean(rate_true[clean] ** 2)))
     assert float(np.sqrt(np.mean((rate_ref - rate_true)[clean] ** 2))) < 0.2 * rms
+
+
+def test_a_tilted_spin_axis_is_estimated_from_the_turning_table(setting):
+    """The thesis's 0.0015 rad tilt: at rest it is a bias, turning a once-per-revolution signal, which
+    determines it; the sensor's 12 stay covered."""
+    spec, config, truth, plan, rig = setting
+    run = run_offline(plan, config=_rig(config, geometry=dict(tilt_rad=0.0015, tilt_azimuth_rad=0.7)),
+                      truth=truth, seed=SEED + 3)
+    outcome = run.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED)
+    extended = outcome.extended
+    assert all(extended.determined[name] for name in TILT_TERMS)
+    for name, sim in outcome.calibration.rig['simulation'].items():
+        if name in TILT_TERMS:
+            assert abs(sim['error_over_sigma']) <= 3.0, (name, sim)
+    tilt = math.hypot(*(extended.state[extended.names.index(n)] for n in TILT_TERMS))
+    assert tilt == pytest.approx(0.0015, abs=3 * max(extended.statistical_sigma[extended.names.index(n)]
+                                                     for n in TILT_TERMS))
+    error = outcome.estimate.state - truth.state
+    assert np.all(np.abs(error / extended.combined_sigma[:12]) <= 3.0), error / extended.combined_sigma[:12]

@@ -13,6 +13,9 @@ all runs and parameters: mean (e/σ)² (honest: 1), 2σ coverage, and per parame
 its standard error (a systematic error shows as a mean beyond 3 standard errors); and per run how
 far the live stamps are from the samples' true times (bench/live_stamps.py). ``--restamp`` also
 replays each bag with true stamps, which says how much of each error the stamps made.
+``--draw-rig`` draws each run's rig errors as bench/rig_honesty.py does (radius, lever arms, block,
+tilt, IMU timing, g), tells the cell their tolerances and a surveyed site, and runs it with
+``--rig-terms``: the errors are then over the combined u_c of the run's uncertainty budget.
 Everything this script starts is ended by its pid, also on failure or Ctrl-C.
 """
 
@@ -34,6 +37,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import live_stamps  # noqa: E402
+import rig_honesty  # noqa: E402
 from calib_rig.core.cell_config import load_cell_config  # noqa: E402
 from calib_rig.core.parameters import N_PARAMETERS, PARAMETER_NAMES, nominal_state  # noqa: E402
 from calib_rig.core.results import read_calibration  # noqa: E402
@@ -68,10 +72,10 @@ def _what_ran(rows: list[dict]) -> str:
 
 
 def run_cell(run_dir: Path, *, truth_file: Path, seed: int, plan: Path, sim_rig: Path | None,
-             imu_rate_hz: float | None, timeout_s: float) -> dict:
+             imu_rate_hz: float | None, timeout_s: float, extra: tuple[str, ...] = ()) -> dict:
     domain, claim = claim_ros_domain(seed=os.getpid() * 13 + seed)
     argv = [sys.executable, '-m', 'calib_rig.cell', '--plan', str(plan), '--truth', str(truth_file),
-            '--seed', str(seed), '--out', str(run_dir), '--quiet']
+            '--seed', str(seed), '--out', str(run_dir), '--quiet', *extra]
     if sim_rig is not None:
         argv += ['--rig', str(sim_rig)]
     if imu_rate_hz is not None:
@@ -100,13 +104,49 @@ def run_cell(run_dir: Path, *, truth_file: Path, seed: int, plan: Path, sim_rig:
 
 
 def errors_in_sigma(run_dir: Path) -> dict[str, float]:
-    """(live − truth) / σ per determined parameter; empty without a result."""
+    """(live − truth) / u per determined parameter, u the combined u_c where the run estimated the rig
+    terms (its uncertainty section), else σ; empty without a result."""
     if not (run_dir / 'calibration.yaml').is_file():
         return {}
     result = read_calibration(run_dir / 'calibration.yaml')
     truth = yaml.safe_load((run_dir.parent / f'{run_dir.name}.truth.yaml').read_text())['parameters']
-    return {p.name: (p.value - truth[p.name]) / p.sigma for p in result.parameters
-            if p.value is not None and p.sigma}
+    budget = (result.uncertainty or {}).get('parameters') or {}
+    return {p.name: (p.value - truth[p.name]) / (budget[p.name]['combined'] if p.name in budget else p.sigma)
+            for p in result.parameters if p.value is not None and p.sigma}
+
+
+def drawn_rig_files(work: Path, index: int, seed: int) -> tuple[Path, Path]:
+    """The run's simulated rig and site files, its rig errors drawn as bench/rig_honesty.py draws them."""
+    spec = load_spec(DEFAULT_SPEC)
+    drawn, _, site = rig_honesty.draw(seed, spec=spec, base_rig=load_rig_config(live_stamps.DEFAULT_SIM_RIG),
+                                      site_mode='surveyed')
+    g, imu = drawn.geometry, drawn.imu
+    document = {'imu': {'time_offset_s': imu.time_offset_s, 'clock_error_ppm': imu.clock_error_ppm},
+                'geometry': {'radius_error_m': g.radius_error_m, 'tilt_rad': g.tilt_rad,
+                             'tilt_azimuth_rad': g.tilt_azimuth_rad,
+                             'lever_arms_m': {axis: [float(v) for v in row]
+                                              for axis, row in zip('xyz', g.lever_arms_m.as_rows())},
+                             'block_angle_error_rad': [float(v) for v in g.block_angle_error_rad]},
+                'site': {'gravity_mps2': drawn.site.gravity_mps2}}
+    sim_rig = work / f'run_{index:02d}.sim_rig.yaml'
+    sim_rig.write_text(yaml.safe_dump(document, sort_keys=False))
+    site_file = work / f'run_{index:02d}.site.yaml'
+    site_file.write_text(yaml.safe_dump({'description': site.how, 'gravity_mps2': site.gravity_mps2,
+                                         'gravity_uncertainty_mps2': site.gravity_uncertainty_mps2}))
+    return sim_rig, site_file
+
+
+def cell_rig_file(work: Path) -> Path:
+    """The rig file the cell is told: the tolerances the errors are drawn within."""
+    h = rig_honesty.CELL_RIG.half_width
+    tolerances = {'radius_error_m': h['radius_error_m'], 'lever_arm_m': h['lever_arm_xx_m'],
+                  'time_offset_s': h['time_offset_s'], 'clock_error_ppm': h['clock_error_ppm'],
+                  'block_angle_rad': h['block_angle_x_rad'], 'tilt_rad': h['tilt_x_rad'],
+                  'encoder_rate': h['encoder_rate']}
+    path = work / 'cell_rig.yaml'
+    path.write_text(yaml.safe_dump({'description': 'bench/live_honesty.py --draw-rig: the drawn tolerances',
+                                    'tolerances': tolerances}))
+    return path
 
 
 def summary(rows: list[dict]) -> list[str]:
@@ -168,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--from-runs', type=Path, default=None, help='analyse the runs in this work folder again')
     parser.add_argument('--plan', type=Path, default=DEFAULT_PLAN)
     parser.add_argument('--sim-rig', type=Path, default=None, help='the simulated rig (default: the ideal one)')
+    parser.add_argument('--draw-rig', action='store_true',
+                        help='each run\'s rig errors drawn as bench/rig_honesty.py draws them, the cell told their '
+                             'tolerances and a surveyed site, and run with --rig-terms (errors over u_c)')
     parser.add_argument('--imu-rate-hz', type=float, default=None)
     parser.add_argument('--first-seed', type=int, default=100)
     parser.add_argument('--timeout-s', type=float, default=900.0)
@@ -191,16 +234,22 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = work / f'run_{i:02d}'
             truth_file = work / f'run_{i:02d}.truth.yaml'
             truth_file.write_text(yaml.safe_dump(truth_document(spec, rng), sort_keys=False))
-            row = run_cell(run_dir, truth_file=truth_file, seed=seed, plan=args.plan, sim_rig=args.sim_rig,
-                           imu_rate_hz=args.imu_rate_hz, timeout_s=args.timeout_s)
+            sim_rig, extra = args.sim_rig, ()
+            if args.draw_rig:
+                sim_rig, site_file = drawn_rig_files(work, i, seed)
+                extra = ('--rig-terms', '--rig-tolerances', str(cell_rig_file(work)), '--site', str(site_file))
+            row = run_cell(run_dir, truth_file=truth_file, seed=seed, plan=args.plan, sim_rig=sim_rig,
+                           imu_rate_hz=args.imu_rate_hz, timeout_s=args.timeout_s, extra=extra)
+            row['sim_rig'] = str(sim_rig) if sim_rig is not None else None
             rows.append(row)
             (work / 'runs.json').write_text(json.dumps(rows, indent=1))
             print(f'run {i}: exit {row["exit"]} in {row["wall_s"]:.0f} s', flush=True)
     for row in rows:
         run_dir = Path(row['run'])
         row['e_sigma'] = errors_in_sigma(run_dir)
+        run_rig = load_rig_config(row['sim_rig']) if row.get('sim_rig') else rig
         try:
-            row['stamps'] = {k: vars(v) for k, v in vars(live_stamps.run_stamps(run_dir, rig)).items()
+            row['stamps'] = {k: vars(v) for k, v in vars(live_stamps.run_stamps(run_dir, run_rig)).items()
                              if isinstance(v, live_stamps.Spread)}
         except live_stamps.StampsError as exc:
             row['stamps'] = None
@@ -212,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
                 for old in restamp_dir.glob('*'):
                     subprocess.run(['rm', '-rf', str(old)], check=True)
                 try:
-                    effect = live_stamps.restamp_effect(run_dir, rig, restamp_dir)
+                    effect = live_stamps.restamp_effect(run_dir, run_rig, restamp_dir)
                 except live_stamps.StampsError as exc:   # that run's effect is unknown; the others still count
                     print(f'{run_dir.name}: no restamp effect: {exc}', file=sys.stderr)
                     row['restamp'] = None

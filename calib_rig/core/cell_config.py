@@ -51,7 +51,7 @@ from calib_rig.core.node_params import NODE_PARAMETERS, parse_params_document
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2, SensorTruth, parse_truth
 from calib_rig.core.plan import Plan, check_plan_limits, parse_plan
 from calib_rig.core.rig_model import DEFAULT_RIG_DESCRIPTION, RigDescription, parse_rig_description
-from calib_rig.core.site import Site, site_from_mapping
+from calib_rig.core.site import Site, parse_site
 from calib_rig.core.spec import SensorSpec, parse_spec
 from calib_rig.core.yaml_files import parse_yaml_text, read_text_file
 from calib_rig.devices.imu_protocol import IMU_INTERNAL_SAMPLE_RATE_HZ
@@ -202,8 +202,7 @@ def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simula
     truth = parse_truth(files['truth'].text, source=files['truth'].path) if 'truth' in files else None
     site = _UNSURVEYED_SITE
     if 'site' in files:
-        site = site_from_mapping(parse_yaml_text(files['site'].text, source=files['site'].path, what='site file'),
-                                 source=files['site'].path)
+        site = parse_site(files['site'].text, source=files['site'].path)
     rig_tolerances = None
     if 'rig_tolerances' in files:
         rig_tolerances = parse_rig_description(files['rig_tolerances'].text, source=files['rig_tolerances'].path)

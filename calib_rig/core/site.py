@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from calib_rig.core.errors import ParameterFileError
-from calib_rig.core.yaml_files import load_yaml_file
+from calib_rig.core.yaml_files import load_yaml_file, parse_yaml_text
 
 # WGS 84 (NIMA TR8350.2): equatorial normal gravity, Somigliana's constant, first eccentricity squared.
 WGS84_GRAVITY_EQUATOR_MPS2 = 9.7803253359
@@ -107,3 +107,8 @@ def site_from_mapping(document: Any, *, source: str) -> Site:
 def load_site(path: str | Path) -> Site:
     """A site file (module doc); ParameterFileError naming the file and the key when it is not one."""
     return site_from_mapping(load_yaml_file(path, what='site file'), source=str(path))
+
+
+def parse_site(text: str, *, source: str) -> Site:
+    """A site file's text (a recorded copy); ParameterFileError naming ``source`` and the key."""
+    return site_from_mapping(parse_yaml_text(text, source=source, what='site file'), source=source)

@@ -40,9 +40,8 @@ from calib_rig.core.plan_runner import RunState
 from calib_rig.core.results import write_calibration
 from calib_rig.core.rig_model import RigDescription, load_rig_description, parse_rig_description
 from calib_rig.core.run_config import DEFAULT_PAIR_MEMORY_S, EstimatorConfig, parse_estimator_config
-from calib_rig.core.site import Site, load_site, site_from_mapping
+from calib_rig.core.site import Site, load_site, parse_site
 from calib_rig.core.spec import SensorSpec, load_spec, parse_spec
-from calib_rig.core.yaml_files import parse_yaml_text
 from calib_rig.replay.cdr import EXPECTED_TYPES, make_decoder, stamp_ns
 from calib_rig.replay.compare import LiveComparison, compare_with_live, explain
 from calib_rig.replay.errors import ReplayError
@@ -160,8 +159,7 @@ def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None,
         if site:
             site_obj = load_site(site)
         elif 'site' in recorded:
-            site_obj = site_from_mapping(parse_yaml_text(recorded['site'].text, source=source('site'),
-                                                         what='site file'), source=source('site'))
+            site_obj = parse_site(recorded['site'].text, source=source('site'))
         else:
             raise ReplayError(f'{bag.path}: the rig terms need the site (its g\'s uncertainty), and the bag '
                               'recorded none: give --site FILE')

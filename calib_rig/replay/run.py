@@ -147,22 +147,19 @@ def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None,
                  parse_truth(recorded['truth'].text, source=source('truth')) if 'truth' in recorded else None)
     # The rig terms as the live run had them, unless told (rig_terms); the files as recorded, unless given.
     extended = rig_terms if rig_terms is not None else bool(config is not None and config.estimate_rig_terms)
+
+    def given_or_recorded(kind: str, given: Path | str | None, load: Any, parse: Any, what: str, option: str) -> Any:
+        if given:
+            return load(given)
+        if kind in recorded:
+            return parse(recorded[kind].text, source=source(kind))
+        raise ReplayError(f'{bag.path}: the rig terms need {what}, and the bag recorded none: give {option} FILE')
+
     rig_obj = site_obj = None
     if extended:
-        if rig_tolerances:
-            rig_obj = load_rig_description(rig_tolerances)
-        elif 'rig_tolerances' in recorded:
-            rig_obj = parse_rig_description(recorded['rig_tolerances'].text, source=source('rig_tolerances'))
-        else:
-            raise ReplayError(f'{bag.path}: the rig terms need the rig file, and the bag recorded none: '
-                              'give --rig-tolerances FILE')
-        if site:
-            site_obj = load_site(site)
-        elif 'site' in recorded:
-            site_obj = parse_site(recorded['site'].text, source=source('site'))
-        else:
-            raise ReplayError(f'{bag.path}: the rig terms need the site (its g\'s uncertainty), and the bag '
-                              'recorded none: give --site FILE')
+        rig_obj = given_or_recorded('rig_tolerances', rig_tolerances, load_rig_description, parse_rig_description,
+                                    'the rig file', '--rig-tolerances')
+        site_obj = given_or_recorded('site', site, load_site, parse_site, "the site (its g's uncertainty)", '--site')
     return ReplaySettings(
         rig=rig_obj, site=site_obj,
         noise_model=noise_model or (config.noise_model if config else DEFAULT_NOISE_MODEL),

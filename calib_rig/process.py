@@ -7,15 +7,39 @@ SIGTERM, then SIGKILL, each after a grace period.
 
 from __future__ import annotations
 
+import ctypes
 import fcntl
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
+
+# Set by the cell runner in the environment of each process it starts: the runner's pid.
+RUNNER_PID_ENV = 'CALIB_RIG_RUNNER_PID'
+_PR_SET_PDEATHSIG = 1   # linux/prctl.h
+
+
+def end_with_runner() -> None:
+    """In a process the cell runner started: be sent SIGTERM (a clean stop) when the runner dies.
+
+    A runner killed outright (SIGKILL, the OOM killer) cannot stop its children; without this the motor
+    node would go on turning the table with nobody watching and the recorder would hold the bag open.
+    Linux's PR_SET_PDEATHSIG does it in the kernel. The variable is taken out of the environment so that
+    a process this one starts is not tied to the runner; started by anyone else, nothing changes.
+    """
+    runner_pid = os.environ.pop(RUNNER_PID_ENV, '')
+    if not runner_pid.isdigit() or not sys.platform.startswith('linux'):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+        return
+    if os.getppid() != int(runner_pid):   # the runner died before the request was in place
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 @dataclass

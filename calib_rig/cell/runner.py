@@ -47,6 +47,7 @@ from calib_rig.core.rig_model import DEFAULT_RIG_DESCRIPTION
 from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.process import (
     PRIVATE_ENVIRONMENTS,
+    RUNNER_PID_ENV,
     ProcessGroup,
     apply_environment,
     claim_ros_domain,
@@ -295,7 +296,9 @@ def run(args) -> Outcome:
     if private_domain == factory_domain:
         raise RunFailed(f'the private domain {private_domain} is the factory domain: the cell would be on the '
                         'factory network; choose another --private-domain', outcome=Outcome.BAD_INPUT)
-    env = apply_environment(dict(os.environ, ROS_DOMAIN_ID=str(private_domain), PYTHONUNBUFFERED='1'),
+    # RUNNER_PID_ENV: each process started stops when this one dies, even by SIGKILL (end_with_runner).
+    env = apply_environment(dict(os.environ, ROS_DOMAIN_ID=str(private_domain), PYTHONUNBUFFERED='1',
+                                 **{RUNNER_PID_ENV: str(os.getpid())}),
                             private_environment(args.private_transport))
     os.environ.clear()
     os.environ.update(env)

@@ -34,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from calib_rig.core.cell_config import CellConfig, load_cell_config
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.node_params import NODE_PARAMETERS, NodeParameter
+from calib_rig.process import end_with_runner
 from calib_rig.topics import TOPIC_DIAGNOSTICS
 
 # Sensor streams: best effort, keep last (REP-2003 sensor data); the IMU at 819.2 Hz
@@ -497,6 +498,7 @@ def run_node(node_factory: Callable[[], Node], args=None, *, spin: Callable[[Nod
     Exit status: 0 after a clean stop (Ctrl-C, SIGTERM, or the node asking to finish),
     2 on a startup error (bad parameter, file, port), 1 when the node failed while running.
     """
+    end_with_runner()
     rclpy.init(args=args)
     node = None
     status = 0

@@ -135,7 +135,7 @@ from calib_rig.nodes.common import (
     key_values,
     message_class,
 )
-from calib_rig.process import PRIVATE_ENVIRONMENTS
+from calib_rig.process import PRIVATE_ENVIRONMENTS, end_with_runner
 from calib_rig.topics import GATEWAY_OPTIONAL_TOPICS, GATEWAY_TOPICS
 
 NODE_NAME = 'gateway'
@@ -389,6 +389,7 @@ def _raise_keyboard_interrupt(signum, frame):
 
 
 def main(argv=None) -> int:
+    end_with_runner()
     args = _parse_args(sys.argv[1:] if argv is None else argv)
     gateway = None
     try:

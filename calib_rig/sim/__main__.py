@@ -24,6 +24,7 @@ from typing import NoReturn
 
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.parameters import load_truth
+from calib_rig.process import end_with_runner
 from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
 from calib_rig.sim.errors import SimError
 from calib_rig.sim.pty_server import RigPtyServer
@@ -79,6 +80,7 @@ def _write_atomically(path: Path, text: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    end_with_runner()
     try:
         args, rig = _setup(argv)
     except (_UsageError, ParameterFileError, SimError) as exc:

@@ -209,6 +209,36 @@ def test_ctrl_c_stops_the_table_first_then_everything(tmp_path, ros_env, ros_dom
     assert (run_dir / 'bag' / 'metadata.yaml').is_file()
 
 
+def test_a_runner_killed_outright_takes_every_process_with_it_and_the_bag_is_closed(
+        tmp_path, ros_env, ros_domain_id, processes):
+    """SIGKILL of the runner alone (not its group; the OOM killer does this): each node, the recorder and the
+    simulator are sent SIGTERM by the kernel (end_with_runner), so none goes on turning the table, and the
+    recorder closes the bag."""
+    import os
+    cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
+    pids = yaml.safe_load((run_dir / 'pids.yaml').read_text())
+    assert {'simulator', 'recorder', 'motor_command', 'estimator'} <= set(pids), pids
+    os.kill(cell.pid, signal.SIGKILL)
+    cell.popen.communicate(timeout=30)
+
+    def alive() -> list[str]:
+        """Names still running (an ended orphan is a zombie until pid 1 reaps it: ended)."""
+        out = []
+        for name, pid in pids.items():
+            try:
+                state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+            except (FileNotFoundError, ProcessLookupError):
+                continue
+            if state != 'Z':
+                out.append(name)
+        return out
+
+    _wait_for(lambda: not alive(), 30, 'every process of the killed runner to end', None)
+    assert (run_dir / 'bag' / 'metadata.yaml').is_file()   # closed by the recorder, not recovered
+    with BagReader(run_dir / 'bag') as bag:
+        assert bag.topics[bag.resolve('imu/data_raw')].count > 0
+
+
 BAD_INPUT = ['speed_above_limit', 'unknown_plan_key', 'missing_port', 'parameter_out_of_range', 'misspelled_key',
              'spec_for_8_g', 'rate_given_as_parameter']
 

@@ -16,6 +16,7 @@ replays each bag with true stamps, which says how much of each error the stamps 
 ``--draw-rig`` draws each run's rig errors as bench/rig_honesty.py does (radius, lever arms, block,
 tilt, IMU timing, g), tells the cell their tolerances and a surveyed site, and runs it with
 ``--rig-terms``: the errors are then over the combined u_c of the run's uncertainty budget.
+Without it the runs are ``--no-rig-terms``: the 12-state σ on the ideal rig.
 Everything this script starts is ended by its pid, also on failure or Ctrl-C.
 """
 
@@ -234,7 +235,9 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = work / f'run_{i:02d}'
             truth_file = work / f'run_{i:02d}.truth.yaml'
             truth_file.write_text(yaml.safe_dump(truth_document(spec, rng), sort_keys=False))
-            sim_rig, extra = args.sim_rig, ()
+            # Without --draw-rig the measurement is of the 12-state σ on the ideal rig (RESULTS.md), which
+            # the cell's default (rig terms estimated, the verdict on u_c) no longer gives unasked.
+            sim_rig, extra = args.sim_rig, ('--no-rig-terms',)
             if args.draw_rig:
                 sim_rig, site_file = drawn_rig_files(work, i, seed)
                 extra = ('--rig-terms', '--rig-tolerances', str(cell_rig_file(work)), '--site', str(site_file))

@@ -54,7 +54,7 @@ RESULTS = REPO / 'bench' / 'RESULTS.md'
 SECTION = '## Rig honesty: coverage with the rig errors drawn (offline)'
 SPEC_FILE = REPO / 'config' / 'sensors' / 'adis16400.yaml'
 SIM_RIG_FILE = REPO / 'config' / 'rig' / 'sim_rig.yaml'
-PLANS = {'default': REPO / 'config' / 'plans' / 'default.yaml', 'rig': REPO / 'config' / 'plans' / 'rig.yaml'}
+PLANS = {name: REPO / 'config' / 'plans' / f'{name}.yaml' for name in ('default', 'rig', 'rig_fast')}
 # The tolerances the rig errors are drawn within (issue 11, item 5), as half-widths of rectangles.
 RADIUS_M = 0.001
 LEVER_ARM_M = 0.003
@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--seeds', type=int, default=50, help='seeds per plan and site (default 50)')
     p.add_argument('--first-seed', type=int, default=1000)
-    p.add_argument('--plans', nargs='+', default=list(PLANS), choices=list(PLANS))
+    p.add_argument('--plans', nargs='+', default=['default', 'rig'], choices=list(PLANS))
     p.add_argument('--sites', nargs='+', default=['surveyed'], choices=['surveyed', 'unsurveyed'])
     p.add_argument('--rate-hz', type=float, default=200.0, help='the simulated IMU rate (default 200)')
     p.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1))

@@ -42,7 +42,8 @@
     leg_end_guard_s: 0.25                 # pairs this close before their leg's end are left out (the mounting may change there)
     finish_grace_s: 2.0                   # after the plan: finish once the references have been quiet this long
     finish_timeout_s: 60.0                # ... or at the latest this long after the plan completed
-    estimate_rig_terms: false             # true: the result estimates the rig terms with the 12 and states the GUM budget
+    estimate_rig_terms: true              # the result estimates the rig terms with the 12 and states the GUM budget;
+                                          # false: the 12-state sigma, right only on a perfect rig (docs/rig_estimate.md)
 
 /**/recorder:
   ros__parameters:

@@ -39,7 +39,15 @@ from rclpy.node import Node
 from calib_rig.bag.evidence import add_evidence
 from calib_rig.cell.monitor import CellMonitor
 from calib_rig.cell.outcomes import VERDICT_OUTCOMES, Outcome
-from calib_rig.core.cell_config import CellConfig, Ports, Sampling, build_cell_config, parse_devices
+from calib_rig.core.cell_config import (
+    DEFAULT_SITE_FILE,
+    SIMULATED_SITE_FILE,
+    CellConfig,
+    Ports,
+    Sampling,
+    build_cell_config,
+    parse_devices,
+)
 from calib_rig.core.certificate import certificate_markdown
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
@@ -61,13 +69,14 @@ from calib_rig_msgs.msg import MotorState
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / 'config'
 DEFAULTS = {
-    'plan': CONFIG / 'plans' / 'default.yaml',
+    'plan': CONFIG / 'plans' / 'rig_fast.yaml',     # five mountings: the rig terms determined (docs/rig_estimate.md)
     'truth': CONFIG / 'truth' / 'default.yaml',
     'params': CONFIG / 'cell.yaml',
     'rig': CONFIG / 'rig' / 'sim_rig.yaml',
     'rig_tolerances': DEFAULT_RIG_DESCRIPTION,
     'sensor': CONFIG / 'sensors' / 'adis16400.yaml',
-    'site': CONFIG / 'site.yaml',
+    'site': DEFAULT_SITE_FILE,
+    'site_simulated': SIMULATED_SITE_FILE,
 }
 # Start order: recorder first (it must hear everything), the motor node last (it moves the table).
 NODE_MODULES = (
@@ -104,8 +113,9 @@ def parse_args(argv):
     parser.add_argument('--rig', '--rig-config', dest='rig_config', type=Path, default=DEFAULTS['rig'],
                         help='simulation only: the simulated rig and its imperfections (config/rig/sim_rig.yaml)')
     parser.add_argument('--sensor-spec', type=Path, default=DEFAULTS['sensor'], help='sensor specification')
-    parser.add_argument('--site', type=Path, default=DEFAULTS['site'],
-                        help='the site: local gravity, measured or from latitude and height (config/site.yaml)')
+    parser.add_argument('--site', type=Path, default=None,
+                        help='the site: local gravity, measured or from latitude and height (default: on hardware '
+                             'config/site.yaml, unsurveyed; in simulation config/site_sim.yaml, the simulated lab)')
     parser.add_argument('--imu-rate-hz', type=float, default=None,
                         help='simulation only: the simulated IMU\'s rate, Hz (default: the rig file\'s); on '
                              'hardware the ports file states the rate the IMU is configured to')
@@ -119,9 +129,10 @@ def parse_args(argv):
     parser.add_argument('--bag-version', type=int, choices=(8, 9), default=None,
                         help='rosbag2 metadata version of the bag: 9 (Jazzy; default: the params file\'s) '
                              'or 8 (for consumers on older ROS 2)')
-    parser.add_argument('--rig-terms', action='store_true',
-                        help='estimate the rig terms (radius, lever arms, timing, block) with the 12 and state the '
-                             'GUM budget; the same as the estimator\'s estimate_rig_terms: true in --params')
+    parser.add_argument('--rig-terms', action=argparse.BooleanOptionalAction, default=None,
+                        help='estimate the rig terms (radius, lever arms, timing, block) with the 12 and judge on '
+                             'the GUM budget\'s u_c (the default, estimate_rig_terms in --params); --no-rig-terms: '
+                             'the 12-state sigma, right only on a perfect rig')
     parser.add_argument('--rig-tolerances', type=Path, default=DEFAULTS['rig_tolerances'],
                         help='the tolerance of each rig term, what the cell knows of its rig (cell_rig.yaml)')
     parser.add_argument('--operator', default='', help='who runs the calibration (on the certificate)')
@@ -162,9 +173,10 @@ def prepare(args) -> tuple[CellConfig, Path, RigConfig | None, tuple[Sampling, P
                         'IMU is configured to (imu_sample_rate_hz), and the driver verifies it')
     config = build_cell_config(plan_file=args.plan, sensor_spec_file=args.sensor_spec, params_file=args.params,
                                truth_file=args.truth if simulated else None, simulated=simulated,
-                               run_id=run_dir.name, site_file=args.site, rig_tolerances_file=args.rig_tolerances)
-    if args.rig_terms:
-        config = config.with_override('estimator', 'estimate_rig_terms', True)
+                               run_id=run_dir.name, rig_tolerances_file=args.rig_tolerances,
+                               site_file=args.site or DEFAULTS['site_simulated' if simulated else 'site'])
+    if args.rig_terms is not None:
+        config = config.with_override('estimator', 'estimate_rig_terms', bool(args.rig_terms))
     if args.bag_version is not None:
         config = config.with_override('recorder', 'bag_version', args.bag_version)
     rig = devices = None

@@ -60,7 +60,10 @@ FORMAT = 'calib_rig.cell_config/1'
 REQUIRED_FILES = ('plan', 'sensor_spec', 'params')
 FILE_WHAT = {'plan': 'plan file', 'sensor_spec': 'sensor spec file', 'params': 'cell parameter file',
              'truth': 'truth file', 'site': 'site file', 'rig_tolerances': 'rig file'}
+# The default site: on hardware unsurveyed until the operator gives the site's own; in simulation the
+# simulated lab, surveyed (the runner chooses by mode).
 DEFAULT_SITE_FILE = Path(__file__).resolve().parents[2] / 'config' / 'site.yaml'
+SIMULATED_SITE_FILE = Path(__file__).resolve().parents[2] / 'config' / 'site_sim.yaml'
 # A cell configuration recorded before sites existed: the standard value, the Earth's spread as its uncertainty.
 _UNSURVEYED_SITE = Site(gravity_mps2=STANDARD_GRAVITY_MPS2, gravity_uncertainty_mps2=0.026,
                         how='not given: standard gravity', source='<default>')

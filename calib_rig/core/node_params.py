@@ -125,8 +125,9 @@ NODE_PARAMETERS: dict[str, tuple[NodeParameter, ...]] = {
            low=0.1, high=60.0),
         _p('finish_timeout_s', float, 60.0, 'after the plan completes: finish at the latest this long after, s',
            low=1.0, high=600.0),
-        _p('estimate_rig_terms', bool, False, 'the final result estimates the rig terms with the 12 and states '
-                                              'the GUM budget (core.rig_model; rig file and site of the run)'),
+        _p('estimate_rig_terms', bool, True, 'the final result estimates the rig terms with the 12 and states '
+                                             'the GUM budget (core.rig_model; rig file and site of the run); '
+                                             'false: the 12-state sigma, right only on a perfect rig'),
     ),
     'recorder': (
         _p('storage', str, 'mcap', 'storage plugin', choices=tuple(STORAGES)),

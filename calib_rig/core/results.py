@@ -121,6 +121,13 @@ class CalibrationResult:
     def by_name(self) -> dict[str, ParameterResult]:
         return {p.name: p for p in self.parameters}
 
+    def judged_uncertainty(self) -> dict[str, float | None]:
+        """Each parameter's standard uncertainty as the verdict judged it (and the result message carries it):
+        the combined u_c of the budget when there is one (GUM), else the statistical σ; None if undetermined."""
+        budget = (self.uncertainty or {}).get('parameters', {})
+        return {p.name: None if p.sigma is None else float(budget[p.name]['combined']) if p.name in budget
+                else p.sigma for p in self.parameters}
+
     @property
     def all_observable(self) -> bool:
         return all(p.observable for p in self.parameters)
@@ -140,6 +147,38 @@ def overall_for_run(verdict: SpecVerdict, *, run_complete: bool,
                                         'stay in verdict.parameters')
 
 
+def parameter_reasons(verdict: SpecVerdict, *, extended: ExtendedEstimate | None = None) -> tuple[str, ...]:
+    """verdict.reasons of a complete run: each parameter that did not pass, and what to change.
+
+    With a budget, an inconclusive parameter names its largest uncertainty contribution: the one
+    input whose better knowledge (a surveyed site, a measured radius) or better separation (a plan
+    with more mountings) would narrow the interval most.
+    """
+    reasons: list[str] = []
+    basis = 'u_c' if extended is not None else 'sigma'
+    for p in verdict.parameters:
+        k = PARAMETER_NAMES.index(p.name)
+        if p.verdict is Verdict.PASS:
+            continue
+        if p.verdict is Verdict.NOT_OBSERVABLE or p.deviation is None or p.sigma is None:
+            reasons.append(f'{p.name}: not determined by these data')
+            continue
+        half = verdict.confidence_sigma * p.sigma
+        where = ('lies entirely outside' if p.verdict is Verdict.FAIL else 'straddles')
+        text = (f'{p.name}: {p.deviation:+.3g} ± {half:.2g} ({verdict.confidence_sigma:g} {basis}) {where} '
+                f'the limit ±{p.limit:g}')
+        if extended is not None and p.verdict is Verdict.INCONCLUSIVE:
+            contributions = {'statistical u_A': float(extended.statistical_sigma[k])}
+            contributions.update({t.name: float(c) for t, c in
+                                  zip(extended.type_b, extended.type_b_contributions[k])})
+            largest = max(contributions, key=lambda name: contributions[name])
+            text += f'; largest contribution {largest} ({contributions[largest]:.2g} of u_c {p.sigma:.2g})'
+            if largest == 'gravity_mps2':
+                text += ': give the site\'s surveyed g, or its latitude and height (--site)'
+        reasons.append(text)
+    return tuple(reasons)
+
+
 def build_calibration(*, estimate: EstimateResult, observability: ObservabilityReport, verdict: SpecVerdict,
                       sensor: str, plan: str, truth_state: npt.ArrayLike | None = None,
                       extra_estimator_info: Mapping[str, Any] | None = None, run_complete: bool = True,
@@ -150,6 +189,8 @@ def build_calibration(*, estimate: EstimateResult, observability: ObservabilityR
     ``run_complete=False`` (with ``incomplete_reason``) makes overall inconclusive (:func:`overall_for_run`).
     """
     overall, reasons = overall_for_run(verdict, run_complete=run_complete, incomplete_reason=incomplete_reason)
+    if run_complete:
+        reasons = parameter_reasons(verdict, extended=extended)
     determined = observability.determined
     sigma = estimate.sigma
     combined = None

@@ -284,7 +284,8 @@ class EstimatorNode(Node):
         msg.sensor_spec = self.spec.name
         msg.parameter_names = list(PARAMETER_NAMES)
         msg.value = [math.nan if by_name[n].value is None else by_name[n].value for n in PARAMETER_NAMES]
-        msg.sigma = [math.nan if by_name[n].sigma is None else by_name[n].sigma for n in PARAMETER_NAMES]
+        uncertainty = calibration.judged_uncertainty()   # u_c with a budget: what the verdict judged
+        msg.sigma = [math.nan if uncertainty[n] is None else uncertainty[n] for n in PARAMETER_NAMES]
         msg.observable = [bool(by_name[n].observable) for n in PARAMETER_NAMES]
         msg.verdict = [_VERDICT_CODES[calibration.parameter_verdicts[n]['verdict']] for n in PARAMETER_NAMES]
         msg.overall_verdict = _VERDICT_CODES[calibration.verdict]
@@ -295,7 +296,8 @@ class EstimatorNode(Node):
         msg.samples_rejected = int(self.pairer.stats.rejected + self.saturated)
         msg.duration_s = (self.collector.stamps_ns[-1] - self.collector.stamps_ns[0]) * 1e-9
         advice = obs.get('advice') or ''
-        msg.summary = advice if isinstance(advice, str) else '; '.join(map(str, advice))
+        advice_lines = [advice] if isinstance(advice, str) and advice else [str(a) for a in advice or ()]
+        msg.summary = '; '.join([*calibration.verdict_reasons, *advice_lines])
         return msg
 
     def _fail(self, reason: str) -> None:

@@ -54,6 +54,7 @@ def _relative_difference(a: float, b: float) -> float:
 def compare_with_live(outcome: RunOutcome, live) -> LiveComparison:
     """The re-estimate against ``live``, the CalibrationResult message the live estimator published."""
     by_name = outcome.calibration.by_name()
+    uncertainty = outcome.calibration.judged_uncertainty()   # what the message's sigma carries
     values, sigmas, same = [0.0], [0.0], True
     for k, name in enumerate(PARAMETER_NAMES):
         mine, live_observable = by_name[name], bool(live.observable[k])
@@ -61,9 +62,10 @@ def compare_with_live(outcome: RunOutcome, live) -> LiveComparison:
             same = False
             continue
         if mine.observable:   # an observable parameter has its value and σ (calibration.yaml's contract)
-            assert mine.value is not None and mine.sigma is not None, name
+            mine_u = uncertainty[name]
+            assert mine.value is not None and mine_u is not None, name
             values.append(_relative_difference(mine.value, float(live.value[k])))
-            sigmas.append(_relative_difference(mine.sigma, float(live.sigma[k])))
+            sigmas.append(_relative_difference(mine_u, float(live.sigma[k])))
     return LiveComparison(live_samples_used=int(live.samples_used), replay_samples_used=int(outcome.estimate.n_used),
                           max_value_rdiff=max(values), max_sigma_rdiff=max(sigmas), observable_same=same)
 

@@ -387,3 +387,36 @@ def test_the_sums_follow_the_table_angle_through_both_directions_and_a_remount()
                                                   legs[k:k + 3000]) for k in range(0, len(a), 3000)])
     true = trajectory.angle_rad[in_leg] - trajectory.angle_rad[in_leg][0]
     assert np.max(np.abs(theta - true)) < 0.01, np.max(np.abs(theta - true))
+
+
+def test_the_verdict_names_what_holds_each_parameter_back():
+    """verdict.reasons: each parameter that did not pass, and for an inconclusive one its largest contribution."""
+    from calib_rig.core.parameters import PARAMETER_NAMES
+    from calib_rig.core.results import parameter_reasons
+    from calib_rig.core.spec import Verdict, judge, load_spec
+
+    plan = load_plan(REPO / 'config/plans/default.yaml')
+    sums, _, _ = _synthetic_sums(plan, rho=np.zeros(len(RIG_TERMS)), rate_hz=50.0)
+    prior = np.sqrt(np.diag(PriorSigma().covariance()))
+    # The shipped unsurveyed site: g's u of 0.026 m/s² is the largest term of scale_z.
+    result = estimate_extended(sums, rig=load_rig_description(), gravity_uncertainty_mps2=0.026,
+                               sensor_prior_sigma=prior)
+    u_c = result.combined_sigma[:N_PARAMETERS]
+    state = result.sensor_state
+    k_scale_z, k_xy = PARAMETER_NAMES.index('scale_z'), PARAMETER_NAMES.index('misalign_xy')
+    state[k_scale_z] = 1.0 + 0.01 - 0.5 * u_c[k_scale_z]      # the limit inside d ± 2 u_c: inconclusive
+    state[k_xy] = 0.0034 + 3.0 * u_c[k_xy]                    # entirely beyond the limit: fail
+    verdict = judge(state=state, sigma=u_c, observable=[True] * N_PARAMETERS,
+                    spec=load_spec(REPO / 'config/sensors/adis16400.yaml'))
+    reasons = parameter_reasons(verdict, extended=result)
+    not_passed = [p.name for p in verdict.parameters if p.verdict is not Verdict.PASS]
+    assert [r.split(':')[0] for r in reasons] == not_passed and {'scale_z', 'misalign_xy'} <= set(not_passed)
+    by_name = dict(zip(not_passed, reasons))
+    assert 'straddles the limit ±0.01' in by_name['scale_z'], by_name['scale_z']
+    assert 'largest contribution gravity_mps2' in by_name['scale_z'] and '--site' in by_name['scale_z']
+    assert 'lies entirely outside the limit ±0.0034' in by_name['misalign_xy'], by_name['misalign_xy']
+    # A passing sensor has nothing to say; the 12-state verdict says σ, not u_c.
+    clean = judge(state=np.r_[np.zeros(6), np.ones(3), np.zeros(3)], sigma=u_c, observable=[True] * N_PARAMETERS,
+                  spec=load_spec(REPO / 'config/sensors/adis16400.yaml'))
+    assert parameter_reasons(clean, extended=result) == ()
+    assert '(2 sigma)' in parameter_reasons(verdict)[0]

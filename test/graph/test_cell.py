@@ -269,7 +269,8 @@ def test_bad_input_fails_at_start_with_one_line(case, tmp_path, ros_env, process
         spec = yaml.safe_load((REPO / 'config' / 'sensors' / 'adis16400.yaml').read_text())
         spec['range_mps2'] = 8 * 9.80665
         (tmp_path / 'spec_8g.yaml').write_text(yaml.safe_dump(spec))
-        args += ['--sensor-spec', str(tmp_path / 'spec_8g.yaml')]      # the default plan: 18 rad/s
+        args += ['--sensor-spec', str(tmp_path / 'spec_8g.yaml'),    # the two-mounting plan: 18 rad/s
+                 '--plan', str(REPO / 'config' / 'plans' / 'default.yaml')]
         expected = ['default.yaml', 'spec_8g.yaml', 'exceeds the safe speed limit 12.47 rad/s']
     else:
         section = params['/**/motor_command']['ros__parameters']

@@ -110,8 +110,9 @@ def test_hardware_mode_runs_the_plan_with_each_remount_confirmed_at_the_terminal
     calibration = read_calibration(tmp_path / 'run' / 'calibration.yaml')
     assert calibration.observability['rank'] == 12
     truth = load_truth(TRUTH)
+    budget = calibration.uncertainty['parameters']   # the rig terms are estimated by default: judge on u_c
     for parameter in calibration.parameters:   # hardware mode knows no truth: the test checks it
-        assert abs(parameter.value - truth.value(parameter.name)) < 4 * parameter.sigma, parameter
+        assert abs(parameter.value - truth.value(parameter.name)) < 4 * budget[parameter.name]['combined'], parameter
     config = yaml.safe_load((tmp_path / 'run' / 'cell_config.yaml').read_text())
     assert config['simulated'] is False and config['sampling']['imu_rate_hz'] == 50.0
     table = [m.msg for m in BagReader(tmp_path / 'run' / 'bag').messages(

@@ -41,9 +41,11 @@ RTOL = 1e-9
 
 def _estimator(processes, env, tmp: Path, name: str, namespace: str, config: dict, *extra: str):
     """A live estimator with the run's recorded plan, spec and truth, as the runner starts it (cell_config)."""
-    # The estimator's settings as the fixture's run had them: it was recorded before the leg-end guard.
+    # The estimator's settings as the fixture's run had them: it was recorded before the leg-end guard
+    # and before the rig terms were estimated by default.
     params = yaml.safe_load((REPO / 'config' / 'cell.yaml').read_text())
     params['/**/estimator']['ros__parameters']['leg_end_guard_s'] = float(config['leg_end_guard_s'])
+    params['/**/estimator']['ros__parameters']['estimate_rig_terms'] = config['estimate_rig_terms'] == 'true'
     params_file = tmp / f'{name}_cell.yaml'
     params_file.write_text(yaml.safe_dump(params))
     cell = build_cell_config(plan_file=config['plan'], sensor_spec_file=config['sensor_spec'],
@@ -88,6 +90,7 @@ def test_player_feeds_the_live_estimator_as_the_offline_replay_computes(tmp_path
         recorded = recorded_config(bag)
         config = {k: str(v) for k, v in recorded.write_files(tmp_path / 'config').items()}
         config['leg_end_guard_s'] = str(recorded.leg_end_guard_s)
+        config['estimate_rig_terms'] = 'true' if recorded.estimate_rig_terms else 'false'
         counts_in_bag = {t: i.count for t, i in bag.topics.items()}
     late = [f'/late/calibration/{t}' for t in ('config', 'result', 'error_state')]
     recorder = processes.start('recorder', [

@@ -48,6 +48,8 @@ def summary_lines(result: ReplayResult) -> list[str]:
         lines.append(f'rig terms ({s.rig.source}; g {s.site.gravity_mps2:.5f} ± {s.site.gravity_uncertainty_mps2:.2g} '
                      f'm/s², {s.site.how}): estimated {len(extended.estimated_rig_terms)}, determined '
                      f'{", ".join(determined) or "none"}; type-B {", ".join(t.name for t in extended.type_b)}')
+    if calibration.run_complete and calibration.verdict_reasons:
+        lines.append(f'not passed: {"; ".join(calibration.verdict_reasons)}')
     if not calibration.run_complete:
         lines.append(f'run INCOMPLETE: {calibration.incomplete_reason}. Overall verdict inconclusive, never pass; '
                      f'{"; ".join(calibration.verdict_reasons[1:])}')

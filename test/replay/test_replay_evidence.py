@@ -122,3 +122,17 @@ def test_an_incomplete_run_is_inconclusive_whatever_its_parameters_say(data_verd
         overall_for_run(verdict, run_complete=False)
     with pytest.raises(ValueError, match='complete run'):
         overall_for_run(verdict, run_complete=True, incomplete_reason='why')
+
+
+def test_a_failed_run_says_which_parameters_did_not_pass_and_why(tmp_path, capsys):
+    """verdict.reasons of a complete run: each parameter that did not pass, in calibration.yaml and on the line."""
+    assert main([str(fixture_bag('out_of_spec_fail')), '--out', str(tmp_path / 'out'), '--no-report']) == 0
+    out = capsys.readouterr().out
+    document = yaml.safe_load((tmp_path / 'out' / 'calibration.yaml').read_text())
+    verdict = document['verdict']
+    assert document['run'] == {'complete': True} and verdict['overall'] == 'fail'
+    not_passed = [name for name, p in verdict['parameters'].items() if p['verdict'] != 'pass']
+    assert not_passed and [r.split(':')[0] for r in verdict['reasons']] == not_passed, verdict['reasons']
+    failed = [r for r, name in zip(verdict['reasons'], not_passed) if verdict['parameters'][name]['verdict'] == 'fail']
+    assert failed and all('lies entirely outside the limit' in r and '(2 sigma)' in r for r in failed), failed
+    assert f'not passed: {"; ".join(verdict["reasons"])}' in out, out

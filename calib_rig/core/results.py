@@ -156,8 +156,9 @@ def parameter_reasons(verdict: SpecVerdict, *, extended: ExtendedEstimate | None
     """
     reasons: list[str] = []
     basis = 'u_c' if extended is not None else 'sigma'
+    if extended is not None:   # once: each row of the budget, u_A first
+        statistical, type_b = extended.statistical_sigma, extended.type_b_contributions
     for p in verdict.parameters:
-        k = PARAMETER_NAMES.index(p.name)
         if p.verdict is Verdict.PASS:
             continue
         if p.verdict is Verdict.NOT_OBSERVABLE or p.deviation is None or p.sigma is None:
@@ -168,9 +169,9 @@ def parameter_reasons(verdict: SpecVerdict, *, extended: ExtendedEstimate | None
         text = (f'{p.name}: {p.deviation:+.3g} ± {half:.2g} ({verdict.confidence_sigma:g} {basis}) {where} '
                 f'the limit ±{p.limit:g}')
         if extended is not None and p.verdict is Verdict.INCONCLUSIVE:
-            contributions = {'statistical u_A': float(extended.statistical_sigma[k])}
-            contributions.update({t.name: float(c) for t, c in
-                                  zip(extended.type_b, extended.type_b_contributions[k])})
+            k = PARAMETER_NAMES.index(p.name)
+            contributions = {'statistical u_A': float(statistical[k]),
+                             **{t.name: float(c) for t, c in zip(extended.type_b, type_b[k])}}
             largest = max(contributions, key=lambda name: contributions[name])
             text += f'; largest contribution {largest} ({contributions[largest]:.2g} of u_c {p.sigma:.2g})'
             if largest == 'gravity_mps2':

@@ -295,8 +295,8 @@ class EstimatorNode(Node):
         msg.samples_used = int(outcome.estimate.n_used)
         msg.samples_rejected = int(self.pairer.stats.rejected + self.saturated)
         msg.duration_s = (self.collector.stamps_ns[-1] - self.collector.stamps_ns[0]) * 1e-9
-        advice = obs.get('advice') or ''
-        advice_lines = [advice] if isinstance(advice, str) and advice else [str(a) for a in advice or ()]
+        advice = obs.get('advice') or ()
+        advice_lines = [advice] if isinstance(advice, str) else [str(a) for a in advice]
         msg.summary = '; '.join([*calibration.verdict_reasons, *advice_lines])
         return msg
 

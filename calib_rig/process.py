@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -172,3 +173,17 @@ def apply_environment(env: dict[str, str], overrides: Mapping[str, str | None]) 
         else:
             out[key] = value
     return out
+
+
+def stop_on_signals(*signums: int) -> threading.Event:
+    """An Event set by SIGINT and SIGTERM (or ``signums``): for a loop that spins rclpy itself.
+
+    Raising KeyboardInterrupt from a signal handler lands wherever the main thread is, also inside
+    rclpy's executor between taking a handle and giving it back; the node's destroy_node() then
+    waits for that handle for ever (a gateway and a test listener hung so after SIGINT). The loop
+    checks the Event between its spin_once calls instead, and the shutdown runs on a clean stack.
+    """
+    stop = threading.Event()
+    for signum in signums or (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda _signum, _frame: stop.set())
+    return stop

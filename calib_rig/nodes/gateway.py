@@ -106,8 +106,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -135,7 +135,7 @@ from calib_rig.nodes.common import (
     key_values,
     message_class,
 )
-from calib_rig.process import PRIVATE_ENVIRONMENTS, end_with_runner
+from calib_rig.process import PRIVATE_ENVIRONMENTS, end_with_runner, stop_on_signals
 from calib_rig.topics import GATEWAY_OPTIONAL_TOPICS, GATEWAY_TOPICS
 
 NODE_NAME = 'gateway'
@@ -346,9 +346,9 @@ class Gateway:
                                           private_transport=self.private_transport, poll_period_s=self.poll_period_s,
                                           **counts)
 
-    def spin(self) -> None:
-        """Forward until the private context shuts down (or KeyboardInterrupt)."""
-        while self.private_context.ok():
+    def spin(self, stop: threading.Event | None = None) -> None:
+        """Forward until the private context shuts down or ``stop`` is set (process.stop_on_signals)."""
+        while self.private_context.ok() and not (stop is not None and stop.is_set()):
             self.executor.spin_once(timeout_sec=0.2)
 
     def close(self) -> None:
@@ -384,10 +384,6 @@ def _parse_args(argv):
     return parser.parse_args(argv)
 
 
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(argv=None) -> int:
     end_with_runner()
     args = _parse_args(sys.argv[1:] if argv is None else argv)
@@ -400,10 +396,9 @@ def main(argv=None) -> int:
                 raise StartupError('gateway: no private domain: set ROS_DOMAIN_ID (the runner claims a free one) '
                                    'or give --private-domain')
             private_domain = int(value)
-        # A custom context gets no rclpy signal handler: SIGINT and SIGTERM are Python's KeyboardInterrupt
-        # (SIGINT set explicitly: a shell starts a background job with it ignored).
-        signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-        signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+        # A custom context gets no rclpy signal handler: SIGINT and SIGTERM end the spin loop (SIGINT set
+        # explicitly: a shell starts a background job with it ignored).
+        stop = stop_on_signals()
         gateway = Gateway(namespace=args.namespace, private_domain=private_domain,
                           factory_domain=args.factory_domain, private_transport=args.private_transport,
                           factory_transports=args.factory_transports)
@@ -412,7 +407,7 @@ def main(argv=None) -> int:
               f'-> factory domain {args.factory_domain}: {len(gateway.forwarded)} topics, '
               f'{len(gateway.on_demand_topics())} of them read while a factory subscriber wants them{left_out}',
               flush=True)
-        gateway.spin()
+        gateway.spin(stop)
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

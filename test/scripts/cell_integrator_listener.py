@@ -17,7 +17,6 @@ Output: {"cell": {topic: n}, "foreign": {topic: n}, "statuses": [...], "result":
 import argparse
 import json
 import math
-import signal
 import time
 
 import rclpy
@@ -28,11 +27,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from calib_rig.nodes.common import message_class
 from calib_rig.nodes.gateway import QOS_BY_KIND
+from calib_rig.process import stop_on_signals
 from calib_rig.topics import GATEWAY_TOPICS, TOPIC_DIAGNOSTICS, TOPIC_RESULT
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 def _floats(values) -> list:
@@ -50,8 +46,7 @@ def main():
     parser.add_argument('namespace')
     parser.add_argument('duration_s', type=float)
     args = parser.parse_args()
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    stop = stop_on_signals()   # not KeyboardInterrupt inside rclpy: see calib_rig.process.stop_on_signals
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = Node('cell_integrator', start_parameter_services=False, enable_rosout=False,
                 parameter_overrides=[Parameter('start_type_description_service', value=False)])
@@ -86,7 +81,7 @@ def main():
     next_look = 0.0
     try:
         try:
-            while time.monotonic() < deadline:
+            while time.monotonic() < deadline and not stop.is_set():
                 rclpy.spin_once(node, timeout_sec=0.05)
                 if time.monotonic() >= next_look:
                     next_look = time.monotonic() + 0.5

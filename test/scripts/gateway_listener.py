@@ -22,7 +22,6 @@ Output: {"source": {topic: n}, "foreign": {...}, "other": {...}, "undecodable": 
 
 import argparse
 import json
-import signal
 import time
 
 import rclpy
@@ -34,6 +33,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from calib_rig.nodes.common import RELIABLE_QOS, message_class
 from calib_rig.nodes.gateway import QOS_BY_KIND
+from calib_rig.process import stop_on_signals
 from calib_rig.topics import GATEWAY_TOPICS
 from cell_topics_source import MARKER
 
@@ -49,10 +49,6 @@ def _by_node(call, name, namespace):
         return f'error: {type(exc).__name__}: {exc}'
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def _node_names(node: Node) -> set[str]:
     return {f'{ns.rstrip("/")}/{name}' for name, ns in node.get_node_names_and_namespaces()}
 
@@ -64,8 +60,7 @@ def main():
     parser.add_argument('--gateway', default=None)
     parser.add_argument('--extra', nargs='*', default=[])
     args = parser.parse_args()
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    stop = stop_on_signals()   # not KeyboardInterrupt inside rclpy: see calib_rig.process.stop_on_signals
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = Node('gateway_listener', start_parameter_services=False, enable_rosout=False,
                 parameter_overrides=[Parameter('start_type_description_service', value=False)])
@@ -110,7 +105,7 @@ def main():
     next_look = 0.0
     try:
         try:
-            while time.monotonic() < deadline:
+            while time.monotonic() < deadline and not stop.is_set():
                 rclpy.spin_once(node, timeout_sec=0.05)
                 if time.monotonic() >= next_look:
                     next_look = time.monotonic() + 0.5

@@ -14,7 +14,6 @@ Usage: tf_static_listener.py DURATION_S   (the domain: ROS_DOMAIN_ID)
 """
 
 import json
-import signal
 import sys
 import time
 
@@ -25,6 +24,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from tf2_msgs.msg import TFMessage
 
+from calib_rig.process import stop_on_signals
+
 # tf2_ros's StaticListenerQoS (tf2_ros/qos.hpp, tf2_ros_py's transform_listener.py).
 STATIC_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -33,10 +34,6 @@ STATIC_LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, rel
 # How long after the first message an unknown publisher node name is looked up again.
 NAME_WAIT_S = 5.0
 UNKNOWN = '_NODE_NAME_UNKNOWN_'
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 def _transform(t) -> dict:
@@ -55,8 +52,7 @@ def _publishers(node: Node) -> list[dict]:
 
 def main():
     duration_s = float(sys.argv[1])
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    stop = stop_on_signals()   # not KeyboardInterrupt inside rclpy: see calib_rig.process.stop_on_signals
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = Node('tf_static_listener', start_parameter_services=False, enable_rosout=False,
                 parameter_overrides=[Parameter('start_type_description_service', value=False)])
@@ -78,7 +74,7 @@ def main():
     deadline = time.monotonic() + duration_s
     try:
         try:
-            while time.monotonic() < deadline:
+            while time.monotonic() < deadline and not stop.is_set():
                 rclpy.spin_once(node, timeout_sec=0.05)
                 if names_pending():
                     seen['publishers'] = _publishers(node)

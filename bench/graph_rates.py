@@ -73,15 +73,17 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
-def machine_busy_s() -> float:
-    """CPU seconds the whole machine spent busy (all cores; /proc/stat minus idle and iowait)."""
+def machine_busy_s() -> tuple[float, float]:
+    """CPU seconds the whole machine spent busy (all cores; /proc/stat minus idle and iowait), and of
+    those the steal: time this virtual machine's cores were runnable but the host ran something else."""
     values = [int(v) for v in Path('/proc/stat').read_text().splitlines()[0].split()[1:]]
-    return (sum(values[:8]) - values[3] - values[4]) / CLK_TCK
+    return (sum(values[:8]) - values[3] - values[4]) / CLK_TCK, values[7] / CLK_TCK
 
 
 def cpu_snapshot(pids: dict[str, int]) -> dict:
+    busy_s, steal_s = machine_busy_s()
     return {'wall_s': time.monotonic(), 'cpu_s': {name: cpu_seconds(pid) for name, pid in pids.items()},
-            'machine_busy_s': machine_busy_s()}
+            'machine_busy_s': busy_s, 'machine_steal_s': steal_s}
 
 
 def error_state_header(data: bytes) -> tuple[int, int]:
@@ -241,22 +243,23 @@ def end_pid(pid: int, domain: int, grace_s: float = 5.0) -> None:
             time.sleep(0.05)
 
 
-def params_copy(base: Path, dest: Path, *, half_window_s: float) -> Path:
+def params_copy(base: Path, dest: Path, *, half_window_s: float, error_state_every_n: int) -> Path:
     params = yaml.safe_load(base.read_text())
-    params['/**/estimator']['ros__parameters']['error_state_every_n'] = 1
+    params['/**/estimator']['ros__parameters']['error_state_every_n'] = int(error_state_every_n)
     params['/**/reference_model']['ros__parameters']['half_window_s'] = float(half_window_s)
-    dest.write_text('# bench/graph_rates.py: config/cell.yaml with one ErrorState per update\n'
+    dest.write_text(f'# bench/graph_rates.py: config/cell.yaml with an ErrorState every {error_state_every_n} updates\n'
                     + yaml.safe_dump(params, sort_keys=False))
     return dest
 
 
 def run_once(*, rate_hz: float, half_window_s: float, rep: int, out_dir: Path, plan: Path, base_params: Path,
-             seed: int, timeout_s: float) -> dict:
+             seed: int, timeout_s: float, error_state_every_n: int = 1) -> dict:
     tag = f'{rate_hz:g}Hz_hw{half_window_s * 1e3:g}ms_r{rep}'
     run_dir = out_dir / tag
     probe_out = out_dir / f'{tag}.probe.json'
     cell_pid_file = out_dir / f'{tag}.cell.pid'
-    params = params_copy(base_params, out_dir / f'{tag}.params.yaml', half_window_s=half_window_s)
+    params = params_copy(base_params, out_dir / f'{tag}.params.yaml', half_window_s=half_window_s,
+                         error_state_every_n=error_state_every_n)
     domain, lock = claim_domain()
     factory_domain, factory_lock = claim_domain()   # the gateway's side: a domain of the run's own too
     # The probe measures inside the cell: it joins the cell's private domain (this run's claim) as a local
@@ -266,6 +269,7 @@ def run_once(*, rate_hz: float, half_window_s: float, rep: int, out_dir: Path, p
     started: list[int] = []
     t0 = time.monotonic()
     record = {'tag': tag, 'rate_hz': rate_hz, 'half_window_s': half_window_s, 'rep': rep, 'domain': domain,
+              'error_state_every_n': error_state_every_n,
               'run_dir': str(run_dir), 'load_before': Path('/proc/loadavg').read_text().split()[0]}
     try:
         with open(out_dir / f'{tag}.probe.log', 'wb') as log:
@@ -468,10 +472,13 @@ def analyse(run_dir: Path, probe_out: Path, *, rate_hz: float, half_window_s: fl
             c1 = end['cpu_s'].get(name)
             cpu[name] = None if c0 is None or c1 is None else 100.0 * (c1 - c0) / wall
         cpu['_wall_s'] = wall
-        # Everything else on the machine meanwhile (other sessions, tests): busy CPU minus ours.
+        # Everything else on the machine meanwhile (other sessions, tests, kernel threads): busy CPU minus
+        # ours minus the steal (the host's: a shared VM's cores wait for it; runs before it was measured: 0).
         machine = 100.0 * (end['machine_busy_s'] - start['machine_busy_s']) / wall
+        steal = 100.0 * (end.get('machine_steal_s', 0.0) - start.get('machine_steal_s', 0.0)) / wall
         cpu['_machine'] = machine
-        cpu['_others'] = machine - sum(v for k, v in cpu.items() if not k.startswith('_') and v)
+        cpu['_steal'] = steal
+        cpu['_others'] = machine - steal - sum(v for k, v in cpu.items() if not k.startswith('_') and v)
     out['cpu_pct'] = cpu
     # -------------------------------------------------------------- calibration (for the half-window trade-off)
     params = calib.get('parameters', {})
@@ -589,8 +596,12 @@ def summarise(records: list[dict]) -> list[dict]:
         row['cpu'] = {n: _median([r['cpu_pct'].get(n) for r in group]) for n in names}
         row['cpu_total'] = _median([sum(v for k, v in r['cpu_pct'].items() if not k.startswith('_') and v)
                                     for r in group])
+        row['cpu_graph'] = _median([sum(v for k, v in r['cpu_pct'].items() if not k.startswith('_') and v
+                                        and k != 'probe') for r in group])
         row['cpu_others'] = _median([r['cpu_pct'].get('_others') for r in group])
+        row['cpu_steal'] = _median([r['cpu_pct'].get('_steal') for r in group])
         row['load_before'] = [r['load_before'] for r in group]
+        row['error_state_every_n'] = group[0].get('error_state_every_n', 1)
         row['bag_counts'] = {t: [r['bag_counts'].get(t) for r in group]
                              for t in sorted({t for r in group for t in r['bag_counts']})}
         for name in TRADE_OFF_PARAMETERS:
@@ -614,7 +625,8 @@ def markdown(rows: list[dict], *, facts: dict, command: str, noise: dict | None,
              f'Machine: nproc {facts["nproc"]}, {facts["cpu"]}, kernel {facts["kernel"]}, Python {facts["python"]}; '
              f'load average at start {facts["loadavg"]}, at end {facts.get("loadavg_end", "?")} '
              '(shared machine: other sessions\' runs and tests were competing for the 2 cores).', '',
-             'Each cell: the short plan (2 legs x 17 s, 5 s remount), `error_state_every_n: 1`, '
+             'Each cell: the short plan (2 legs x 17 s, 5 s remount), `error_state_every_n: '
+             f'{_fmt_list(sorted({r.get("error_state_every_n", 1) for r in rows}))}`, '
              'one value per repetition (a/b/c) or the median over them.', '',
              '### Samples', '',
              'Per repetition (a/b/c). Columns, in the order a sample travels: *IMU in legs*: samples the '
@@ -671,12 +683,14 @@ def markdown(rows: list[dict], *, facts: dict, command: str, noise: dict | None,
                      f'{_fmt_list(r["es_missed"])} |')
     names = sorted({n for r in rows for n in r['cpu']})
     lines += ['', '### CPU per process over the leg phase (first RUNNING → DONE), % of one core, median', '',
-              '| rate Hz | hw ms | ' + ' | '.join(names) + ' | total (ours) | others on the machine |',
-              '|---|---|' + '---|' * (len(names) + 2)]
+              '| rate Hz | hw ms | ' + ' | '.join(names) + ' | total (ours) | the graph (without the probe) '
+              '| others on the machine | stolen by the host |',
+              '|---|---|' + '---|' * (len(names) + 4)]
     for r in rows:
         lines.append(f'| {r["rate_hz"]:g} | {r["half_window_ms"]:g} | '
                      + ' | '.join(f'{r["cpu"].get(n, math.nan):.0f}' for n in names)
-                     + f' | {r["cpu_total"]:.0f} | {r["cpu_others"]:.0f} |')
+                     + f' | {r["cpu_total"]:.0f} | {r["cpu_graph"]:.0f} | {r["cpu_others"]:.0f} '
+                     f'| {r["cpu_steal"]:.0f} |')
     # Headroom: the highest rate at which every repetition completed and lost nothing between the
     # driver and the estimator (no pair short of the legs' samples), and the CPU it took.
     clean = [r for r in rows if r['completed'] == r['runs'] and r['runs'] > 0
@@ -685,9 +699,9 @@ def markdown(rows: list[dict], *, facts: dict, command: str, noise: dict | None,
     if clean:
         best = max(clean, key=lambda r: r['rate_hz'])
         lines.append(f'The highest IMU rate measured with nothing lost in every repetition: '
-                     f'**{best["rate_hz"]:g} Hz**, the graph taking {best["cpu_total"]:.0f} % of one core '
-                     f'over the legs (others on the machine: '
-                     f'{best["cpu_others"]:.0f} %).')
+                     f'**{best["rate_hz"]:g} Hz**, the graph taking {best["cpu_graph"]:.0f} % of one core '
+                     f'over the legs ({best["cpu_total"]:.0f} % with the probe; others on the machine: '
+                     f'{best["cpu_others"]:.0f} %, stolen by the host: {best["cpu_steal"]:.0f} %).')
     else:
         lines.append('No measured rate lost nothing in every repetition.')
     top = max((r['rate_hz'] for r in rows), default=None)
@@ -767,6 +781,9 @@ def main(argv=None) -> int:
     parser.add_argument('--plan', type=Path, default=DEFAULT_PLAN)
     parser.add_argument('--params', type=Path, default=DEFAULT_PARAMS)
     parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--error-state-every-n', type=int, default=1,
+                        help='the estimator\'s ErrorState period in updates (default 1: one per batch, every batch\'s '
+                             'latency seen; config/cell.yaml ships 10)')
     parser.add_argument('--out', type=Path, default=None, help='folder for the runs (default: /tmp/graph_rates-<time>)')
     parser.add_argument('--timeout-s', type=float, default=180.0)
     parser.add_argument('--reference-noise', action='store_true', help='also the offline reference-noise table')
@@ -797,7 +814,8 @@ def main(argv=None) -> int:
         for rep in range(args.reps):
             for hw, rate in legs:
                     rec = run_once(rate_hz=rate, half_window_s=hw, rep=rep, out_dir=out_dir, plan=args.plan.resolve(),
-                                   base_params=args.params.resolve(), seed=args.seed + rep, timeout_s=args.timeout_s)
+                                   base_params=args.params.resolve(), seed=args.seed + rep, timeout_s=args.timeout_s,
+                                   error_state_every_n=args.error_state_every_n)
                     records.append(rec)
                     lat, loss = rec['latency']['receive'], rec['loss']
                     print(f'{rec["tag"]}: exit {rec.get("cell_exit")}, load {rec["load_before"]}, '

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import struct
 
+import numpy as np
+import numpy.typing as npt
+
 HEAD = struct.Struct('<iII')   # header.stamp.sec, .nanosec, frame_id length: right after the 4-byte CDR header
 _RATE_ACCEL = struct.Struct('<3d72x3d')   # angular_velocity, its covariance skipped, linear_acceleration
 _U32 = struct.Struct('<I')
@@ -109,4 +112,42 @@ class TableStatePacker:
         _STAMP.pack_into(out, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
         _TABLE_BODY.pack_into(out, self._body_at, sample_counter, angle_rad, omega_rad_s, alpha_rad_s2,
                               omega_resolution_rad_s)
+        return bytes(out)
+
+
+# ErrorState after its header: state, sigma, covariance, innovation, innovation_covariance (12 + 12 + 144
+# + 3 + 9 float64, contiguous), samples_used and samples_rejected (uint64), information_rank (uint8).
+ERROR_STATE_FLOATS = 180
+_ERROR_STATE_COUNTS = struct.Struct('<QQB')
+
+
+class ErrorStatePacker:
+    """calib_rig_msgs/ErrorState bytes from a template serialized once (it fixes the frame_id).
+
+    rclpy converts a message object field by field (its 180 float64 from arrays) before it
+    serializes; packing the CDR here costs a few µs. leg_index (uint32, aligned to 4 from the
+    CDR body) and leg_name (string: uint32 length with the NUL, the bytes, the NUL) close it.
+    """
+
+    def __init__(self, template: bytes) -> None:
+        if template[:2] != CDR_LE:
+            raise ValueError('the ErrorState template is not little-endian plain CDR')
+        body_at = _after_header(template, 8)
+        self._prefix = bytes(template[:body_at])
+        end = body_at + ERROR_STATE_FLOATS * 8 + _ERROR_STATE_COUNTS.size - 4   # from the CDR body (after 4 bytes)
+        self._padding = bytes(((end + 3) & ~3) - end)
+
+    def pack(self, stamp_ns: int, floats: npt.ArrayLike, *, samples_used: int, samples_rejected: int,
+             information_rank: int, leg_index: int, leg_name: str) -> bytes:
+        """``floats``: state, sigma, covariance (row-major), innovation, innovation_covariance, 180 in all."""
+        values = np.asarray(floats, dtype='<f8')
+        if values.shape != (ERROR_STATE_FLOATS,):
+            raise ValueError(f'ErrorState takes {ERROR_STATE_FLOATS} float64, got an array of shape {values.shape}')
+        out = bytearray(self._prefix)
+        _STAMP.pack_into(out, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        name = leg_name.encode('utf-8') + b'\x00'
+        out += values.tobytes()
+        out += _ERROR_STATE_COUNTS.pack(samples_used, samples_rejected, information_rank)
+        out += self._padding
+        out += _U32.pack(leg_index) + _U32.pack(len(name)) + name
         return bytes(out)

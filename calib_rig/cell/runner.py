@@ -300,6 +300,7 @@ def run(args) -> Outcome:
     logs = run_dir / 'logs'
     namespace = '/' + args.namespace.strip('/')
     group = ProcessGroup()
+    priorities = _Priorities(group)
     # Two domains: the cell's private one (shared memory, this host only) and the factory's, where the
     # gateway publishes the read-only set. This process's own participant (the monitor) is a private one.
     factory_domain = args.factory_domain if args.factory_domain is not None else int(os.environ.get('ROS_DOMAIN_ID', 0))
@@ -331,6 +332,7 @@ def run(args) -> Outcome:
             if args.imu_rate_hz is not None:
                 sim_argv += ['--imu-rate-hz', str(args.imu_rate_hz)]
             sim = group.start('simulator', sim_argv, env=env, log_path=str(logs / 'simulator.log'))
+            priorities.apply(sim)
             sampling, ports = _wait_for_ports(ports_file, sim)
         else:
             assert hardware is not None
@@ -353,9 +355,9 @@ def run(args) -> Outcome:
             # The motor node's standard input is the operator's channel (OperatorConsole).
             started = group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'),
                                   stdin=subprocess.PIPE if name == 'motor_command' else None)
+            priorities.apply(started)
             if name == 'motor_command':
                 motor = started
-                _prioritise(started, group)
         # Who is who, for an operator (or a test) who must reach one process by its pid.
         (run_dir / 'pids.yaml').write_text(yaml.safe_dump({p.name: p.pid for p in group.processes}))
         plan = config.plan
@@ -436,29 +438,45 @@ def run(args) -> Outcome:
             domain_claim.close()
 
 
-# The interlock's process runs at a higher scheduling priority than the rest of the cell: under a
-# competing load its 20 ms loop is served first (the reaction times in the README are met so).
-MOTOR_NICENESS = -10
-OTHERS_NICENESS = 5   # used instead when lowering the motor node's niceness is not allowed (not root)
+# Scheduling priority (niceness) by process, set as each starts. Under a competing load the interlock's
+# 20 ms loop is served first (the reaction times in the README are met so), then the samples' path from
+# the serial ports to the estimator (its latency IMU stamp → ErrorState; the simulator stands for devices
+# that have processors of their own), then the rest at the default: the recorder and the gateway, whose
+# queues absorb a delay, and this runner.
+NICENESS = {'motor_command': -10, 'simulator': -5, 'imu_driver': -5, 'encoder': -5, 'reference_model': -5,
+            'estimator': -5}
+# Without the right to raise a priority (not root) every process is lowered by this instead: the order matters.
+UNPRIVILEGED_SHIFT = 10
 
 
-def _prioritise(motor, group: ProcessGroup) -> None:
+def _set_niceness(pid: int, niceness: int) -> None:
     """Niceness is per thread on Linux: set it on every thread there is now; later ones inherit it."""
-    try:
-        for task in sorted(Path(f'/proc/{motor.pid}/task').iterdir()) or [Path(str(motor.pid))]:
-            os.setpriority(os.PRIO_PROCESS, int(task.name), MOTOR_NICENESS)
-    except FileNotFoundError:
-        pass   # it died at once; the loop reports it
-    except PermissionError:
-        # Without the right to raise one, lower the others: the order is what matters.
-        for process in group.processes:
-            if process is not motor and process.alive():
-                try:
-                    os.setpriority(os.PRIO_PROCESS, process.pid, OTHERS_NICENESS)
-                except (PermissionError, ProcessLookupError):
-                    pass
-    except ProcessLookupError:
-        pass   # it died at once; the loop reports it
+    for task in sorted(Path(f'/proc/{pid}/task').iterdir()) or [Path(str(pid))]:
+        os.setpriority(os.PRIO_PROCESS, int(task.name), niceness)
+
+
+class _Priorities:
+    """NICENESS applied to each process the runner starts; shifted for all once raising one is refused."""
+
+    def __init__(self, group: ProcessGroup) -> None:
+        self._group = group
+        self.shift = 0
+
+    def apply(self, process) -> None:
+        try:
+            _set_niceness(process.pid, NICENESS.get(process.name, 0) + self.shift)
+        except PermissionError:
+            if self.shift:
+                return
+            self.shift = UNPRIVILEGED_SHIFT
+            for started in self._group.processes:
+                if started.alive():
+                    try:
+                        _set_niceness(started.pid, NICENESS.get(started.name, 0) + self.shift)
+                    except (PermissionError, FileNotFoundError, ProcessLookupError):
+                        pass
+        except (FileNotFoundError, ProcessLookupError):
+            pass   # it died at once; the loop reports it
 
 
 # The table stops (STOP ramps down at the controller's ramp, ≥ 1 rad/s²) well within this; then ESTOP brakes.

@@ -34,6 +34,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from calib_rig.core.cell_config import CellConfig, load_cell_config
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.node_params import NODE_PARAMETERS, NodeParameter
+from calib_rig.core.poll_phase import poll_shift_s
 from calib_rig.process import end_with_runner
 from calib_rig.topics import TOPIC_DIAGNOSTICS
 
@@ -338,6 +339,8 @@ class SteadyLoop:
         self._on_error = on_error
         self.lock = threading.RLock() if lock is None else lock
         self.error: BaseException | None = None
+        # What ``work`` moves the next call by (s, negative: earlier), once: a poll's phase lock.
+        self.shift_s = 0.0
         self._stop = threading.Event()
         self._failed = node.create_guard_condition(self._raise_if_failed)
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -370,7 +373,8 @@ class SteadyLoop:
                 self.error = exc
                 self._failed.trigger()
                 return
-            next_s += self.period_s
+            next_s += self.period_s + self.shift_s
+            self.shift_s = 0.0
             delay_s = next_s - time.monotonic()
             if delay_s < 0.0:
                 next_s, delay_s = time.monotonic(), 0.0
@@ -404,6 +408,12 @@ class PolledInputs:
 
     ``period_s`` None: no thread, the owner calls poll() (the motor command's interlock loop; the
     gateway's executor timer, see nodes.gateway).
+
+    ``add(..., phase_lock=True)`` on the input whose arrival makes the node's work decidable (the
+    reference model's encoder stream, the estimator's references): each poll that took from it
+    moves the next one towards ``core.poll_phase.TARGET_LAG_S`` after that stream's newest
+    message (its DDS reception stamp), so a stream that comes in bursts is read just after each
+    burst instead of up to a period later. The poll's rate stays within ±25 % of ``period_s``.
     """
 
     # A poll takes at most this many messages per topic (what is left waits for the next poll).
@@ -418,6 +428,8 @@ class PolledInputs:
         self.period_s = period_s
         self.polls = 0
         self.taken = 0
+        self._phase_source: Any = None
+        self.phase_lag_s: float | None = None   # the newest lock-stream message's age at the last poll that saw one
         self._loop = (SteadyLoop(node, name=f'{node.get_name()}-poll', period_s=period_s, work=self.poll)
                       if period_s is not None else None)
         self.lock = self._loop.lock if self._loop is not None else threading.RLock()
@@ -429,9 +441,14 @@ class PolledInputs:
         """What ended the poll thread, re-raised on the executor's thread."""
         return None if self._loop is None else self._loop.error
 
-    def add(self, msg_type, topic: str, on_batch: Callable[[list[bytes]], None], qos=SENSOR_INPUT_QOS):
+    def add(self, msg_type, topic: str, on_batch: Callable[[list[bytes]], None], qos=SENSOR_INPUT_QOS, *,
+            phase_lock: bool = False):
+        if phase_lock and (self._loop is None or self._phase_source is not None):
+            raise ValueError('PolledInputs.add(phase_lock=True): needs a poll period and one input only')
         subscription = self._node.create_subscription(msg_type, topic, _never_called, qos, raw=True,
                                                       callback_group=self._group)
+        if phase_lock:
+            self._phase_source = subscription
         with self.lock:   # a new list, never changed in place: a running poll keeps the one it has
             self._inputs = [*self._inputs, (subscription, on_batch)]
         return subscription
@@ -449,6 +466,11 @@ class PolledInputs:
         self._started = True
         self._loop.start()
 
+    @property
+    def phase_lag_value(self) -> str | float:
+        """phase_lag_s for the diagnostics: s, or 'not yet' before the lock stream's first message."""
+        return 'not yet' if self.phase_lag_s is None else round(self.phase_lag_s, 6)
+
     def locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
         """``callback`` holding ``lock``: for the node's executor callbacks that share state with the batches."""
         return holding(self.lock, callback)
@@ -460,6 +482,8 @@ class PolledInputs:
     def poll(self) -> None:
         self.polls += 1
         taken_before = self.taken
+        began_ns = time.time_ns()    # the clock of the middleware's reception stamps
+        newest_ns = 0
         for subscription, on_batch in self._inputs:
             batch: list[bytes] = []
             try:
@@ -470,13 +494,19 @@ class PolledInputs:
                         if taken is None:
                             break
                         batch.append(taken[0])
+                        info = taken[1]
             except InvalidHandle:   # destroyed meanwhile (shutdown)
                 return
+            if batch and subscription is self._phase_source:
+                newest_ns = info['received_timestamp']
             if batch:
                 self.taken += len(batch)
                 on_batch(batch)
         if self._after_poll is not None and self.taken > taken_before:
             self._after_poll()
+        if newest_ns > 0 and self._loop is not None:   # 0: the middleware gave no reception stamp
+            self.phase_lag_s = (began_ns - newest_ns) * 1e-9
+            self._loop.shift_s = poll_shift_s(self.phase_lag_s, period_s=self._loop.period_s)
 
 
 # Each node's PolledInputs, so that run_node stops their threads before the node is destroyed.

@@ -23,11 +23,11 @@ import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 
-from calib_rig.bag.fields import imu_fields
+from calib_rig.bag.fields import ERROR_STATE_FLOATS, ErrorStatePacker, imu_fields
 from calib_rig.core.calibration import calibrate
 from calib_rig.core.collector import PairCollector
 from calib_rig.core.errors import CalibRigError, EstimatorError
@@ -115,13 +115,15 @@ class EstimatorNode(Node):
         self.config_pub.publish(String(data=recorded.to_yaml()))
         # Both streams read in batches (PolledInputs): one wakeup per poll, one filter update per batch.
         self.frame_id = ''
+        self.error_packer: ErrorStatePacker | None = None   # ErrorState as bytes (made on the first one)
         # The motor state is polled too, first: the leg intervals are in before the pairs they hold.
-        # The inputs only pair; the poll's pairs go into the filter together (after_poll).
+        # The inputs only pair; the poll's pairs go into the filter together (after_poll). A reference
+        # completes a pair (its IMU sample came ~20 ms earlier): the polls lock to the references' bursts.
         self._poll_pairs: list = []
         self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S, after_poll=self._use_poll_pairs)
         self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=RELIABLE_QOS)
         self.inputs.add(Imu, TOPIC_IMU, self._on_measured)
-        self.inputs.add(Imu, TOPIC_REFERENCE, self._on_reference)
+        self.inputs.add(Imu, TOPIC_REFERENCE, self._on_reference, phase_lock=True)
         self._checked: set[str] = set()
         self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR),
                                     on_foreign=self._on_foreign_publisher)
@@ -211,29 +213,39 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _publish_error_state(self, last) -> None:
-        stamp = last.stamp_ns
+        if self.error_packer is None:   # a pair needs an IMU sample: its frame_id is known by now
+            self.error_packer = self._make_error_packer()
         covariance = self.filter.covariance
-        information = self.filter.information_matrix
-        msg = ErrorState()
-        msg.header.stamp = TimeMsg(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)
-        msg.header.frame_id = self.frame_id
-        # Fixed-size float64 fields take float64 arrays as they are (a list is checked element by element).
-        msg.state = np.array(self.filter.state, dtype=np.float64)
-        msg.sigma = np.sqrt(np.diag(covariance)).astype(np.float64)
-        msg.covariance = np.array(covariance, dtype=np.float64).reshape(144)
         innovation, innovation_covariance = self.filter.last_innovation(measured_mps2=last.measured,
                                                                         reference_mps2=last.reference.accel_mps2)
-        msg.innovation = np.array(innovation, dtype=np.float64).reshape(3)
-        msg.innovation_covariance = np.array(innovation_covariance, dtype=np.float64).reshape(9)
-        msg.samples_used = self.filter.n_used
-        msg.samples_rejected = self.pairer.stats.rejected + self.saturated
+        floats = np.concatenate([np.ravel(self.filter.state), np.sqrt(np.diag(covariance)), np.ravel(covariance),
+                                 np.ravel(innovation), np.ravel(innovation_covariance)])
         # Information only accumulates (a sum of PSD terms): once full, the rank stays 12, skip the SVD.
         if self._rank < 12:
-            self._rank = information_rank(information)
-        msg.information_rank = self._rank
-        msg.leg_index = self.collector.leg_at(self.collector.stamps_ns[-1]) if len(self.collector) else 0
-        msg.leg_name = self.plan.legs[msg.leg_index].name if msg.leg_index < len(self.plan.legs) else ''
-        self.error_pub.publish(msg)
+            self._rank = information_rank(self.filter.information_matrix)
+        leg_index = self.collector.leg_at(self.collector.stamps_ns[-1]) if len(self.collector) else 0
+        leg_name = self.plan.legs[leg_index].name if leg_index < len(self.plan.legs) else ''
+        self.error_pub.publish(self.error_packer.pack(
+            last.stamp_ns, floats, samples_used=self.filter.n_used,
+            samples_rejected=self.pairer.stats.rejected + self.saturated, information_rank=self._rank,
+            leg_index=leg_index, leg_name=leg_name))
+
+    def _make_error_packer(self) -> ErrorStatePacker:
+        """The ErrorState's template (bag.fields.ErrorStatePacker), checked once against rclpy's reading."""
+        template = ErrorState()
+        template.header.frame_id = self.frame_id
+        packer = ErrorStatePacker(serialize_message(template))
+        floats = np.linspace(-1.0, 1.0, ERROR_STATE_FLOATS)
+        check = deserialize_message(packer.pack(1_234_567_890_123_456_789, floats, samples_used=7, samples_rejected=3,
+                                                information_rank=12, leg_index=2, leg_name='check'), ErrorState)
+        expected = ErrorState(state=floats[:12], sigma=floats[12:24], covariance=floats[24:168],
+                              innovation=floats[168:171], innovation_covariance=floats[171:], samples_used=7,
+                              samples_rejected=3, information_rank=12, leg_index=2, leg_name='check')
+        expected.header.stamp = TimeMsg(sec=1_234_567_890, nanosec=123_456_789)
+        expected.header.frame_id = self.frame_id
+        if check != expected:
+            raise StartupError(f'{TOPIC_ERROR_STATE}: the packed ErrorState does not read back as written')
+        return packer
 
     def _check_finish(self) -> None:
         if self.finished or self.failure or self.done_at is None:
@@ -314,7 +326,8 @@ class EstimatorNode(Node):
                             unpaired_measured=stats.unpaired_measured, unpaired_reference=stats.unpaired_reference,
                             out_of_order=stats.out_of_order, duplicate=stats.duplicate, evicted=stats.evicted,
                             waiting_measured=waiting_measured, waiting_reference=waiting_reference,
-                            noise_model=self.noise_model, finished=self.finished, **losses)
+                            noise_model=self.noise_model, finished=self.finished,
+                            poll_after_reference_s=self.inputs.phase_lag_value, **losses)
         if self.failure:
             return ERROR, self.failure, values
         if self.guard.foreign:

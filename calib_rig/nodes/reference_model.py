@@ -76,10 +76,11 @@ class ReferenceModelNode(Node):
         # (bag.fields.ImuPacker) made from the first IMU sample's frame_id.
         self.packer: ImuPacker | None = None
         # The motor state is polled too, first: a leg's RUNNING is in before the samples it concerns.
+        # The encoder's arrival makes references decidable: the polls lock to its bursts (phase_lock).
         # The inputs only add; one drain per poll publishes what they made decidable.
         self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S, after_poll=self._drain)
         self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=RELIABLE_QOS)
-        self.inputs.add(TableState, TOPIC_TABLE, self._on_table)
+        self.inputs.add(TableState, TOPIC_TABLE, self._on_table, phase_lock=True)
         self.inputs.add(Imu, TOPIC_IMU, self._on_imu)
         self._table_checked = False
         self.create_timer(0.1, self.inputs.locked(self._expire))
@@ -190,7 +191,8 @@ class ReferenceModelNode(Node):
         values = key_values(plan=self.plan.name, published=self.model.published, pending=self.model.pending,
                             half_window_s=self.model.history.half_window_s,
                             **{f'skipped_{k}': v for k, v in skipped.items()},
-                            waited_too_long_while_running=self.dropped_while_running, tf_static=tf_static)
+                            waited_too_long_while_running=self.dropped_while_running, tf_static=tf_static,
+                            poll_after_encoder_s=self.inputs.phase_lag_value)
         if self.guard.foreign:
             return ERROR, self.guard.summary, values
         if skipped['encoder_gap'] or self.dropped_while_running:

@@ -7,6 +7,7 @@ process it started by its pid (the `processes` fixture).
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ import pytest
 import yaml
 
 from calib_rig.bag.reader import BagReader
+from calib_rig.cell.runner import NICENESS, UNPRIVILEGED_SHIFT
 from calib_rig.core.cell_config import load_cell_config
 from calib_rig.core.reference import ReferenceModel
 from calib_rig.core.results import read_calibration
@@ -117,6 +119,12 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
     tenths = [m.msg.samples_used // 10 for m in bag.messages([bag.resolve('calibration/error_state')])]
     assert tenths and all(b > a for a, b in zip(tenths, tenths[1:])) and tenths[-1] <= made // 10
     assert counts['calibration/error_state'] == len(tenths) <= made // 10
+    # The last ErrorState as an integrator reads it (packed by bag.fields.ErrorStatePacker, read by rosbags).
+    last_state = list(bag.messages([bag.resolve('calibration/error_state')]))[-1].msg
+    covariance = np.asarray(last_state.covariance).reshape(12, 12)
+    assert last_state.header.frame_id == 'imu_link' and last_state.information_rank == 12
+    assert (last_state.leg_index, last_state.leg_name) == (1, 'inverted'), last_state.leg_name
+    assert np.array_equal(np.sqrt(np.diag(covariance)), last_state.sigma) and np.allclose(covariance, covariance.T)
     # The estimator used the samples taken while a leg ran: the plan's 34 s of legs at 200 Hz.
     assert 34 * 200 * 0.9 < used < counts["imu/data_raw"]
     _offline_reference_equals_live(bag, run_dir)
@@ -180,7 +188,6 @@ def _last_motor_state(run_dir: Path):
 def test_killing_a_node_stops_the_table_and_fails_the_run_naming_it(tmp_path, ros_env, ros_domain_id, processes):
     cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
     pids = yaml.safe_load((run_dir / 'pids.yaml').read_text())
-    import os
     os.kill(pids['imu_driver'], signal.SIGKILL)
     out, err = cell.popen.communicate(timeout=90)
     assert cell.popen.returncode == 21, err.decode()   # Outcome.NODE_FAILURE
@@ -198,6 +205,12 @@ def test_killing_a_node_stops_the_table_and_fails_the_run_naming_it(tmp_path, ro
 
 def test_ctrl_c_stops_the_table_first_then_everything(tmp_path, ros_env, ros_domain_id, processes):
     cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
+    # Meanwhile: the interlock first, then the samples' path, then the rest (runner.NICENESS), on every thread.
+    shift = 0 if os.geteuid() == 0 else UNPRIVILEGED_SHIFT
+    for name, pid in yaml.safe_load((run_dir / 'pids.yaml').read_text()).items():
+        threads = [int(task.name) for task in Path(f'/proc/{pid}/task').iterdir()]
+        assert {os.getpriority(os.PRIO_PROCESS, t) for t in threads} == {NICENESS.get(name, 0) + shift}, name
+    assert NICENESS['motor_command'] < NICENESS['estimator'] < NICENESS.get('recorder', 0)
     cell.popen.send_signal(signal.SIGINT)
     out, err = cell.popen.communicate(timeout=90)
     assert cell.popen.returncode == 130, err.decode()
@@ -214,7 +227,6 @@ def test_a_runner_killed_outright_takes_every_process_with_it_and_the_bag_is_clo
     """SIGKILL of the runner alone (not its group; the OOM killer does this): each node, the recorder and the
     simulator are sent SIGTERM by the kernel (end_with_runner), so none goes on turning the table, and the
     recorder closes the bag."""
-    import os
     cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
     pids = yaml.safe_load((run_dir / 'pids.yaml').read_text())
     assert {'simulator', 'recorder', 'motor_command', 'estimator'} <= set(pids), pids

@@ -6,6 +6,8 @@
       content_sha256: 3f5c…          # sha256 of those files' bytes, concatenated in that order
       messages: 6359                 # messages in the bag (metadata.yaml, or the MCAP summary)
       crc: 'verified: 60 of 60 chunks, data section, summary'   # or what could not be verified
+      pairs_in_bag: 6803             # live results only (add_evidence): pairs a replay of the bag can make
+      pairs_missing_from_bag: 3      # and, if fewer than the estimator made, how many fewer
 
 The order: the bag's storage files as rosbag2 lists them (metadata.yaml's
 ``relative_file_paths``: recording order), or the one .mcap/.db3 file given
@@ -31,14 +33,17 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from calib_rig.bag.errors import BagError
+from calib_rig.bag.errors import BagError, MissingTopicsError
+from calib_rig.bag.fields import HEAD
 from calib_rig.bag.integrity import crc_line
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.results import read_calibration, write_calibration
+from calib_rig.topics import TOPIC_IMU, TOPIC_REFERENCE
 
 _BLOCK = 1 << 20
 
@@ -81,6 +86,26 @@ def bag_evidence(bag: Path | str, *, verify: bool = True, relative_to: Path | st
         return reader_evidence(reader, verify=verify, relative_to=relative_to)
 
 
+def pairs_in_bag(reader: BagReader) -> int:
+    """Measured/reference pairs a replay of the bag can make: stamps found on both imu/data_raw and imu/reference.
+
+    The estimator pairs by stamp (core.pairing); a sample the recorder did not get (the streams
+    are best effort) is missing from the bag although the live estimator may have used it.
+    """
+    stamps: list[set[int]] = []
+    for topic in (TOPIC_IMU, TOPIC_REFERENCE):
+        try:
+            name = reader.resolve(topic)
+        except MissingTopicsError:
+            return 0
+        found = set()
+        for message in reader.raw_messages([name]):
+            sec, nsec, _ = HEAD.unpack_from(message.data, 4)
+            found.add(sec * 1_000_000_000 + nsec)
+        stamps.append(found)
+    return len(stamps[0] & stamps[1])
+
+
 def add_evidence(calibration_yaml: Path | str, bag: Path | str) -> dict[str, Any]:
     """Write ``bag``'s evidence into an existing calibration.yaml (replacing any); returns the section.
 
@@ -88,9 +113,28 @@ def add_evidence(calibration_yaml: Path | str, bag: Path | str) -> dict[str, Any
     was. The bag is shown relative to the file's folder when it is inside it (a run folder's
     ``bag``), else absolute; its CRCs are checked first. Raises BagError (the bag: CorruptBagError
     for a damaged one) or CalibRigError (the file), and then leaves the file as it was.
+
+    For a live result (the cell runner's seal) the section also says ``pairs_in_bag``, and
+    ``pairs_missing_from_bag`` when the bag holds fewer pairs than the estimator made
+    (estimator.n_pairs + rejected.leg_end_guard): samples the recorder lost, so that the replay
+    of this bag cannot equal this result.
     """
     path = Path(calibration_yaml)
     result = read_calibration(path)
-    evidence = bag_evidence(bag, relative_to=path.parent)
+    with BagReader(bag) as reader:
+        evidence = reader_evidence(reader, relative_to=path.parent)
+        in_bag = pairs_in_bag(reader)
+    made = pairs_made(result.estimator)
+    evidence['pairs_in_bag'] = in_bag
+    if made is not None and in_bag < made:
+        evidence['pairs_missing_from_bag'] = made - in_bag
     write_calibration(replace(result, evidence=evidence), path)
     return evidence
+
+
+def pairs_made(estimator: Mapping[str, Any]) -> int | None:
+    """The pairs a run's estimator made (used, and those the leg-end guard left out); None if it does not say."""
+    rejected = estimator.get('rejected') or {}
+    if 'n_pairs' not in estimator:
+        return None
+    return int(estimator['n_pairs']) + int(rejected.get('leg_end_guard', 0))

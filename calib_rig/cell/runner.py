@@ -564,9 +564,13 @@ def _seal_run_folder(run_dir: Path, config: CellConfig, *, operator: str) -> Non
     if not calibration_path.is_file():
         return
     try:
-        add_evidence(calibration_path, run_dir / 'bag')
+        evidence = add_evidence(calibration_path, run_dir / 'bag')
     except CalibRigError as exc:
         print(f'run_cell: the bag\'s evidence could not be added: {exc}', file=sys.stderr)
+    else:
+        if evidence.get('pairs_missing_from_bag'):
+            print(f'run_cell: the bag lacks {evidence["pairs_missing_from_bag"]} of the pairs the result used (the '
+                  'recorder lost them): a replay of this bag cannot equal this result', file=sys.stderr)
     report = run_dir / 'report.md'
     if report.is_file():
         # The ADIS16400 burst carries no serial number: the identity is the spec's part name.

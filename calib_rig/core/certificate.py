@@ -40,8 +40,11 @@ def certificate_markdown(*, calibration: Mapping[str, Any], config: CellConfig, 
         lines.append(f'| run complete | no: {run.get("reason", "")} |')
     evidence = calibration.get('evidence') or {}
     if evidence:
+        missing = evidence.get('pairs_missing_from_bag')
+        lost = (f'; {missing} of the pairs this result used are not in the bag (the recorder lost them: its '
+                'replay cannot equal this result)' if missing else '')
         lines.append(f'| evidence (bag) | {evidence.get("bag", "")}: sha256 {evidence.get("content_sha256", "")}, '
-                     f'{evidence.get("messages", "?")} messages, CRC-32 {evidence.get("crc", "")} |')
+                     f'{evidence.get("messages", "?")} messages, CRC-32 {evidence.get("crc", "")}{lost} |')
     for kind, recorded in sorted(config.files.items()):
         digest = hashlib.sha256(recorded.text.encode()).hexdigest()
         lines.append(f'| {kind} file | {recorded.path}: sha256 {digest} |')

@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 import zlib
+from pathlib import Path
 
 import pytest
 import yaml
@@ -20,10 +21,12 @@ from mcap.stream_reader import CRCValidationError, StreamReader
 
 from bag_helpers import REPO, chunk_spans, copy_prefix, copy_tree, corrupt_chunk, strip_crcs, tree_hash, write_cell_bag
 from calib_rig.bag.errors import CorruptBagError
-from calib_rig.bag.evidence import add_evidence, bag_evidence
+from calib_rig.bag import fields
+from calib_rig.bag.evidence import add_evidence, bag_evidence, pairs_in_bag
 from calib_rig.bag.integrity import check_mcap
 from calib_rig.bag.reader import BagReader
 from calib_rig.bag.recover import recover_bag
+from calib_rig.bag.writer import BagWriter
 from calib_rig.bag.typestore import cell_typestore
 from calib_rig.core.results import read_calibration, write_calibration
 
@@ -192,7 +195,9 @@ def test_add_evidence_writes_the_section_into_calibration_yaml_and_keeps_the_res
     after = target.read_text()
     assert after.startswith(before)   # the rest of the file exactly as it was; the section at its end
     document = yaml.safe_load(after)
-    assert document['evidence'] == evidence == {**bag_evidence(run / 'bag'), 'bag': 'bag'}   # relative: the run's
+    # Relative: the run's. This synthetic bag has no references, so none of the live result's pairs is in it.
+    assert document['evidence'] == evidence == {**bag_evidence(run / 'bag'), 'bag': 'bag', 'pairs_in_bag': 0,
+                                                'pairs_missing_from_bag': 2252}
     assert read_calibration(target).evidence == evidence
     assert add_evidence(target, run / 'bag') == evidence and target.read_text() == after   # again: replaced
     # A damaged bag gets no evidence and the file stays as it was.
@@ -200,3 +205,38 @@ def test_add_evidence_writes_the_section_into_calibration_yaml_and_keeps_the_res
     with pytest.raises(CorruptBagError):
         add_evidence(target, run / 'bag')
     assert target.read_text() == after
+
+
+def _live_made(calibration_yaml: Path) -> int:
+    estimator = read_calibration(calibration_yaml).estimator   # written before the leg-end guard: none left out
+    return estimator['n_pairs'] + estimator['rejected'].get('leg_end_guard', 0)
+
+
+def test_a_live_result_says_how_many_of_its_pairs_the_bag_lacks(tmp_path):
+    """add_evidence counts the pairs a replay of the bag can make against those the estimator made."""
+    made = _live_made(FIXTURE / 'live_calibration.yaml')
+    with BagReader(FIXTURE / 'bag') as bag:
+        assert pairs_in_bag(bag) == made            # a complete recording: every pair is in it
+        imu_topic = bag.resolve('imu/data_raw')
+        references = sorted(stamp for stamp, _ in
+                            ((fields.imu_fields(m.data)[0], m) for m in bag.raw_messages(['imu/reference'])))
+    # The same bag with the IMU samples of five references dropped, as a best-effort recorder under load would.
+    lost = set(references[100:105])
+    copy = tmp_path / 'run' / 'bag'
+    with BagReader(FIXTURE / 'bag') as bag, BagWriter(copy) as writer:
+        for topic, info in bag.topics.items():
+            writer.add_topic(topic, info.msgtype, offered_qos=info.offered_qos, msgdef=info.msgdef,
+                             type_hash=info.type_hash)
+        for topic, stamp, data in bag.records():
+            if not (topic == imu_topic and fields.imu_fields(data)[0] in lost):
+                writer.write(topic, stamp, data)
+    target = tmp_path / 'run' / 'calibration.yaml'
+    write_calibration(read_calibration(FIXTURE / 'live_calibration.yaml'), target)
+    evidence = add_evidence(target, copy)
+    assert (evidence['pairs_in_bag'], evidence['pairs_missing_from_bag']) == (made - 5, 5)
+    # The complete bag: no such key.
+    complete = tmp_path / 'complete'
+    shutil.copytree(FIXTURE / 'bag', complete / 'bag')
+    write_calibration(read_calibration(FIXTURE / 'live_calibration.yaml'), complete / 'calibration.yaml')
+    evidence = add_evidence(complete / 'calibration.yaml', complete / 'bag')
+    assert evidence['pairs_in_bag'] == made and 'pairs_missing_from_bag' not in evidence

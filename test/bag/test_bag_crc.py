@@ -20,14 +20,14 @@ from mcap.records import DataEnd, Footer
 from mcap.stream_reader import CRCValidationError, StreamReader
 
 from bag_helpers import REPO, chunk_spans, copy_prefix, copy_tree, corrupt_chunk, strip_crcs, tree_hash, write_cell_bag
-from calib_rig.bag.errors import CorruptBagError
 from calib_rig.bag import fields
+from calib_rig.bag.errors import CorruptBagError
 from calib_rig.bag.evidence import add_evidence, bag_evidence, pairs_in_bag
 from calib_rig.bag.integrity import check_mcap
 from calib_rig.bag.reader import BagReader
 from calib_rig.bag.recover import recover_bag
-from calib_rig.bag.writer import BagWriter
 from calib_rig.bag.typestore import cell_typestore
+from calib_rig.bag.writer import BagWriter
 from calib_rig.core.results import read_calibration, write_calibration
 
 SEED = 20261215

@@ -10,8 +10,10 @@ Each run is the operator's cell runner (``python -m calib_rig.cell``) on the
 short plan, under a ROS_DOMAIN_ID of its own (an flock claim in the same folder the
 test suite uses, so a concurrent pytest never shares it) and
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, with a copy of config/cell.yaml in which
-``estimator.error_state_every_n = 1`` (one ErrorState per IMU sample, so every
-sample's latency is seen) and ``reference_model.half_window_s`` as given.
+``estimator.error_state_every_n`` as ``--error-state-every-n`` gives it (default 1: an
+ErrorState for every batch the estimator takes, so each batch's latency is seen; the cell
+ships 10) and ``reference_model.half_window_s`` as given. The CPU figures say the host's
+steal beside them (/proc/stat): a shared VM whose cores wait for the host runs everything late.
 
 Beside it runs a probe (this file with ``--probe``, a process of its own) that
 subscribes to ``calibration/error_state``, ``motor/state`` and ``/diagnostics``:

@@ -50,6 +50,7 @@ from pathlib import Path
 
 import yaml
 
+from calib_rig.bag.evidence import pairs_made  # noqa: E402
 from calib_rig.process import apply_environment, claim_ros_domain, private_environment  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -419,7 +420,7 @@ def analyse(run_dir: Path, probe_out: Path, *, rate_hz: float, half_window_s: fl
                                                             'skipped_waited_too_long', 'pending')}
     rejected = est.get('rejected', {})
     # Pairs made: those in the result and those it left out at the legs' ends (leg_end_guard_s).
-    pairs = est.get('n_pairs', 0) + rejected.get('leg_end_guard', 0)
+    pairs = pairs_made(est) or 0
     refs = out['reference_model']['published'] or bag_counts.get('imu/reference', 0)
     out['estimator'] = {'n_pairs': pairs, 'n_samples_used': est.get('n_samples_used', 0),
                         'n_saturated': est.get('n_saturated', 0), **rejected,

@@ -175,8 +175,8 @@ def apply_environment(env: dict[str, str], overrides: Mapping[str, str | None]) 
     return out
 
 
-def stop_on_signals(*signums: int) -> threading.Event:
-    """An Event set by SIGINT and SIGTERM (or ``signums``): for a loop that spins rclpy itself.
+def stop_on_signals() -> threading.Event:
+    """An Event set by SIGINT and SIGTERM: for a loop that spins rclpy itself.
 
     Raising KeyboardInterrupt from a signal handler lands wherever the main thread is, also inside
     rclpy's executor between taking a handle and giving it back; the node's destroy_node() then
@@ -184,6 +184,6 @@ def stop_on_signals(*signums: int) -> threading.Event:
     checks the Event between its spin_once calls instead, and the shutdown runs on a clean stack.
     """
     stop = threading.Event()
-    for signum in signums or (signal.SIGINT, signal.SIGTERM):
+    for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda _signum, _frame: stop.set())
     return stop

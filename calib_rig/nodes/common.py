@@ -482,7 +482,7 @@ class PolledInputs:
     def poll(self) -> None:
         self.polls += 1
         taken_before = self.taken
-        began_ns = time.time_ns()    # the clock of the middleware's reception stamps
+        began_ns = time.time_ns() if self._phase_source is not None else 0   # the reception stamps' clock
         newest_ns = 0
         for subscription, on_batch in self._inputs:
             batch: list[bytes] = []

@@ -80,18 +80,13 @@ def main():
     nodes: set[str] = set()
     next_look = 0.0
     try:
-        try:
-            while time.monotonic() < deadline and not stop.is_set():
-                rclpy.spin_once(node, timeout_sec=0.05)
-                if time.monotonic() >= next_look:
-                    next_look = time.monotonic() + 0.5
-                    nodes |= {f'{ns.rstrip("/")}/{name}' for name, ns in node.get_node_names_and_namespaces()}
-        except KeyboardInterrupt:
-            pass
+        while time.monotonic() < deadline and not stop.is_set():
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if time.monotonic() >= next_look:
+                next_look = time.monotonic() + 0.5
+                nodes |= {f'{ns.rstrip("/")}/{name}' for name, ns in node.get_node_names_and_namespaces()}
         print(json.dumps({**counts, 'statuses': sorted(statuses), 'result': last['result'],
                           'nodes': sorted(nodes)}), flush=True)
-    except KeyboardInterrupt:
-        pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

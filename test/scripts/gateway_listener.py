@@ -104,14 +104,11 @@ def main():
     nodes: set[str] = set()
     next_look = 0.0
     try:
-        try:
-            while time.monotonic() < deadline and not stop.is_set():
-                rclpy.spin_once(node, timeout_sec=0.05)
-                if time.monotonic() >= next_look:
-                    next_look = time.monotonic() + 0.5
-                    nodes |= _node_names(node)
-        except KeyboardInterrupt:
-            pass
+        while time.monotonic() < deadline and not stop.is_set():
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if time.monotonic() >= next_look:
+                next_look = time.monotonic() + 0.5
+                nodes |= _node_names(node)
         report = {**counts, 'undecodable': undecodable, 'nodes': sorted(nodes | _node_names(node)), 'gateway': None}
         if args.gateway:
             ns = '/' + args.namespace.strip('/')
@@ -122,8 +119,6 @@ def main():
                 'publishers': _by_node(node.get_publisher_names_and_types_by_node, args.gateway, ns),
             }
         print(json.dumps(report), flush=True)
-    except KeyboardInterrupt:
-        pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -73,17 +73,12 @@ def main():
     print(f'listening {started_s:.6f}', flush=True)
     deadline = time.monotonic() + duration_s
     try:
-        try:
-            while time.monotonic() < deadline and not stop.is_set():
-                rclpy.spin_once(node, timeout_sec=0.05)
-                if names_pending():
-                    seen['publishers'] = _publishers(node)
-        except KeyboardInterrupt:
-            pass
+        while time.monotonic() < deadline and not stop.is_set():
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if names_pending():
+                seen['publishers'] = _publishers(node)
         print(json.dumps({'started_s': started_s, 'messages': messages, 'publishers': seen['publishers']}),
               flush=True)
-    except KeyboardInterrupt:
-        pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

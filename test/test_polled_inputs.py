@@ -131,3 +131,33 @@ def test_period_none_has_no_thread_and_refuses_start(context):
     inputs.poll()            # the owner's call: nothing queued, nothing happens
     assert inputs.polls == 1 and inputs.taken == 0
     node.destroy_node()
+
+
+def test_a_motor_state_reader_that_matches_late_still_gets_the_states_sent_before(context):
+    # The reference model and the estimator read motor/state with MOTOR_STATE_QOS: matched 0.3 s into
+    # the first leg (discovery on a loaded machine), a volatile reader lost that leg's RUNNING transition
+    # and with it the samples before the next state. The writer's 5 s of history reach a late reader.
+    from calib_rig.nodes.common import MOTOR_STATE_QOS
+    from calib_rig_msgs.msg import MotorState
+    writer_node = Node('motor_state_writer', context=context)
+    reader_node = Node('motor_state_late_reader', context=context)
+    publisher = writer_node.create_publisher(MotorState, 'motor/state', MOTOR_STATE_QOS)
+    sent = [(MotorState.STATE_IDLE, 0), (MotorState.STATE_REMOUNT, 0), (MotorState.STATE_RUNNING, 0)]
+    for state, leg in sent:
+        publisher.publish(MotorState(state=state, leg_index=leg))
+    received: list[tuple[int, int]] = []
+    inputs = PolledInputs(reader_node, period_s=0.005)
+    inputs.add(MotorState, 'motor/state',
+               lambda batch: received.extend((m.state, m.leg_index) for m in
+                                             (deserialize_message(b, MotorState) for b in batch)),
+               qos=MOTOR_STATE_QOS)
+    inputs.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        while len(received) < len(sent) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert received == sent
+    finally:
+        stop_polled_inputs(reader_node)
+        reader_node.destroy_node()
+        writer_node.destroy_node()

@@ -12,7 +12,14 @@ from std_srvs.srv import Trigger
 
 from calib_rig.core.parameters import PARAMETER_NAMES
 from calib_rig.core.spec import SensorSpec
-from calib_rig.nodes.common import LATCHED_QOS, NEWEST_ONLY_QOS, RELIABLE_QOS, PolledInputs, PublisherGuard
+from calib_rig.nodes.common import (
+    LATCHED_QOS,
+    MOTOR_STATE_QOS,
+    NEWEST_ONLY_QOS,
+    RELIABLE_QOS,
+    PolledInputs,
+    PublisherGuard,
+)
 from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, TOPIC_TABLE
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState, TableState
 
@@ -42,7 +49,7 @@ class CellMonitor(Node):
         self.encoder_heard_s: float | None = None
         self.motor_heard_s: float | None = None
         self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S)
-        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor, qos=RELIABLE_QOS)
+        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor, qos=MOTOR_STATE_QOS)
         # Only the progress line reads ErrorState, a few times a second, while it comes with every
         # n-th update: bytes only, deserialised when shown, and none with --quiet.
         self._error_state_cdr: bytes | None = None

@@ -46,7 +46,9 @@ SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # The motor state: reliable and transient-local with 5 s of history (50 Hz), so a subscriber that joins
-# late (the recorder discovers topics once a second) still gets the leg transitions of the start.
+# late (the recorder discovers topics once a second) still gets the leg transitions of the start. The
+# readers ask for the same: a volatile reader gets nothing sent before it matched, and under load the
+# reference model once matched 0.3 s into the first leg and lost those samples (not running, it thought).
 MOTOR_STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=250,
                              reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

@@ -39,6 +39,7 @@ from calib_rig.core.spec import Verdict
 from calib_rig.nodes.common import (
     ERROR,
     LATCHED_QOS,
+    MOTOR_STATE_QOS,
     OK,
     RELIABLE_QOS,
     WARN,
@@ -121,7 +122,7 @@ class EstimatorNode(Node):
         # completes a pair (its IMU sample came ~20 ms earlier): the polls lock to the references' bursts.
         self._poll_pairs: list = []
         self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S, after_poll=self._use_poll_pairs)
-        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=RELIABLE_QOS)
+        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=MOTOR_STATE_QOS)
         self.inputs.add(Imu, TOPIC_IMU, self._on_measured)
         self.inputs.add(Imu, TOPIC_REFERENCE, self._on_reference, phase_lock=True)
         self._checked: set[str] = set()

@@ -8,7 +8,8 @@
   at its recorded time (the recorder's receive time) scaled by ``rate``, or
   back to back with ``fast``; the publisher of each topic offers the QoS the
   bag recorded for it (metadata.yaml ``offered_qos_profiles``: best effort for
-  the sensor streams, reliable and transient-local for the latched result).
+  the sensor streams, reliable and transient-local for the latched result),
+  a reliable topic transient-local always (playback_profile).
 - ``/clock`` (rosgraph_msgs/Clock) follows the bag's time every
   ``clock_period_s`` of it, so ``use_sim_time`` consumers run on the bag's
   clock; the messages' own header stamps are untouched.
@@ -96,6 +97,18 @@ def offered_profile(offers: tuple[QosProfile, ...]) -> QosProfile:
     return weakest
 
 
+def playback_profile(offers: tuple[QosProfile, ...]) -> QoSProfile:
+    """What the player's publisher of a topic offers: the recorded offer (offered_profile), and a reliable
+    topic transient-local even where it was recorded volatile. A writer that keeps history matches every
+    reader the recorded one matched, and also the readers that ask for history: the cell's nodes read the
+    motor state transient-local (nodes.common.MOTOR_STATE_QOS), which a volatile offer, as in bags recorded
+    before the motor node kept its history, never matches."""
+    qos = rclpy_profile(offered_profile(offers))
+    if qos.reliability == ReliabilityPolicy.RELIABLE:
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
 def cell_namespace(topics) -> str:
     """The namespace the cell's topics were recorded under: the common prefix of the non-global ones."""
     names = [t for t in topics if t not in GLOBAL_TOPICS]
@@ -161,8 +174,7 @@ class PlayerNode(Node):
             name = topic
             if here != '/' and topic not in GLOBAL_TOPICS and topic.startswith(recorded_ns.rstrip('/') + '/'):
                 name = topic[len(recorded_ns.rstrip('/')) + 1:]   # relative: resolves under this node's namespace
-            self.publishers_by_topic[topic] = self.create_publisher(
-                cls, name, rclpy_profile(offered_profile(info.offered_qos)))
+            self.publishers_by_topic[topic] = self.create_publisher(cls, name, playback_profile(info.offered_qos))
         self.clock_pub = self.create_publisher(Clock, '/clock', 10) if self.publish_clock else None
         self.counts = dict.fromkeys(self.topics, 0)
         self.exit_status = 0

@@ -31,8 +31,8 @@ from calib_rig.core.reference import STATE_RUNNING, Reference, ReferenceModel
 from calib_rig.nodes.common import (
     ERROR,
     LATCHED_QOS,
+    MOTOR_STATE_QOS,
     OK,
-    RELIABLE_QOS,
     SENSOR_QOS,
     WARN,
     Diagnostics,
@@ -79,7 +79,7 @@ class ReferenceModelNode(Node):
         # The encoder's arrival makes references decidable: the polls lock to its bursts (phase_lock).
         # The inputs only add; one drain per poll publishes what they made decidable.
         self.inputs = PolledInputs(self, period_s=POLL_PERIOD_S, after_poll=self._drain)
-        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=RELIABLE_QOS)
+        self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor_batch, qos=MOTOR_STATE_QOS)
         self.inputs.add(TableState, TOPIC_TABLE, self._on_table, phase_lock=True)
         self.inputs.add(Imu, TOPIC_IMU, self._on_imu)
         self._table_checked = False

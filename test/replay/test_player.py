@@ -153,13 +153,19 @@ def test_player_feeds_the_live_estimator_as_the_offline_replay_computes(tmp_path
 def test_the_player_offers_the_recorded_qos_and_reroots_the_cell_namespace():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    from calib_rig.nodes.player import cell_namespace, offered_profile, rclpy_profile
+    from calib_rig.nodes.player import cell_namespace, playback_profile
     with BagReader(fixture_bag(FIXTURE)) as bag:
         assert cell_namespace(bag.topics) == '/cell'
-        sensor = rclpy_profile(offered_profile(bag.topics['/cell/imu/data_raw'].offered_qos))
-        latched = rclpy_profile(offered_profile(bag.topics['/cell/calibration/result'].offered_qos))
+        sensor = playback_profile(bag.topics['/cell/imu/data_raw'].offered_qos)
+        latched = playback_profile(bag.topics['/cell/calibration/result'].offered_qos)
+        motor_offer = bag.topics['/cell/motor/state'].offered_qos
+        motor = playback_profile(motor_offer)
     assert (sensor.reliability, sensor.durability) == (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
     assert (latched.reliability, latched.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
+    # Recorded volatile (before the motor node kept its history), played transient-local: the cell's
+    # readers of the motor state ask for it (nodes.common.MOTOR_STATE_QOS).
+    assert [o.durability.name for o in motor_offer] == ['VOLATILE']
+    assert (motor.reliability, motor.durability) == (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
     assert sensor.history == HistoryPolicy.KEEP_LAST and sensor.depth == 100   # the graph reports neither
     assert cell_namespace(['/diagnostics', '/a/b/x', '/a/b/y/z']) == '/a/b'
     assert cell_namespace(['/x', '/y']) == '/'

@@ -1,20 +1,21 @@
 #!/usr/bin/env python3
 """Where the latency IMU stamp → ErrorState builds up in a run, from its bag's reception stamps.
 
-    source .install/env.sh && python bench/latency_stages.py RUN_DIR_OR_BAG [...] [--half-window-s 0.02]
+    source .install/env.sh && python bench/latency_stages.py RUN_DIR [...]
 
 The recorder stamps each message with the time the DDS layer received it (nodes.recorder), so one
 bag splits the path of a reference into stages, per reference:
 
-- *decidable*: the reference for IMU stamp t needs the encoder stream up to t + half window and a
-  motor state stamped at or after t (core.reference); the later of the two arrivals (all encoder
-  samples up to the covering one, the first such motor state), minus t. Of which *encoder* (the
-  covering encoder sample alone) and how many references the motor state gated;
+- *decidable*: the reference for IMU stamp t needs its encoder window complete (the stream up to
+  t + w − T_s/2: core.reference.window_complete_lead_s, w and T_s from the run's cell_config.yaml) and
+  a motor state stamped at or after t; the later of the two arrivals (all encoder samples up to the
+  completing one, the first such motor state), minus t. Of which *encoder* (the completing encoder
+  sample alone) and how many references the motor state gated;
 - *reference model stage*: the reference received − decidable;
 - *estimator stage*: an ErrorState received − the reference with its stamp received.
 
 The recorder's reception stands for every reader's (they hear the same writer at about the same
-time). Percentiles in ms. A run folder (bench/graph_rates.py's or the runner's) or its bag.
+time). Percentiles in ms. A run folder (bench/graph_rates.py's or the runner's).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calib_rig.bag.fields import HEAD, imu_fields, table_fields  # noqa: E402
 from calib_rig.bag.reader import BagReader  # noqa: E402
+from calib_rig.core.cell_config import load_cell_config  # noqa: E402
+from calib_rig.core.reference import window_complete_lead_s  # noqa: E402
 from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_TABLE  # noqa: E402
 
 _STAMP = struct.Struct('<iI')
@@ -40,16 +43,19 @@ def _stamp_ns(data: bytes) -> int:
     return sec * 1_000_000_000 + nsec
 
 
-def _bag_of(path: Path) -> Path:
-    if (path / 'metadata.yaml').is_file() or path.suffix == '.mcap':
-        return path
-    found = sorted(path.glob('**/bag'))
-    if not found:
-        raise SystemExit(f'{path}: no bag in it')
-    return found[0]
+def _bag_and_lead_of(run: Path) -> tuple[Path, float]:
+    """The run's bag and its window-complete lead (s), from the run's own cell_config.yaml."""
+    found = sorted(run.glob('**/cell_config.yaml'))
+    if not found or not (found[0].parent / 'bag').is_dir():
+        raise SystemExit(f'{run}: no run folder (cell_config.yaml beside a bag) in it')
+    config = load_cell_config(found[0])
+    sampling, _ = config.require_devices()
+    lead_s = window_complete_lead_s(half_window_s=config.node('reference_model')['half_window_s'],
+                                    sample_period_s=sampling.encoder_sample_period_s)
+    return found[0].parent / 'bag', lead_s
 
 
-def stages(bag_path: Path, *, half_window_s: float) -> dict[str, np.ndarray | int]:
+def stages(bag_path: Path, *, lead_s: float) -> dict[str, np.ndarray | int]:
     encoder_stamp, encoder_rx, motor, references, error_states = [], [], [], {}, []
     with BagReader(bag_path) as bag:
         names = {bag.resolve(t): t for t in (TOPIC_TABLE, TOPIC_REFERENCE, TOPIC_ERROR_STATE, TOPIC_MOTOR)}
@@ -72,7 +78,7 @@ def stages(bag_path: Path, *, half_window_s: float) -> dict[str, np.ndarray | in
     mot_in = np.maximum.accumulate(np.array([r for _, r in motor], dtype=np.int64))
     stamps = np.array(sorted(references), dtype=np.int64)
     received = np.array([references[s] for s in stamps], dtype=np.int64)
-    i = np.searchsorted(enc_stamp, stamps + int(half_window_s * 1e9))
+    i = np.searchsorted(enc_stamp, stamps + int(round(lead_s * 1e9)))
     j = np.searchsorted(mot_stamp, stamps)
     ok = (i < len(enc_stamp)) & (j < len(mot_stamp))
     encoder = enc_in[i[ok]]
@@ -93,13 +99,13 @@ def _line(values: np.ndarray) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('runs', nargs='+', type=Path)
-    parser.add_argument('--half-window-s', type=float, default=0.02)
     args = parser.parse_args()
     print('| run | decidable − stamp p50 / p90 / p99 ms | of which the encoder | references the motor state gated '
           '| reference model stage | estimator stage |')
     print('|---|---|---|---|---|---|')
     for run in args.runs:
-        s = stages(_bag_of(run.resolve()), half_window_s=args.half_window_s)
+        bag, lead_s = _bag_and_lead_of(run.resolve())
+        s = stages(bag, lead_s=lead_s)
         print(f'| {run} | {_line(s["decidable"])} | {_line(s["encoder"])} | {s["motor_gated"]} | '
               f'{_line(s["reference_model"])} | {_line(s["estimator"])} |')
     return 0

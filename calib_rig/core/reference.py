@@ -11,8 +11,10 @@ averages the 19-bit quantisation (2π/P rad) over every sample in the window
 instead of differencing two counts twice, which is what eq. 3.1 applied
 twice (ω from counts, α from successive ω) would do: at T_s = 2 ms that
 differencing gives α noise near 0.3 rad/s², larger than the ramps themselves.
-The reference is ready only when encoder samples reach t + w, so w is also
-the latency floor of the reference stream.
+The reference is ready once no encoder sample still to come can fall in the
+window: when the stream reaches t + w − T_s/2, as the next sample is stamped
+T_s later (devices.framing.SampleClock: stamps k·T_s within 200 ppm), beyond
+t + w. So w − T_s/2 is the latency floor of the reference stream.
 """
 
 from __future__ import annotations
@@ -37,6 +39,12 @@ from calib_rig.core.plan import Plan
 from calib_rig.core.plan_runner import RunState
 
 STATE_RUNNING = int(RunState.RUNNING)
+
+
+def window_complete_lead_s(*, half_window_s: float, sample_period_s: float) -> float:
+    """How far after an IMU stamp t the encoder stream must reach for t's window to be complete:
+    w − T_s/2 (module doc; EncoderHistory.complete)."""
+    return half_window_s - 0.5 * sample_period_s
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -97,10 +105,27 @@ class EncoderHistory:
     def latest_stamp_s(self) -> float | None:
         return float(self._stamps_s[self._n - 1]) if self._n else None
 
+    @overload
+    def complete(self, stamps_s: float) -> bool: ...
+
+    @overload
+    def complete(self, stamps_s: npt.NDArray[np.floating]) -> npt.NDArray[np.bool_]: ...
+
+    def complete(self, stamps_s: float | npt.NDArray[np.floating]) -> bool | npt.NDArray[np.bool_]:
+        """Whether the window of each stamp will get no more samples: the newest is at or past
+        t + w − T_s/2, so the next one (T_s later) is past t + w. Half a period of margin for the
+        stamps' slope and rounding; waiting for a sample beyond t + w instead cost T_s/2 of latency
+        on average and gave the same fit."""
+        latest_s = self.latest_stamp_s
+        if latest_s is None:
+            return np.zeros(np.shape(stamps_s), dtype=bool) if isinstance(stamps_s, np.ndarray) else False
+        complete = latest_s >= stamps_s + window_complete_lead_s(half_window_s=self.half_window_s,
+                                                                  sample_period_s=self.sample_period_s)
+        return complete if isinstance(complete, np.ndarray) else bool(complete)
+
     def motion_at(self, stamp_s: float) -> TableMotion:
         """The fitted motion at stamp_s, or NotReady / NoCoverage (motions_at for one stamp)."""
-        n = self._n
-        if not n or self._stamps_s[n - 1] < stamp_s + self.half_window_s:
+        if not self.complete(stamp_s):
             raise NotReady(stamp_s)
         covered, angle, omega, alpha = self.motions_at(np.array([stamp_s]))
         if not covered[0]:
@@ -109,7 +134,7 @@ class EncoderHistory:
                            alpha_rad_s2=float(alpha[0]))
 
     def motions_at(self, stamps_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The fit at many stamps at once, each at most the latest stamp − w (the caller checks).
+        """The fit at many stamps at once, each with its window complete (the caller checks).
 
         Returns (covered, θ, ω, α): ``covered`` False where the window has a gap (NoCoverage;
         θ, ω, α are then NaN). All stamps in one pass over a (stamps × window) array padded
@@ -187,7 +212,7 @@ class ReferenceModel:
 
     1. a motor state stamped at or after it has arrived, so a REMOUNT still on its way cannot
        let it through with the previous leg's mounting; a sample outside RUNNING is skipped;
-    2. the encoder stream covers stamp + w (EncoderHistory: NotReady waits, NoCoverage skips).
+    2. its encoder window is complete (EncoderHistory.complete: NotReady waits, NoCoverage skips).
 
     Samples are answered in stamp order; one that waited ``pending_timeout_s`` longer than the
     newest is dropped and counted. Because the rules depend only on stamps, not on when things
@@ -268,7 +293,7 @@ class ReferenceModel:
         """What _drain gives, for every decidable waiting sample at once (EncoderHistory.motions_at).
 
         A sample is decidable once a motor state at or after it has arrived and, in a running leg,
-        once the encoder stream reaches its stamp + w; the samples behind the first undecidable
+        once its encoder window is complete (EncoderHistory.complete); the samples behind the first undecidable
         one wait. The same answers as the one-sample-at-a-time rule of the class doc.
         """
         pending = self._pending
@@ -288,7 +313,7 @@ class ReferenceModel:
                 legs[k == j] = leg_index
         # A running sample whose window the encoder has not covered yet (motion_at's NotReady) waits,
         # and so does every one after it; one outside a running leg is decided without encoder data.
-        blocked = (legs >= 0) & ~self._encoder_covers(stamps_ns * 1e-9)
+        blocked = (legs >= 0) & ~self.history.complete(stamps_ns * 1e-9)
         if blocked.any():
             first = int(np.argmax(blocked))
             pending.extendleft(reversed(candidates[first:]))
@@ -346,24 +371,10 @@ class ReferenceModel:
         k = bisect.bisect_right(self._leg_stamps_ns, stamp_ns) - 1
         return None if k < 0 else self._running_leg(k)
 
-    @overload
-    def _encoder_covers(self, stamps_s: float) -> bool: ...
-
-    @overload
-    def _encoder_covers(self, stamps_s: npt.NDArray[np.floating]) -> npt.NDArray[np.bool_]: ...
-
-    def _encoder_covers(self, stamps_s: float | npt.NDArray[np.floating]) -> bool | npt.NDArray[np.bool_]:
-        """motion_at's rule (not NotReady): the encoder stream has reached stamp + w; per element of an array."""
-        latest_s = self.history.latest_stamp_s
-        if latest_s is None:
-            return np.zeros(np.shape(stamps_s), dtype=bool) if isinstance(stamps_s, np.ndarray) else False
-        covered = latest_s >= stamps_s + self.history.half_window_s
-        return covered if isinstance(covered, np.ndarray) else bool(covered)
-
     def _head_waits_for_encoder(self, stamp_ns: int) -> bool:
         """drain_batch's rule for its first sample, without numpy (most polls end here): it is in a
         running leg and its window is not covered yet, so nothing is decidable."""
-        return not self._encoder_covers(stamp_ns * 1e-9) and self._leg_at(stamp_ns) is not None
+        return not self.history.complete(stamp_ns * 1e-9) and self._leg_at(stamp_ns) is not None
 
     def _drain(self) -> list[Reference]:
         return self.drain_batch()

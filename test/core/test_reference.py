@@ -48,6 +48,26 @@ def test_not_ready_until_the_window_is_covered_and_gap_is_no_coverage():
         history.motion_at(-0.5)
 
 
+def test_the_window_is_complete_at_its_last_sample_with_the_fit_of_a_later_one():
+    # t + w = 0.5203 s; the grid's last sample inside is 0.520 s (within T_s/2 of the edge), the next
+    # one (0.522 s) is outside: the fit is decided at 0.520 and is what waiting for 0.522 gives.
+    period_s = 0.002
+    times_s = np.arange(0, 0.5205, period_s)
+    angles = _quantised_ramp(np.arange(0, 0.6, period_s), 5.0, 0.8)
+    history = EncoderHistory(half_window_s=0.02, sample_period_s=period_s)
+    for t, a in zip(times_s[:-1], angles):
+        history.append(float(t), float(a))
+    assert history.latest_stamp_s == pytest.approx(0.518)
+    assert not history.complete(0.5003)
+    with pytest.raises(NotReady):
+        history.motion_at(0.5003)
+    history.append(float(times_s[-1]), float(angles[len(times_s) - 1]))
+    assert history.complete(0.5003) and not history.complete(0.5013)
+    early = history.motion_at(0.5003)
+    history.append(0.522, float(angles[len(times_s)]))
+    assert history.motion_at(0.5003) == early
+
+
 def test_reference_at_rest_is_gravity_through_the_mounting():
     transform = mounting_transform(phi_rad=math.radians(45), psi_rad=0.0, theta_rad=0.0)
     rest = TableMotion(stamp_s=0.0, angle_rad=0.0, omega_rad_s=0.0, alpha_rad_s2=0.0)

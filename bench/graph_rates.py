@@ -460,7 +460,12 @@ def analyse(run_dir: Path, probe_out: Path, *, rate_hz: float, half_window_s: fl
     pub = [(r - s) * 1e-6 for r, s in zip(es.get('source_ns', []), es.get('stamp_ns', []))]
     cb = [(r - s) * 1e-6 for r, s in zip(es.get('callback_ns', []), es.get('stamp_ns', []))]
     used = es.get('samples_used', [])
-    hw_ms = half_window_s * 1e3
+    # The floor: the wait for the encoder window after the stamp that the reference model needs by design.
+    from calib_rig.core.cell_config import load_cell_config
+    from calib_rig.core.reference import window_complete_lead_s
+    sampling, _ = load_cell_config(run_dir / 'cell_config.yaml').require_devices()
+    hw_ms = window_complete_lead_s(half_window_s=half_window_s,
+                                   sample_period_s=sampling.encoder_sample_period_s) * 1e3
     out['latency'] = {'receive': _latency(rx), 'publish': _latency(pub), 'probe_callback': _latency(cb),
                       'receive_minus_floor': _latency([v - hw_ms for v in rx]),
                       'floor_ms': hw_ms,
@@ -667,7 +672,8 @@ def markdown(rows: list[dict], *, facts: dict, command: str, noise: dict | None,
                      + ' | '.join(_fmt_list(r['bag_counts'].get(t, [])) for t in topics) + ' |')
     lines += ['', '### Latency, IMU stamp → ErrorState (median over runs of each run\'s percentile), ms', '',
               '*receive*: the probe\'s rmw receive time minus header.stamp (the IMU sample\'s stamp); '
-              '*minus floor*: the same less half_window_s, the wait for encoder data after the stamp that '
+              '*minus floor*: the same less half_window_s − T_s/2 (core.reference.window_complete_lead_s), '
+              'the wait for encoder data after the stamp that '
               'the reference model needs by design; the rest is transport and queueing in the nodes. '
               '*published*: the estimator\'s publish time (rmw source stamp) minus header.stamp. '
               '*recorder imu / ref*: where the delay builds up, from the bag (recorder receive time minus '

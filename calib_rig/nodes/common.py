@@ -380,7 +380,9 @@ class SteadyLoop:
             delay_s = next_s - time.monotonic()
             if delay_s < 0.0:
                 next_s, delay_s = time.monotonic(), 0.0
-            self._stop.wait(delay_s)
+            # time.sleep, not self._stop.wait: a timed Condition wait costs this VM ~1.5 times the CPU a
+            # wakeup (bench/wakeup_costs.py: ~107 against ~66 µs); stop() waits at most one period more.
+            time.sleep(delay_s)
 
     def _raise_if_failed(self) -> None:
         if self.error is not None:

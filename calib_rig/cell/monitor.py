@@ -55,8 +55,12 @@ class CellMonitor(Node):
         self._error_state_cdr: bytes | None = None
         if progress:
             self.inputs.add(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, qos=RELIABLE_QOS)
-        # Of the encoder only the newest ω matters: the middleware keeps one (one take a poll, not ten).
-        self.inputs.add(TableState, TOPIC_TABLE, self._on_table, qos=NEWEST_ONLY_QOS)
+        # Of the encoder only the newest ω matters (newest-only: one take a poll), and only once the runner
+        # asks whether the table is at rest, before it ends the cell or when it answers the operator:
+        # listen_to_encoder. Read all run long, its 500 messages a second woke the runner 500 times a
+        # second for nothing (bench/RESULTS.md, "the runner's encoder on demand").
+        self._table_input = None
+        self.encoder_asked_s: float | None = None
         self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
         # Every control-relevant stream has one writer; a second one ends the run (runner: ABORTED).
         self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_TABLE, TOPIC_MOTOR),
@@ -77,8 +81,21 @@ class CellMonitor(Node):
         self.encoder_omega_rad_s = deserialize_message(batch[-1], TableState).omega_rad_s
         self.encoder_heard_s = time.monotonic()
 
+    def listen_to_encoder(self) -> None:
+        """Read table/state from now on (once asked, for the rest of the run)."""
+        if self._table_input is None:
+            self.encoder_asked_s = time.monotonic()
+            self._table_input = self.inputs.add(TableState, TOPIC_TABLE, self._on_table, qos=NEWEST_ONLY_QOS)
+
+    def encoder_joining(self, *, join_s: float) -> bool:
+        """The encoder was asked for less than ``join_s`` ago and not heard yet (its reader still matching)."""
+        return (self.encoder_heard_s is None and self.encoder_asked_s is not None
+                and time.monotonic() - self.encoder_asked_s < join_s)
+
     def table_speeds_rad_s(self, *, fresh_s: float = 0.5) -> list[float]:
-        """|ω| from each channel heard within ``fresh_s``: the encoder's, the controller's (motor state)."""
+        """|ω| from each channel heard within ``fresh_s``: the encoder's, the controller's (motor state).
+        The first call begins reading the encoder (listen_to_encoder): its channel is empty until it is heard."""
+        self.listen_to_encoder()
         now = time.monotonic()
         speeds = []
         if self.encoder_heard_s is not None and now - self.encoder_heard_s <= fresh_s:

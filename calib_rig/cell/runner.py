@@ -482,6 +482,9 @@ class _Priorities:
 # The table stops (STOP ramps down at the controller's ramp, ≥ 1 rad/s²) well within this; then ESTOP brakes.
 REST_TIMEOUT_S = 30.0
 ESTOP_TIMEOUT_S = 10.0
+# The runner reads the encoder only from _bring_to_rest on (CellMonitor.listen_to_encoder): its reader matches
+# the encoder's writer within this, or the encoder is taken for gone.
+ENCODER_JOIN_S = 2.0
 
 
 # A loaded machine answers a service late; the stop is reported on motor/state (and recorded) within this.
@@ -515,10 +518,13 @@ def _bring_to_rest(monitor: CellMonitor, *, quiet: bool) -> bool:
     deadline = time.monotonic() + REST_TIMEOUT_S
     braked = False
     said = False
+    monitor.listen_to_encoder()
     while True:
         rclpy.spin_once(monitor, timeout_sec=0.05)
         speeds = monitor.table_speeds_rad_s()
-        if speeds and max(speeds) < AT_REST_RAD_S:
+        # Both channels judge once the encoder's reader has matched; one that stays silent ENCODER_JOIN_S
+        # (a dead encoder node) leaves the controller's speed alone, as a stale channel does.
+        if speeds and max(speeds) < AT_REST_RAD_S and not monitor.encoder_joining(join_s=ENCODER_JOIN_S):
             return True
         now = time.monotonic()
         if not said and not quiet:

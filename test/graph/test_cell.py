@@ -203,6 +203,24 @@ def test_killing_a_node_stops_the_table_and_fails_the_run_naming_it(tmp_path, ro
             os.kill(pid, 0)
 
 
+def test_killing_the_encoder_the_runner_judges_rest_by_the_controller_alone(tmp_path, ros_env, ros_domain_id,
+                                                                           processes):
+    # The runner reads the encoder only once it asks whether the table is at rest (CellMonitor.listen_to_encoder);
+    # a dead encoder is never heard, and after ENCODER_JOIN_S the controller's speed alone says rest.
+    cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
+    pids = yaml.safe_load((run_dir / 'pids.yaml').read_text())
+    os.kill(pids['encoder'], signal.SIGKILL)
+    out, err = cell.popen.communicate(timeout=90)
+    assert cell.popen.returncode == 21, err.decode()   # Outcome.NODE_FAILURE
+    assert 'encoder' in err.decode() and 'ending the cell anyway' not in err.decode(), err.decode()
+    last = _last_motor_state(run_dir)
+    assert last.state == 4 and last.omega_command_rad_s == 0.0  # STATE_FAULT
+    assert abs(last.omega_reported_rad_s) < 0.02, last      # at rest by the controller when the cell ended
+    for _name, pid in pids.items():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
 def test_ctrl_c_stops_the_table_first_then_everything(tmp_path, ros_env, ros_domain_id, processes):
     cell, run_dir = _start_and_wait_for_running(tmp_path, ros_env, ros_domain_id, processes)
     # Meanwhile: the interlock first, then the samples' path, then the rest (runner.NICENESS), on every thread.

@@ -86,6 +86,7 @@ class EncoderHistory:
         self._n = 0
         # Samples a window of a regular stream holds at most (2w/T_s + 1, and one for jitter).
         self._window_width = int(math.floor(2.0 * half_window_s / sample_period_s)) + 2
+        self._complete_lead_s = window_complete_lead_s(half_window_s=half_window_s, sample_period_s=sample_period_s)
 
     def append(self, stamp_s: float, angle_unwrapped_rad: float) -> None:
         """Add one encoder sample; stamps must increase (older or repeated ones are ignored)."""
@@ -119,8 +120,7 @@ class EncoderHistory:
         latest_s = self.latest_stamp_s
         if latest_s is None:
             return np.zeros(np.shape(stamps_s), dtype=bool) if isinstance(stamps_s, np.ndarray) else False
-        complete = latest_s >= stamps_s + window_complete_lead_s(half_window_s=self.half_window_s,
-                                                                  sample_period_s=self.sample_period_s)
+        complete = latest_s >= stamps_s + self._complete_lead_s
         return complete if isinstance(complete, np.ndarray) else bool(complete)
 
     def motion_at(self, stamp_s: float) -> TableMotion:

@@ -33,6 +33,7 @@ file): both are cut at the same places, so both compute the same numbers.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -54,7 +55,14 @@ from calib_rig.core.estimator import (
 )
 from calib_rig.core.plan import Plan
 from calib_rig.core.results import CalibrationResult, conclude, write_calibration
-from calib_rig.core.rig_model import ExtendedEstimate, ExtendedSums, RigDescription, estimate_extended
+from calib_rig.core.rig_model import (
+    ExtendedEstimate,
+    ExtendedSums,
+    RigDescription,
+    estimate_extended,
+    retimed_reference,
+    true_minus_stamp_s,
+)
 from calib_rig.core.single_axis import AXES, SingleAxisFit, fit_single_axis, hold_mask_from_speed, single_axis_document
 from calib_rig.core.site import Site
 from calib_rig.core.spec import SensorSpec
@@ -68,6 +76,9 @@ REST_OMEGA_RAD_S = 1e-3
 # Pairs per piece: 16 Ki pairs make 4.7 MB of H blocks, which stay in the allocator's reuse
 # (one 10-minute 819.2 Hz run at once would be 140 MB, and far slower to allocate than to compute).
 CHUNK_PAIRS = 16_384
+# The timing terms' iteration (_estimate_retimed): stop once a pass moves them by less than this many σ.
+TIMING_STEP_SIGMA = 0.01
+TIMING_MAX_PASSES = 12
 # Samples kept for the input plot (report.py draws at most 20 000).
 SERIES_POINTS = 20_000
 
@@ -254,6 +265,57 @@ def loss_reasons(rejected: Mapping[str, int] | None, *, run_complete: bool = Tru
                  and (run_complete or key not in INCOMPLETE_RUN_LOSSES))
 
 
+def _retimed_pieces(samples: Pairs, *, first_stamp_ns: int, timing: Mapping[str, float]) -> Iterator[PairedSamples]:
+    """The pairs with the reference (and the table's |ω|) read at each sample's estimated true time.
+
+    Each piece is interpolated with its neighbours as context (a shift of a few samples reaches across
+    a cut; CHUNK_PAIRS is seconds of data), so the pieces join as one series would.
+    """
+    before: PairedSamples | None = None
+    piece: PairedSamples | None = None
+    for after in itertools.chain(samples.chunks(CHUNK_PAIRS), [None]):
+        if piece is not None:
+            context = [c for c in (before, piece, after) if c is not None]
+            stamps = np.concatenate([c.stamp_ns for c in context])
+            legs = np.concatenate([c.leg_index for c in context])
+            start = len(before) if before is not None else 0
+            rows = slice(start, start + len(piece))
+            series = np.concatenate([np.column_stack([c.reference_mps2, c.table_omega_rad_s]) for c in context])
+            shift = true_minus_stamp_s(piece.stamp_ns, first_stamp_ns=first_stamp_ns, timing=timing)
+            read = retimed_reference(stamps, series, legs, rows=rows, shift_s=shift)
+            yield replace(piece, reference_mps2=read[:, :3], table_omega_rad_s=read[:, 3])
+        before, piece = piece, after
+
+
+def _estimate_retimed(samples: Pairs, sums: ExtendedSums, *, plan: Plan, sigma: npt.NDArray[np.float64],
+                      spec: SensorSpec, rig: RigDescription, site: Site,
+                      sensor_prior_sigma: npt.NDArray[np.float64]) -> ExtendedEstimate:
+    """The extended estimate, its timing terms iterated (core.rig_model's module doc, time_offset_s).
+
+    Pass 1 linearises about τ = δ = 0. While the timing terms move by more than TIMING_STEP_SIGMA of
+    their σ, the pairs are read again with the reference at the estimated true times and the estimate
+    is taken about that point (at most TIMING_MAX_PASSES passes; a spool is read once per pass).
+    """
+    def solve(pass_sums: ExtendedSums, shift: Mapping[str, float] | None = None) -> ExtendedEstimate:
+        return estimate_extended(pass_sums, rig=rig, gravity_uncertainty_mps2=site.gravity_uncertainty_mps2,
+                                 sensor_prior_sigma=sensor_prior_sigma, rig_shift=shift)
+
+    extended = solve(sums)
+    first_stamp_ns = sums.first_stamp_ns
+    passes = 1
+    while extended.timing() and extended.timing_step() > TIMING_STEP_SIGMA and passes < TIMING_MAX_PASSES \
+            and first_stamp_ns is not None:
+        timing = extended.timing()
+        again = ExtendedSums(plan=plan, noise_sigma_mps2=sigma, sensor_range_mps2=spec.range_mps2)
+        for piece in _retimed_pieces(samples, first_stamp_ns=first_stamp_ns, timing=timing):
+            again.add(stamp_ns=piece.stamp_ns, measured_mps2=piece.measured_mps2,
+                      reference_mps2=piece.reference_mps2, leg_index=piece.leg_index,
+                      table_omega_rad_s=piece.table_omega_rad_s)
+        extended = solve(again, timing)
+        passes += 1
+    return replace(extended, timing_passes=passes)
+
+
 def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
               imu_rate_hz: float | None = None, truth_state: npt.ArrayLike | None = None,
               prior_sigma: PriorSigma = PriorSigma(), out_dir: str | Path | None = None,
@@ -301,8 +363,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         offset += len(chunk)
     estimate = estimator.result()
     extended = None
-    if sums is not None and rig is not None and site is not None:
-        extended = estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=site.gravity_uncertainty_mps2,
+    if sums is not None and rig is not None and site is not None and plan is not None:
+        extended = _estimate_retimed(samples, sums, plan=plan, sigma=sigma, spec=spec, rig=rig, site=site,
                                      sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)))
     calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state,
                            run_complete=run_complete, incomplete_reason=incomplete_reason, extended=extended,

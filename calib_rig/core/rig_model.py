@@ -21,6 +21,14 @@ Columns (each a (3,) sensor-frame vector per pair; ``RIG_TERMS`` order):
 - ``time_offset_s`` τ: the sample is taken at stamp + τ, so a = a_ref(t + τ) ≈ a_ref + ȧ_ref τ.
   ȧ_ref is the central difference of a_ref over the pairs' stamps within one leg (np.gradient; a gap
   longer than 1.5 sample periods starts a new stretch). τ is the offset at the run's first pair.
+  Linearised once, about τ = 0, this underestimates τ: the reference is the encoder's ±w fit, which
+  smooths each corner of the speed profile (a step of α, of the tangential input α r) that the sensor
+  sees sharp, so the step's shift by τ correlates with the fitted ȧ_ref less than ȧ_ref with itself
+  (noiseless simulation, τ = 5 ms, w = 20 ms: −32 % on rig_fast at 819.2 Hz, −8 % at 200 Hz, −7 % on
+  the four-leg default). The estimate is therefore iterated (``retimed_reference``, core.calibration):
+  the reference is re-read at each pair's estimated true time, interpolated along its own series, and
+  the offset left is estimated again about the new point. At the fixed point the fit's smoothing error
+  sits symmetric about the corner as the sensor saw it and no longer pulls τ.
 - ``clock_error_ppm`` δ: a crystal fast by δ·1e-6 takes sample k at k / (f_s (1 + δ)) + τ ≈ s (1 − δ) + τ
   for a stamp s = k / f_s, so the true time minus the stamp drifts by −δ·1e-6 (s − s₀):
   ∂a/∂δ = −1e-6 (s − s₀) ȧ_ref (s₀ the first pair's stamp; docs/rig_imperfections.md).
@@ -45,7 +53,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +73,8 @@ AXES = ('x', 'y', 'z')
 LEVER_ARM_TERMS: tuple[str, ...] = tuple(f'lever_arm_{i}{c}_m' for i in AXES for c in AXES)
 BLOCK_ANGLE_TERMS: tuple[str, ...] = tuple(f'block_angle_{k}_rad' for k in AXES)
 TILT_TERMS: tuple[str, ...] = ('tilt_x_rad', 'tilt_y_rad')
+# The terms that say when a sample was taken; the reference is re-read at their estimate (module doc).
+TIMING_TERMS: tuple[str, ...] = ('time_offset_s', 'clock_error_ppm')
 RIG_TERMS: tuple[str, ...] = ('radius_error_m', *LEVER_ARM_TERMS, 'time_offset_s', 'clock_error_ppm',
                               *BLOCK_ANGLE_TERMS, *TILT_TERMS, 'gravity_mps2', 'encoder_rate')
 RIG_INDEX: dict[str, int] = {name: k for k, name in enumerate(RIG_TERMS)}
@@ -93,6 +103,48 @@ def reference_rate_mps3(stamp_s: npt.ArrayLike, reference_mps2: npt.ArrayLike,
     for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(t)]):
         if hi - lo >= 2:
             out[lo:hi] = np.gradient(a[lo:hi], t[lo:hi], axis=0)
+    return out
+
+
+def true_minus_stamp_s(stamp_ns: npt.ArrayLike, *, first_stamp_ns: int,
+                       timing: Mapping[str, float]) -> npt.NDArray[np.float64]:
+    """When each pair's sample was taken, relative to its stamp: τ − δ·1e-6 (s − s₀) (module doc)."""
+    elapsed_s = ((np.asarray(stamp_ns, dtype=np.int64) - int(first_stamp_ns)) * 1e-9).astype(np.float64)
+    return timing.get('time_offset_s', 0.0) - 1e-6 * timing.get('clock_error_ppm', 0.0) * elapsed_s
+
+
+def retimed_reference(stamp_ns: npt.NDArray[np.int64], series: npt.NDArray[np.float64],
+                      leg_index: npt.NDArray[np.int64], *, rows: slice,
+                      shift_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """``series`` (N, k) read at stamp + ``shift_s`` for the pairs ``rows``, linearly interpolated along the
+    unbroken stretch each pair belongs to (as ``reference_rate_mps3`` cuts them), held at a stretch's ends.
+
+    The pairs around ``rows`` are context only: a shift reaches into the neighbours of a piece. Each value
+    is v_j + f (v_j+1 − v_j) with f from whole-nanosecond stamp differences, so a piece read with any
+    context gives the numbers the whole series gives.
+    """
+    stamps = np.asarray(stamp_ns, dtype=np.int64)
+    values = np.asarray(series, dtype=float).reshape(len(stamps), -1)
+    out = values[rows].copy()
+    if len(stamps) < 2:
+        return out
+    dt_ns = np.diff(stamps)
+    period_ns = float(np.median(dt_ns))
+    breaks = np.flatnonzero((np.diff(leg_index) != 0) | (dt_ns > _GAP_PERIODS * period_ns) | (dt_ns <= 0)) + 1
+    row_lo, row_hi, _ = rows.indices(len(stamps))
+    shift = np.asarray(shift_s, dtype=float).reshape(-1)
+    for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(stamps)]):
+        a, b = max(lo, row_lo), min(hi, row_hi)
+        if a >= b or hi - lo < 2:
+            continue
+        own = stamps[lo:hi]
+        # j: the last stamp of the stretch at or before the target (the stretch's first/last interval at its ends)
+        target_ns = stamps[a:b] + np.floor(shift[a - row_lo:b - row_lo] * 1e9).astype(np.int64)
+        j = np.clip(np.searchsorted(own, target_ns, side='right') - 1, 0, hi - lo - 2)
+        frac = ((stamps[a:b] - own[j]) * 1e-9 + shift[a - row_lo:b - row_lo]) / ((own[j + 1] - own[j]) * 1e-9)
+        frac = np.clip(frac, 0.0, 1.0)[:, None]
+        v = values[lo:hi]
+        out[a - row_lo:b - row_lo] = v[j] + frac * (v[j + 1] - v[j])
     return out
 
 
@@ -359,6 +411,18 @@ class ExtendedEstimate:
     separable: dict[str, bool]                      # each rig term: its column independent of the 12's (rank 13)?
     n_used: int
     residual_chi2: float
+    rig_shift: dict[str, float] = field(default_factory=dict)   # the point the reference was re-read about
+    timing_passes: int = 1                                       # passes over the pairs (core.calibration)
+
+    def timing(self) -> dict[str, float]:
+        """The estimated ``TIMING_TERMS`` (the true time of a pair: stamp + τ − δ·1e-6 (s − s₀))."""
+        return {name: float(self.state[self.names.index(name)]) for name in TIMING_TERMS if name in self.names}
+
+    def timing_step(self) -> float:
+        """The largest change of a timing term against the point the sums were taken about, in its σ."""
+        sigma = self.statistical_sigma
+        return max((abs(value - self.rig_shift.get(name, 0.0)) / float(sigma[self.names.index(name)])
+                    for name, value in self.timing().items()), default=0.0)
 
     @property
     def sensor_state(self) -> npt.NDArray[np.float64]:
@@ -410,23 +474,29 @@ def _prior_sigma(name: str, *, rig: RigDescription, sensor_prior: npt.NDArray[np
     return rig.standard_uncertainty(name)
 
 
-def _solve(sums: ExtendedSums, state_names: Sequence[str], *, prior_sigma: Sequence[float]
+def _solve(sums: ExtendedSums, state_names: Sequence[str], *, prior_sigma: Sequence[float],
+           prior_mean: Sequence[float] | None = None
            ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64],
                       npt.NDArray[np.float64]]:
-    """(δx, P, Λ_data, P0) of the estimated state: Λ = P0⁻¹ + Σ AᵀR⁻¹A, δx = Λ⁻¹ Σ AᵀR⁻¹(z − H x0)."""
+    """(δx, P, Λ_data, P0) of the estimated state: Λ = P0⁻¹ + Σ AᵀR⁻¹A, δx = Λ⁻¹ (Σ AᵀR⁻¹(z − H x0) + P0⁻¹ m0).
+
+    ``prior_mean`` m0: the prior's centre relative to x0 (0 unless the data were re-read about a shifted point).
+    """
     idx = [COLUMN_NAMES.index(n) for n in state_names]
     lam_data = sums.gram[np.ix_(idx, idx)]
     p0 = np.diag(np.asarray(prior_sigma, dtype=float) ** 2)
     lam = lam_data + np.diag(1.0 / np.diag(p0))
     scale = 1.0 / np.sqrt(np.diag(lam))                         # Jacobi scaling: units differ by ~10⁶
     factor = scipy.linalg.cho_factor(lam * scale[:, None] * scale[None, :])
-    dx = scale * scipy.linalg.cho_solve(factor, scale * sums.moment[idx])
+    rhs = sums.moment[idx] if prior_mean is None else sums.moment[idx] + np.asarray(prior_mean) / np.diag(p0)
+    dx = scale * scipy.linalg.cho_solve(factor, scale * rhs)
     p = scipy.linalg.cho_solve(factor, np.eye(len(idx))) * scale[:, None] * scale[None, :]
     return dx, 0.5 * (p + p.T), lam_data, p0
 
 
 def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncertainty_mps2: float,
-                      sensor_prior_sigma: npt.ArrayLike) -> ExtendedEstimate:
+                      sensor_prior_sigma: npt.ArrayLike,
+                      rig_shift: Mapping[str, float] | None = None) -> ExtendedEstimate:
     """Which rig terms this run determines, the estimate of the extended state, and the type-B rest.
 
     Every rig term the plan's data can separate from the 12 (``separable_terms``) is estimated with
@@ -440,7 +510,12 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     its tolerance, as are g and the encoder's scale (ALWAYS_TYPE_B). None is silently fixed at zero,
     and a plan that leaves some of the 12 undetermined (one mounting) still gets the rig terms it
     separates. ``determined`` says which estimated rig terms the data fix 10× better than their prior.
+
+    ``rig_shift``: the point the sums were taken about when the reference was re-read at shifted times
+    (``TIMING_TERMS``, core.calibration): the estimate is that shift plus what these sums add, and the
+    prior (centred at 0 for the total) is centred at −shift for what they add.
     """
+    shift = dict(rig_shift or {})
     if gravity_uncertainty_mps2 < 0 or not math.isfinite(gravity_uncertainty_mps2):
         raise ValueError(f'gravity uncertainty must be finite and >= 0, got {gravity_uncertainty_mps2!r}')
     sensor_prior = np.asarray(sensor_prior_sigma, dtype=float)
@@ -467,9 +542,10 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
         else:
             dropped.append(term)
     prior = [_prior_sigma(n, rig=rig, sensor_prior=sensor_prior) for n in names]
-    dx, p, lam_data, p0 = _solve(sums, names, prior_sigma=prior)
+    shifted = [shift.get(n, 0.0) for n in names]
+    dx, p, lam_data, p0 = _solve(sums, names, prior_sigma=prior, prior_mean=[-v for v in shifted] if shift else None)
     report = analyse_information(lam_data, prior_covariance=p0, names=names, units=COLUMN_UNITS)
-    x0 = np.r_[nominal_state(), np.zeros(len(names) - N_PARAMETERS)]
+    x0 = np.r_[nominal_state(), np.zeros(len(names) - N_PARAMETERS)] + shifted
     type_b = tuple(
         [_type_b_term(t, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
                       why=('separable from the sensor parameters, but estimating it would leave a sensor '
@@ -490,7 +566,7 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
     return ExtendedEstimate(names=tuple(names), state=x0 + dx, covariance=p, prior_covariance=p0,
                             information_matrix=lam_data, observability=report, type_b=type_b,
                             sensitivity=sensitivity, tried=tuple(tried), separable=separable, n_used=sums.n_used,
-                            residual_chi2=chi2)
+                            residual_chi2=chi2, rig_shift=shift)
 
 
 def separable_terms(sums: ExtendedSums) -> dict[str, bool]:
@@ -544,6 +620,8 @@ def rig_section(extended: ExtendedEstimate, *, truth: Mapping[str, float] | None
         'units': {name: RIG_UNITS[name] for name in RIG_TERMS},
         'parameters': terms,
         'estimated': list(extended.estimated_rig_terms),
+        # 1: linearised about 0; more: the reference re-read at the estimated true times (module doc)
+        'timing_passes': int(extended.timing_passes),
         'type_b': [t.name for t in extended.type_b],
         'observability': {
             'rank': extended.observability.rank, 'n_parameters': extended.observability.n_parameters,

@@ -420,3 +420,29 @@ def test_the_verdict_names_what_holds_each_parameter_back():
                   spec=load_spec(REPO / 'config/sensors/adis16400.yaml'))
     assert parameter_reasons(clean, extended=result) == ()
     assert '(2 sigma)' in parameter_reasons(verdict)[0]
+
+
+def test_the_reference_is_reread_at_shifted_times_along_its_own_stretch_and_across_piece_cuts():
+    from calib_rig.core.rig_model import retimed_reference, true_minus_stamp_s
+
+    period_ns = 1_220_703                                              # 819.2 Hz
+    stamps = np.r_[np.arange(0, 400) * period_ns, 400 * period_ns + 10 ** 8 + np.arange(0, 300) * period_ns]
+    legs = np.r_[np.zeros(400, dtype=int), np.ones(300, dtype=int)]    # a second leg after a gap
+    t = (stamps - stamps[0]) * 1e-9
+    series = np.column_stack([3.0 * t + 1.0, -2.0 * t, np.full(len(t), 9.8), 0.5 * t])
+    timing = {'time_offset_s': 0.004, 'clock_error_ppm': 100.0}
+    shift = true_minus_stamp_s(stamps, first_stamp_ns=int(stamps[0]), timing=timing)
+    assert shift[0] == pytest.approx(0.004) and shift[-1] == pytest.approx(0.004 - 1e-4 * t[-1])
+    whole = retimed_reference(stamps, series, legs, rows=slice(0, len(t)), shift_s=shift)
+    # Inside a stretch a linear series is read exactly at t + shift; past a stretch's end it is held.
+    inside = (t + shift <= t[399]) & (legs == 0)
+    assert np.allclose(whole[inside, 0], 3.0 * (t + shift)[inside] + 1.0, rtol=0, atol=1e-12)
+    assert np.allclose(whole[396:400, 0], series[399, 0]) and np.allclose(whole[:, 2], 9.8)
+    # Piece by piece with the neighbours as context, the same numbers as the whole series.
+    for lo, hi in ((0, 250), (250, 500), (500, 700)):
+        ctx_lo, ctx_hi = max(0, lo - 250), min(len(t), hi + 250)
+        piece = retimed_reference(stamps[ctx_lo:ctx_hi], series[ctx_lo:ctx_hi], legs[ctx_lo:ctx_hi],
+                                  rows=slice(lo - ctx_lo, hi - ctx_lo), shift_s=shift[lo:hi])
+        assert np.array_equal(piece, whole[lo:hi])
+    assert np.array_equal(retimed_reference(stamps, series, legs, rows=slice(0, len(t)), shift_s=np.zeros(len(t))),
+                          series)

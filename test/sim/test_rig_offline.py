@@ -249,3 +249,23 @@ def test_a_tilted_spin_axis_is_estimated_from_the_turning_table(setting):
                                                      for n in TILT_TERMS))
     error = outcome.estimate.state - truth.state
     assert np.all(np.abs(error / extended.combined_sigma[:12]) <= 3.0), error / extended.combined_sigma[:12]
+
+
+def test_the_time_offset_is_iterated_where_one_linearisation_misses_a_tenth_of_it(setting, monkeypatch):
+    """The encoder fit smooths the profile's corners the sensor sees sharp (core.rig_model, time_offset_s):
+    linearised once about 0 the offset comes out short; re-reading the reference at the estimated true
+    times finds it. Noiseless, only the offset injected, the runner's default plan."""
+    import calib_rig.core.calibration as calibration
+
+    spec, config, _, _, rig = setting
+    plan = load_plan(REPO / 'config/plans/rig_fast.yaml')
+    tau_s = 0.005
+    run = run_offline(plan, config=_rig(config, imu=dict(time_offset_s=tau_s, sample_rate_hz=200.0)),
+                      truth=load_truth(REPO / 'config/truth/noiseless.yaml'), seed=SEED)
+    iterated = run.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED).calibration.rig
+    assert iterated['timing_passes'] > 1
+    assert abs(iterated['simulation']['time_offset_s']['error']) < 0.005 * tau_s, iterated['simulation']
+    monkeypatch.setattr(calibration, 'TIMING_MAX_PASSES', 1)
+    once = run.calibrate(spec=spec, plan=plan, rig=rig, site=SURVEYED).calibration.rig
+    assert once['timing_passes'] == 1
+    assert once['simulation']['time_offset_s']['error'] < -0.05 * tau_s, once['simulation']

@@ -157,7 +157,7 @@ class EncoderConfig:
 class ImuConfig:
     """The ADIS16400's sampling and the channels the error model does not cover."""
 
-    sample_rate_hz: float = 200.0
+    sample_rate_hz: float = 819.2
     # Gyro per-sample noise (ADIS16400: 0.05 °/s/√Hz · √(1.6 · 330 Hz) ≈ 1.1 °/s ≈ 0.02 rad/s).
     gyro_noise_rad_s: float = 0.02
     temperature_c: float = 25.0

@@ -37,7 +37,7 @@ encoder:                       # Table 4.1: 19-bit absolute encoder
   counts_per_rev: 524288
 
 imu:                           # ADIS16400; accelerometer errors and noise come from the --truth file
-  sample_rate_hz: 200.0        # 1 .. 819.2 Hz
+  sample_rate_hz: 819.2        # the ADIS16400 at SMPL_PRD 1 (its fastest); 1 .. 819.2 Hz
   gyro_noise_rad_s: 0.02       # per sample: 0.05 deg/s/sqrt(Hz) * sqrt(1.6 * 330 Hz)
   temperature_c: 25.0
   temperature_noise_c: 0.05

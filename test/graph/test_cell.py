@@ -96,21 +96,26 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
     for node in ('imu_driver', 'encoder', 'reference_model', 'motor_command', 'estimator'):
         assert f'{namespace.strip("/")}/{node}' in reporters, reporters
     assert counts['calibration/result'] == 1
-    # The IMU stream in the bag has no gap: every 5 ms sample from the first to the last.
+    # The IMU stream in the bag has no gap: every sample (1/f_s apart, the rate the run recorded) from the
+    # first to the last.
+    cell_config = load_cell_config(run_dir / 'cell_config.yaml')
+    rate_hz = cell_config.sampling.imu_rate_hz
+    guard_s = cell_config.nodes['estimator']['leg_end_guard_s']
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                        for m in _messages(bag, 'imu/data_raw')])
     assert len(stamps) == counts['imu/data_raw']
-    assert np.max(np.diff(stamps)) < 1.5 / 200.0
-    assert len(stamps) == pytest.approx((stamps[-1] - stamps[0]) * 200.0 + 1, abs=1)
+    assert np.max(np.diff(stamps)) < 1.5 / rate_hz
+    assert len(stamps) == pytest.approx((stamps[-1] - stamps[0]) * rate_hz + 1, abs=1)
     table_stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                              for m in _messages(bag, 'table/state')])
     assert np.max(np.diff(table_stamps)) < 1.5 * 0.002
     used = calibration.estimator['n_pairs']
     # Every reference in the bag was paired, and nothing was lost on the way (calibration.yaml says so);
-    # the result left out the last leg_end_guard_s (0.25 s at 200 Hz: 50 pairs) of each of the two legs.
+    # the result left out the last leg_end_guard_s (0.25 s: 205 pairs at 819.2 Hz) of each of the two legs.
     rejected = calibration.estimator['rejected']
     assert counts['imu/reference'] == used + rejected['leg_end_guard']
-    assert 2 * 49 <= rejected['leg_end_guard'] <= 2 * 51, rejected
+    guarded = guard_s * rate_hz
+    assert 2 * (guarded - 1) <= rejected['leg_end_guard'] <= 2 * (guarded + 1), rejected
     assert rejected['imu_samples_lost'] == rejected['unpaired_reference'] == rejected['evicted'] == 0, rejected
     assert rejected['leg_samples_without_reference'] == rejected['leg_samples_after_last_reference'] == 0, rejected
     # ErrorState: at most one per batch the estimator reads, when the batch passes a 10th update.
@@ -125,8 +130,8 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
     assert last_state.header.frame_id == 'imu_link' and last_state.information_rank == 12
     assert (last_state.leg_index, last_state.leg_name) == (1, 'inverted'), last_state.leg_name
     assert np.array_equal(np.sqrt(np.diag(covariance)), last_state.sigma) and np.allclose(covariance, covariance.T)
-    # The estimator used the samples taken while a leg ran: the plan's 34 s of legs at 200 Hz.
-    assert 34 * 200 * 0.9 < used < counts["imu/data_raw"]
+    # The estimator used the samples taken while a leg ran: the plan's 34 s of legs.
+    assert 34 * rate_hz * 0.9 < used < counts["imu/data_raw"]
     _offline_reference_equals_live(bag, run_dir)
 
 

@@ -205,7 +205,7 @@ def test_alpha_omega_and_the_reference_rate_taken_from_the_pairs_match_the_simul
     stamps for ȧ: against the perfect rig's true input, away from the ramps' corners (the fit's window)."""
     from calib_rig.core.rig_model import reference_rate_mps3
 
-    spec, config, truth, plan, _ = setting
+    spec, config, truth, plan, rig = setting
     run = run_offline(plan, config=config, truth=truth, seed=SEED + 3)
     samples = run.samples
     transforms = np.array([leg.transform() for leg in plan.legs])[samples.leg_index]
@@ -224,12 +224,14 @@ def test_alpha_omega_and_the_reference_rate_taken_from_the_pairs_match_the_simul
     alpha_error = (alpha_ref - alpha_true)[clean]
     assert abs(float(np.mean(alpha_error))) < 2e-3 and np.percentile(np.abs(alpha_error), 99) < 0.05
     assert np.max(np.abs(omega_sq_ref - omega_sq_true)[clean]) < 1e-4 * np.max(omega_sq_true)
-    # ȧ: differencing the fit adds noise (~12 % rms of the signal) but no scale error: the time offset's
-    # column is right on average, and its noise times a τ of milliseconds is far below the sensor's.
+    # ȧ: differencing the fit adds noise (~12 % rms of the signal at 200 Hz, ~27 % at 819.2 Hz: adjacent
+    # pairs are closer) but no scale error: the time offset's column is right on average, and its noise
+    # times the largest τ the rig file allows is a tenth of the sensor's noise or less.
     slope = float(np.sum(rate_ref[clean] * rate_true[clean]) / np.sum(rate_true[clean] ** 2))
     assert abs(slope - 1.0) < 0.01, slope
-    rms = float(np.sqrt(np.mean(rate_true[clean] ** 2)))
-    assert float(np.sqrt(np.mean((rate_ref - rate_true)[clean] ** 2))) < 0.2 * rms
+    rate_noise_mps3 = float(np.sqrt(np.mean((rate_ref - rate_true)[clean] ** 2)))
+    sensor_sigma_mps2 = truth.noise_density_mps2_per_sqrt_hz * math.sqrt(1.6 * truth.bandwidth_hz)
+    assert rate_noise_mps3 * rig.half_width['time_offset_s'] < 0.1 * sensor_sigma_mps2, rate_noise_mps3
 
 
 def test_a_tilted_spin_axis_is_estimated_from_the_turning_table(setting):

@@ -36,6 +36,7 @@ T_S = 0.002
 Q_V = velocity_resolution_rad_s(sample_period_s=T_S)
 OMEGA_MAX = RigConfig().motor.table_rating_rad_s  # the motor's no-load speed at the table, 36.65 rad/s
 BRAKE = RigConfig().controller.estop_decel_rad_s2  # 5 rad/s²
+IMU_RATE_HZ = RigConfig().imu.sample_rate_hz  # the simulator's default, which the drivers are told
 LOG_LINE = re.compile(r'^sim t=\d+\.\d{3} s: FAULT .+$')
 
 
@@ -204,7 +205,7 @@ def test_encoder_freeze_stops_the_frames_and_clear_resumes_them(server, log):
     with (open_control(server) as port,
           MotorDriver(server.ports.motor, max_speed_rad_s=18.0, max_ramp_rad_s2=1.43) as motor,
           EncoderDriver(server.ports.encoder, sample_period_s=T_S) as encoder,
-          ImuDriver(server.ports.imu, sample_rate_hz=200.0, range_mps2=18.0 * 9.80665) as imu):
+          ImuDriver(server.ports.imu, sample_rate_hz=IMU_RATE_HZ, range_mps2=18.0 * 9.80665) as imu):
         control = Control(port)
         motor.enable()
         motor.set_speed(0.5)
@@ -365,7 +366,9 @@ def test_frozen_encoder_sends_nothing_and_resumes_at_the_present_sample():
     rig = spinning_rig(1.0)
     rig.inject_encoder_freeze()
     out, _ = rig.run([], until_time_s=4.0)
-    assert out.encoder_frames == [] and len(out.encoder_motion.time_s) == 0 and len(out.imu_bursts) == 200
+    # The IMU goes on: its samples of (3 s, 4 s], k / f_s.
+    assert out.encoder_frames == [] and len(out.encoder_motion.time_s) == 0
+    assert len(out.imu_bursts) == math.floor(4.0 * IMU_RATE_HZ) - math.floor(3.0 * IMU_RATE_HZ)
     rig.clear_faults()
     out, _ = rig.run([], until_time_s=4.1)
     assert [f.sample_counter for f in out.encoder_frames] == list(range(2001, 2051))

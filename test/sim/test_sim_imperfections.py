@@ -7,6 +7,7 @@ computations below build every vector and rotation from scratch (np.cross, expli
 matrices), not from the simulator's helpers. docs/rig_imperfections.md states the semantics.
 """
 
+import dataclasses
 import hashlib
 import math
 import re
@@ -34,7 +35,7 @@ ERRORS[:] = [0.0012, -0.002, 0.0008, 0.0015, -0.001, 0.0025, 1.004, 0.997, 1.006
 NOISY = SensorTruth(state=ERRORS, noise_density_mps2_per_sqrt_hz=0.0049, bandwidth_hz=330.0)
 NOISELESS = SensorTruth(state=ERRORS, noise_density_mps2_per_sqrt_hz=0.0, bandwidth_hz=330.0)
 G0 = 9.80665
-F_S = 200.0
+F_S = 200.0      # the rate these tests sample at (each config here sets it; not the default)
 T_S = 0.002
 
 
@@ -91,9 +92,14 @@ def _truth_digest(out):
     return hashlib.sha256(b''.join(np.ascontiguousarray(a, dtype=np.float64).tobytes() for a in arrays)).hexdigest()
 
 
+def _at_f_s(config):
+    """The scenario's IMU at F_S, the rate the digests were recorded at (the default rate is now 819.2 Hz)."""
+    return dataclasses.replace(config, imu=dataclasses.replace(config.imu, sample_rate_hz=F_S))
+
+
 def test_the_default_rig_file_gives_bit_identical_output():
-    from_file = _default_scenario(load_rig_config(RIG_FILE))
-    built_in = _default_scenario(RigConfig())
+    from_file = _default_scenario(_at_f_s(load_rig_config(RIG_FILE)))
+    built_in = _default_scenario(_at_f_s(RigConfig()))
     assert len(from_file.imu_bursts) == 801 and len(from_file.encoder_frames) == 2001
     assert hashlib.sha256(from_file.encoder_bytes() + from_file.imu_bytes()).hexdigest() == DEFAULT_WIRE_SHA256
     assert _truth_digest(from_file) == DEFAULT_TRUTH_SHA256
@@ -232,7 +238,7 @@ def test_site_gravity_is_the_specific_force_at_rest():
 
 @pytest.mark.parametrize('offset_s', [0.0137, -0.0213])
 def test_time_offset_samples_the_motion_at_k_over_fs_plus_the_offset(offset_s):
-    config = config_from_mapping({'imu': {'time_offset_s': offset_s}})
+    config = config_from_mapping({'imu': {'sample_rate_hz': F_S, 'time_offset_s': offset_s}})
     rig = SimulatedRig(config=config, truth=NOISELESS, seed=1)
     output, _ = rig.run(spin(6.0), until_time_s=3.0)   # ramping at 1.2 rad/s² from 0.1 s
     motion, enc = output.imu_motion, output.encoder_motion
@@ -256,7 +262,7 @@ def test_time_offset_samples_the_motion_at_k_over_fs_plus_the_offset(offset_s):
 @pytest.mark.parametrize('offset_s', [0.0137, -0.0213])
 def test_frames_go_out_on_the_counter_schedule_never_before_they_are_taken(offset_s):
     # Sent: encoder j at j·T_s + d, IMU k at k/f_s + d, d = max(τ, 0); the burst's content is τ from that.
-    config = config_from_mapping({'imu': {'time_offset_s': offset_s}})
+    config = config_from_mapping({'imu': {'sample_rate_hz': F_S, 'time_offset_s': offset_s}})
     rig = SimulatedRig(config=config, truth=NOISELESS, seed=1)
     sent_encoder, sent_imu = {}, {}
     for until in np.arange(1, 1001) * 0.0005:
@@ -274,7 +280,7 @@ def test_frames_go_out_on_the_counter_schedule_never_before_they_are_taken(offse
 
 def test_clock_error_takes_sample_k_at_k_over_fs_times_one_plus_delta():
     ppm, offset_s = 5000.0, -0.004
-    config = config_from_mapping({'imu': {'clock_error_ppm': ppm, 'time_offset_s': offset_s}})
+    config = config_from_mapping({'imu': {'sample_rate_hz': F_S, 'clock_error_ppm': ppm, 'time_offset_s': offset_s}})
     rig = SimulatedRig(config=config, truth=NOISELESS, seed=1)
     output, _ = rig.run(spin(3.0), until_time_s=10.0)
     k = np.array([b.sample_counter for b in output.imu_bursts])
@@ -293,7 +299,7 @@ def _read_until_rate_decided(imu, seconds):
 
 
 def test_clock_error_live_the_driver_measures_the_true_rate_and_passes_the_one_percent_check():
-    config = config_from_mapping({'imu': {'clock_error_ppm': 5000.0}})
+    config = config_from_mapping({'imu': {'sample_rate_hz': F_S, 'clock_error_ppm': 5000.0}})
     with RigPtyServer(SimulatedRig(config=config, truth=NOISELESS, seed=1)) as server:
         with ImuDriver(server.ports.imu, sample_rate_hz=F_S, range_mps2=18.0 * G0) as imu:
             period_s = _read_until_rate_decided(imu, 10.0)
@@ -308,7 +314,7 @@ def test_clock_error_live_the_stamps_follow_a_slow_crystal():
     # 200 ppm slow (the rig tolerance of issue 11): the true offset grows 0.2 ms/s, twice what the
     # envelope may rise before the drift is measured; once it is, the stamps follow the device.
     ppm = -200.0
-    config = config_from_mapping({'imu': {'clock_error_ppm': ppm}})
+    config = config_from_mapping({'imu': {'sample_rate_hz': F_S, 'clock_error_ppm': ppm}})
     with RigPtyServer(SimulatedRig(config=config, truth=NOISELESS, seed=1)) as server:
         anchor_s = server.system_time_at_sim_zero_s
         with ImuDriver(server.ports.imu, sample_rate_hz=F_S, range_mps2=18.0 * G0) as imu:
@@ -330,7 +336,7 @@ def test_clock_error_live_the_stamps_follow_a_slow_crystal():
 
 
 def test_clock_error_live_beyond_one_percent_is_refused_by_the_driver():
-    config = config_from_mapping({'imu': {'clock_error_ppm': 20000.0}})
+    config = config_from_mapping({'imu': {'sample_rate_hz': F_S, 'clock_error_ppm': 20000.0}})
     with RigPtyServer(SimulatedRig(config=config, truth=NOISELESS, seed=1)) as server:
         with ImuDriver(server.ports.imu, sample_rate_hz=F_S, range_mps2=18.0 * G0) as imu:
             with pytest.raises(SampleRateMismatchError) as error:
@@ -340,7 +346,7 @@ def test_clock_error_live_beyond_one_percent_is_refused_by_the_driver():
 
 @pytest.mark.parametrize('offset_s', [-0.04, 0.04])
 def test_time_offset_live_the_content_is_tau_away_from_the_arrival_based_stamp(offset_s):
-    config = config_from_mapping({'imu': {'time_offset_s': offset_s}})
+    config = config_from_mapping({'imu': {'sample_rate_hz': F_S, 'time_offset_s': offset_s}})
     server = RigPtyServer(SimulatedRig(config=config, truth=NOISELESS, seed=1), record_outputs=True)
     with server, EncoderDriver(server.ports.encoder, sample_period_s=T_S) as encoder, \
             ImuDriver(server.ports.imu, sample_rate_hz=F_S, range_mps2=18.0 * G0) as imu:
@@ -403,5 +409,5 @@ def test_imperfections_are_true_values_any_sign_allowed():
         'imu': {'time_offset_s': -0.01, 'clock_error_ppm': -80}, 'site': {'gravity_mps2': 9.83}})
     assert config.geometry.true_radius_m == pytest.approx(0.448)
     assert config.geometry.lever_arms_m.as_rows() == ((-0.01, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, -0.02))
-    assert config.imu.true_sample_rate_hz == pytest.approx(200.0 * (1 - 80e-6))
+    assert config.imu.true_sample_rate_hz == pytest.approx(RigConfig().imu.sample_rate_hz * (1 - 80e-6))
     assert config.site.gravity_mps2 == 9.83

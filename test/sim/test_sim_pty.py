@@ -27,6 +27,8 @@ from calib_rig.sim.config import RigConfig
 from calib_rig.sim.pty_server import RigPtyServer
 from calib_rig.sim.rig import RigOutput, SimulatedRig
 
+IMU_RATE_HZ = RigConfig().imu.sample_rate_hz   # the simulator's default, which the drivers are told
+
 REPO = Path(__file__).resolve().parents[2]
 NOISELESS = load_truth(REPO / 'config' / 'truth' / 'noiseless.yaml')
 T_S = 0.002
@@ -61,7 +63,7 @@ def test_round_trip_through_ptys_and_drivers_returns_the_physics(server):
     ports = server.ports
     with MotorDriver(ports.motor, max_speed_rad_s=18.0, max_ramp_rad_s2=1.43) as motor, \
             EncoderDriver(ports.encoder, sample_period_s=T_S) as encoder, \
-            ImuDriver(ports.imu, sample_rate_hz=200.0, range_mps2=18.0 * 9.80665) as imu:
+            ImuDriver(ports.imu, sample_rate_hz=IMU_RATE_HZ, range_mps2=18.0 * 9.80665) as imu:
         motor.enable()
         motor.set_ramp(1.4)
         motor.set_speed(4.0)
@@ -102,7 +104,7 @@ def test_mount_via_the_control_pty(server):
     ports = server.ports
     g = np.array([0.0, 0.0, 9.80665])
     with (serial.Serial(ports.control, timeout=2.0) as control,
-          ImuDriver(ports.imu, sample_rate_hz=200.0, range_mps2=18.0 * 9.80665) as imu):
+          ImuDriver(ports.imu, sample_rate_hz=IMU_RATE_HZ, range_mps2=18.0 * 9.80665) as imu):
         control.write(b'TIME?\n')
         word, value = control.readline().decode().split()
         assert word == 'TIME' and 0.0 <= float(value) <= server.sim_time_s + 0.1
@@ -122,7 +124,7 @@ def test_mount_via_the_control_pty(server):
     old = apply_errors(NOISELESS.state, mounting_transform(phi_rad=math.pi / 4, psi_rad=math.pi / 4, theta_rad=0) @ g)
     new = apply_errors(NOISELESS.state, mounting_transform(**angles) @ g)
     assert before and np.abs(np.array([s.accel_mps2 for s in before]) - old).max() <= lsb
-    late = [s for s in after if s.sample_counter / 200.0 > mounted_by_s]
+    late = [s for s in after if s.sample_counter / IMU_RATE_HZ > mounted_by_s]
     assert late and np.abs(np.array([s.accel_mps2 for s in late]) - new).max() <= lsb
     assert late[-1].accel_mps2[2] < -9.0  # z now points down
 

@@ -80,7 +80,7 @@ def test_noiseless_imu_is_the_error_model_quantised():
     reference = sensor_frame_input_mps2(rig.transform, specific_force_table_frame_mps2(
         motion.omega_rad_s, motion.alpha_rad_s2, radius_m=0.45, table_angle_rad=motion.angle_rad))
     assert np.allclose(output.imu_specific_force_sensor_mps2, reference, atol=1e-12)
-    assert np.allclose(motion.time_s, np.arange(len(motion.time_s)) / 200.0)
+    assert np.allclose(motion.time_s, np.arange(len(motion.time_s)) / RigConfig().imu.sample_rate_hz)
 
 
 def test_radius_error_and_tilt_reach_the_true_input():

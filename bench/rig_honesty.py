@@ -207,7 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--first-seed', type=int, default=1000)
     p.add_argument('--plans', nargs='+', default=['default', 'rig'], choices=list(PLANS))
     p.add_argument('--sites', nargs='+', default=['surveyed'], choices=['surveyed', 'unsurveyed'])
-    p.add_argument('--rate-hz', type=float, default=200.0, help='the simulated IMU rate (default 200)')
+    p.add_argument('--rate-hz', type=float, default=None,
+                   help="the simulated IMU rate (default: the simulator's rig file's)")
     p.add_argument('--jobs', type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument('--no-write', action='store_true', help='print, do not write bench/RESULTS.md')
     p.add_argument('--leave-out', nargs='+', default=[], choices=IMPERFECTIONS,
@@ -217,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 2:
         p.error('--seeds must be at least 2 (a mean needs its standard error)')
     leave_out = tuple(args.leave_out)
+    if args.rate_hz is None:
+        args.rate_hz = load_rig_config(SIM_RIG_FILE).imu.sample_rate_hz
     jobs = [(plan, args.first_seed + k, site, args.rate_hz, leave_out)
             for plan in args.plans for site in args.sites for k in range(args.seeds)]
     started = time.perf_counter()

@@ -265,36 +265,46 @@ def loss_reasons(rejected: Mapping[str, int] | None, *, run_complete: bool = Tru
                  and (run_complete or key not in INCOMPLETE_RUN_LOSSES))
 
 
+def _add_pairs(sums: ExtendedSums, pairs: PairedSamples) -> None:
+    sums.add(stamp_ns=pairs.stamp_ns, measured_mps2=pairs.measured_mps2, reference_mps2=pairs.reference_mps2,
+             leg_index=pairs.leg_index, table_omega_rad_s=pairs.table_omega_rad_s)
+
+
 def _retimed_pieces(samples: Pairs, *, first_stamp_ns: int, timing: Mapping[str, float]) -> Iterator[PairedSamples]:
     """The pairs with the reference (and the table's |ω|) read at each sample's estimated true time.
 
     Each piece is interpolated with its neighbours as context (a shift of a few samples reaches across
     a cut; CHUNK_PAIRS is seconds of data), so the pieces join as one series would.
     """
-    before: PairedSamples | None = None
-    piece: PairedSamples | None = None
-    for after in itertools.chain(samples.chunks(CHUNK_PAIRS), [None]):
-        if piece is not None:
-            context = [c for c in (before, piece, after) if c is not None]
-            stamps = np.concatenate([c.stamp_ns for c in context])
-            legs = np.concatenate([c.leg_index for c in context])
-            start = len(before) if before is not None else 0
-            rows = slice(start, start + len(piece))
-            series = np.concatenate([np.column_stack([c.reference_mps2, c.table_omega_rad_s]) for c in context])
-            shift = true_minus_stamp_s(piece.stamp_ns, first_stamp_ns=first_stamp_ns, timing=timing)
-            read = retimed_reference(stamps, series, legs, rows=rows, shift_s=shift)
-            yield replace(piece, reference_mps2=read[:, :3], table_omega_rad_s=read[:, 3])
-        before, piece = piece, after
+    def columns(pairs: PairedSamples) -> npt.NDArray[np.float64]:
+        out: npt.NDArray[np.float64] = np.column_stack([pairs.reference_mps2, pairs.table_omega_rad_s])
+        return out
+
+    # (piece, its reference and |ω| as columns): each piece is stacked once, used as context three times.
+    before: tuple[PairedSamples, npt.NDArray[np.float64]] | None = None
+    current: tuple[PairedSamples, npt.NDArray[np.float64]] | None = None
+    for piece in itertools.chain(samples.chunks(CHUNK_PAIRS), [None]):
+        after = (piece, columns(piece)) if piece is not None else None
+        if current is not None:
+            context = [c for c in (before, current, after) if c is not None]
+            start = len(before[0]) if before is not None else 0
+            shift = true_minus_stamp_s(current[0].stamp_ns, first_stamp_ns=first_stamp_ns, timing=timing)
+            read = retimed_reference(np.concatenate([c[0].stamp_ns for c in context]),
+                                     np.concatenate([c[1] for c in context]),
+                                     np.concatenate([c[0].leg_index for c in context]),
+                                     rows=slice(start, start + len(current[0])), shift_s=shift)
+            yield replace(current[0], reference_mps2=read[:, :3], table_omega_rad_s=read[:, 3])
+        before, current = current, after
 
 
-def _estimate_retimed(samples: Pairs, sums: ExtendedSums, *, plan: Plan, sigma: npt.NDArray[np.float64],
-                      spec: SensorSpec, rig: RigDescription, site: Site,
+def _estimate_retimed(samples: Pairs, sums: ExtendedSums, *, rig: RigDescription, site: Site,
                       sensor_prior_sigma: npt.NDArray[np.float64]) -> ExtendedEstimate:
     """The extended estimate, its timing terms iterated (core.rig_model's module doc, time_offset_s).
 
-    Pass 1 linearises about τ = δ = 0. While the timing terms move by more than TIMING_STEP_SIGMA of
-    their σ, the pairs are read again with the reference at the estimated true times and the estimate
-    is taken about that point (at most TIMING_MAX_PASSES passes; a spool is read once per pass).
+    Pass 1 (``sums``) linearises about τ = δ = 0. While the timing terms move by more than
+    TIMING_STEP_SIGMA of their σ, the pairs are read again with the reference at the estimated true
+    times and the estimate is taken about that point (at most TIMING_MAX_PASSES passes; a spool is
+    read once per pass).
     """
     def solve(pass_sums: ExtendedSums, shift: Mapping[str, float] | None = None) -> ExtendedEstimate:
         return estimate_extended(pass_sums, rig=rig, gravity_uncertainty_mps2=site.gravity_uncertainty_mps2,
@@ -306,11 +316,9 @@ def _estimate_retimed(samples: Pairs, sums: ExtendedSums, *, plan: Plan, sigma: 
     while extended.timing() and extended.timing_step() > TIMING_STEP_SIGMA and passes < TIMING_MAX_PASSES \
             and first_stamp_ns is not None:
         timing = extended.timing()
-        again = ExtendedSums(plan=plan, noise_sigma_mps2=sigma, sensor_range_mps2=spec.range_mps2)
+        again = sums.empty_like()
         for piece in _retimed_pieces(samples, first_stamp_ns=first_stamp_ns, timing=timing):
-            again.add(stamp_ns=piece.stamp_ns, measured_mps2=piece.measured_mps2,
-                      reference_mps2=piece.reference_mps2, leg_index=piece.leg_index,
-                      table_omega_rad_s=piece.table_omega_rad_s)
+            _add_pairs(again, piece)
         extended = solve(again, timing)
         passes += 1
     return replace(extended, timing_passes=passes)
@@ -351,9 +359,7 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         if single_axis_chunks is not None:
             single_axis_chunks.append(chunk)
         if sums is not None:
-            sums.add(stamp_ns=chunk.stamp_ns, measured_mps2=chunk.measured_mps2,
-                     reference_mps2=chunk.reference_mps2, leg_index=chunk.leg_index,
-                     table_omega_rad_s=chunk.table_omega_rad_s)
+            _add_pairs(sums, chunk)
         history = estimator.update_batch(measured_mps2=chunk.measured_mps2, reference_mps2=chunk.reference_mps2,
                                          history_stride=stride if series is not None else 0)
         n_rest += int(np.count_nonzero(chunk.at_rest))
@@ -363,8 +369,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         offset += len(chunk)
     estimate = estimator.result()
     extended = None
-    if sums is not None and rig is not None and site is not None and plan is not None:
-        extended = _estimate_retimed(samples, sums, plan=plan, sigma=sigma, spec=spec, rig=rig, site=site,
+    if sums is not None and rig is not None and site is not None:
+        extended = _estimate_retimed(samples, sums, rig=rig, site=site,
                                      sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)))
     calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state,
                            run_complete=run_complete, incomplete_reason=incomplete_reason, extended=extended,

@@ -97,13 +97,19 @@ def reference_rate_mps3(stamp_s: npt.ArrayLike, reference_mps2: npt.ArrayLike,
     out = np.zeros_like(a)
     if len(t) < 2:
         return out
-    dt = np.diff(t)
-    period = float(np.median(dt)) if len(dt) else 0.0
-    breaks = np.flatnonzero((np.diff(legs) != 0) | (dt > _GAP_PERIODS * period) | (dt <= 0)) + 1
-    for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(t)]):
+    for lo, hi in _stretches(t, legs):
         if hi - lo >= 2:
             out[lo:hi] = np.gradient(a[lo:hi], t[lo:hi], axis=0)
     return out
+
+
+def _stretches(times: npt.NDArray[Any], leg_index: npt.ArrayLike) -> list[tuple[int, int]]:
+    """[lo, hi) of each unbroken stretch of ≥ 2 stamps: a new leg, a gap over 1.5 median periods or a
+    stamp not after the last starts one (``times`` in any unit)."""
+    dt = np.diff(times)
+    period = float(np.median(dt))
+    breaks = np.flatnonzero((np.diff(np.asarray(leg_index)) != 0) | (dt > _GAP_PERIODS * period) | (dt <= 0)) + 1
+    return list(zip(np.r_[0, breaks].tolist(), np.r_[breaks, len(times)].tolist()))
 
 
 def true_minus_stamp_s(stamp_ns: npt.ArrayLike, *, first_stamp_ns: int,
@@ -128,12 +134,9 @@ def retimed_reference(stamp_ns: npt.NDArray[np.int64], series: npt.NDArray[np.fl
     out = values[rows].copy()
     if len(stamps) < 2:
         return out
-    dt_ns = np.diff(stamps)
-    period_ns = float(np.median(dt_ns))
-    breaks = np.flatnonzero((np.diff(leg_index) != 0) | (dt_ns > _GAP_PERIODS * period_ns) | (dt_ns <= 0)) + 1
     row_lo, row_hi, _ = rows.indices(len(stamps))
     shift = np.asarray(shift_s, dtype=float).reshape(-1)
-    for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(stamps)]):
+    for lo, hi in _stretches(stamps, leg_index):
         a, b = max(lo, row_lo), min(hi, row_hi)
         if a >= b or hi - lo < 2:
             continue
@@ -303,6 +306,7 @@ class ExtendedSums:
     """
 
     def __init__(self, *, plan: Plan, noise_sigma_mps2: npt.ArrayLike, sensor_range_mps2: float | None = None) -> None:
+        self._settings = (plan, noise_sigma_mps2, sensor_range_mps2)
         self.radius_m = plan.radius_m
         self.transforms = np.array([leg.transform() for leg in plan.legs])
         self.turned = np.array([leg.sensor_turned_180 for leg in plan.legs], dtype=bool)   # plan's two-way placement
@@ -317,6 +321,11 @@ class ExtendedSums:
         # The table's angle since the first pair, carried from piece to piece (module doc, tilt):
         # (stamp ns, signed ω, leg, ∫α within the leg, θ) of the last pair seen.
         self._spin: tuple[int, float, int, float, float] | None = None
+
+    def empty_like(self) -> ExtendedSums:
+        """Sums of no pairs yet, for the same plan, noise and range (another pass over the pairs)."""
+        plan, noise_sigma_mps2, sensor_range_mps2 = self._settings
+        return ExtendedSums(plan=plan, noise_sigma_mps2=noise_sigma_mps2, sensor_range_mps2=sensor_range_mps2)
 
     def _table_angle_rad(self, stamp_ns: npt.NDArray[np.int64], reference_mps2: npt.NDArray[np.float64],
                          table_omega_rad_s: npt.NDArray[np.float64],

@@ -20,7 +20,7 @@ import yaml
 
 from calib_rig.bag.reader import BagReader
 from calib_rig.cell.runner import NICENESS, UNPRIVILEGED_SHIFT
-from calib_rig.core.cell_config import load_cell_config
+from calib_rig.core.cell_config import CellConfig, load_cell_config
 from calib_rig.core.reference import ReferenceModel
 from calib_rig.core.results import read_calibration
 
@@ -132,16 +132,15 @@ def test_complete_run_records_every_topic_and_an_integrator_hears_the_imu(tmp_pa
     assert np.array_equal(np.sqrt(np.diag(covariance)), last_state.sigma) and np.allclose(covariance, covariance.T)
     # The estimator used the samples taken while a leg ran: the plan's 34 s of legs.
     assert 34 * rate_hz * 0.9 < used < counts["imu/data_raw"]
-    _offline_reference_equals_live(bag, run_dir)
+    _offline_reference_equals_live(bag, cell_config)
 
 
-def _offline_reference_equals_live(bag: BagReader, run_dir: Path) -> None:
+def _offline_reference_equals_live(bag: BagReader, config: CellConfig) -> None:
     """The recorded streams through core.reference.ReferenceModel, the offline pipeline's step: what the node sent.
 
     The node and the offline pipeline run the same class; fed the encoder, IMU and motor streams the
     node heard, in the recorder's order, it gives the very references the node published, to the bit.
     """
-    config = load_cell_config(run_dir / 'cell_config.yaml')
     model = ReferenceModel(config.plan, half_window_s=config.nodes['reference_model']['half_window_s'],
                            encoder_sample_period_s=config.sampling.encoder_sample_period_s,
                            pending_timeout_s=config.nodes['reference_model']['pending_timeout_s'],

@@ -20,6 +20,7 @@ from calib_rig.core.site import Site
 from calib_rig.core.spec import load_spec
 from calib_rig.sim.config import LeverArmsConfig, load_rig_config
 from calib_rig.sim.offline import run_offline
+from calib_rig.sim.sensors import imu_noise_sigma_mps2
 
 REPO = Path(__file__).resolve().parents[2]
 SEED = 20261215
@@ -230,7 +231,7 @@ def test_alpha_omega_and_the_reference_rate_taken_from_the_pairs_match_the_simul
     slope = float(np.sum(rate_ref[clean] * rate_true[clean]) / np.sum(rate_true[clean] ** 2))
     assert abs(slope - 1.0) < 0.01, slope
     rate_noise_mps3 = float(np.sqrt(np.mean((rate_ref - rate_true)[clean] ** 2)))
-    sensor_sigma_mps2 = truth.noise_density_mps2_per_sqrt_hz * math.sqrt(1.6 * truth.bandwidth_hz)
+    sensor_sigma_mps2 = imu_noise_sigma_mps2(truth)
     assert rate_noise_mps3 * rig.half_width['time_offset_s'] < 0.1 * sensor_sigma_mps2, rate_noise_mps3
 
 

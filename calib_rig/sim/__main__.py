@@ -3,6 +3,11 @@
     python -m calib_rig.sim --truth config/truth/default.yaml --seed 1 \\
         --config config/rig/sim_rig.yaml --imu-rate-hz 200 --ports-file /tmp/ports.json
 
+With ``--sensors N`` the table carries N sensors (the rig file's ``sensors`` list, or N copies
+of its one sensor evenly round the table), each on its own IMU pty; ``--truth`` is given once
+per sensor, in order, and sensors without one get the default truth. The announcement's
+``imu`` is then the list of IMU ports and ``sensor_ids`` their sensors, in the same order.
+
 The port paths (and the sampling the drivers must be configured with) are
 written as one JSON object, which is also YAML, to --ports-file (atomically:
 a temporary file renamed into place; removed again on a clean exit) and to
@@ -13,7 +18,6 @@ on stderr naming it), 1 if the server loop died.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import signal
@@ -25,7 +29,15 @@ from typing import NoReturn
 from calib_rig.core.errors import ParameterFileError
 from calib_rig.core.parameters import load_truth
 from calib_rig.process import end_with_runner
-from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
+from calib_rig.sim.config import (
+    IMU_MAX_SAMPLE_RATE_HZ,
+    IMU_MIN_SAMPLE_RATE_HZ,
+    MAX_SENSORS,
+    RigConfig,
+    load_rig_config,
+    with_imu_rate,
+    with_sensor_count,
+)
 from calib_rig.sim.errors import SimError
 from calib_rig.sim.pty_server import RigPtyServer
 from calib_rig.sim.rig import SimulatedRig
@@ -46,8 +58,11 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description='Serve the simulated calibration rig on pseudo-terminals.')
-    parser.add_argument('--truth', type=Path, default=DEFAULT_TRUTH,
-                        help='injected sensor errors and noise (default: %(default)s)')
+    parser.add_argument('--truth', type=Path, action='append', default=None,
+                        help=f'injected sensor errors and noise; once per sensor, in order (default for a '
+                             f'sensor without one: {DEFAULT_TRUTH})')
+    parser.add_argument('--sensors', type=int, default=1,
+                        help=f'sensors on the table, 1..{MAX_SENSORS} (default: 1)')
     parser.add_argument('--seed', type=int, default=0, help='noise seed (default: 0)')
     parser.add_argument('--config', type=Path, default=None,
                         help='rig parameters, e.g. config/rig/sim_rig.yaml (default: built-in, the same values)')
@@ -61,16 +76,26 @@ def _parser() -> argparse.ArgumentParser:
 
 def _setup(argv: list[str] | None) -> tuple[argparse.Namespace, SimulatedRig]:
     args = _parser().parse_args(argv)
-    truth = load_truth(args.truth)
+    if not 1 <= args.sensors <= MAX_SENSORS:
+        raise _UsageError(f'--sensors {args.sensors} is outside 1..{MAX_SENSORS}')
+    truth_files = args.truth or []
+    if len(truth_files) > args.sensors:
+        raise _UsageError(f'{len(truth_files)} --truth files for {args.sensors} sensor'
+                          f'{"s" if args.sensors > 1 else ""}: give at most one per sensor')
+    truths = [load_truth(path) for path in truth_files]
+    if len(truths) < args.sensors:
+        default = load_truth(DEFAULT_TRUTH)
+        truths += [default] * (args.sensors - len(truths))
     config = load_rig_config(args.config) if args.config is not None else RigConfig()
+    config = with_sensor_count(config, args.sensors)
     if args.imu_rate_hz is not None:
         if not IMU_MIN_SAMPLE_RATE_HZ <= args.imu_rate_hz <= IMU_MAX_SAMPLE_RATE_HZ:
             raise _UsageError(f'--imu-rate-hz {args.imu_rate_hz:g} is outside '
                               f'{IMU_MIN_SAMPLE_RATE_HZ:g}..{IMU_MAX_SAMPLE_RATE_HZ:g} Hz')
-        config = dataclasses.replace(config, imu=dataclasses.replace(config.imu, sample_rate_hz=args.imu_rate_hz))
+        config = with_imu_rate(config, args.imu_rate_hz)
     if not args.time_scale > 0:
         raise _UsageError(f'--time-scale {args.time_scale:g} must be > 0')
-    return args, SimulatedRig(config=config, truth=truth, seed=args.seed)
+    return args, SimulatedRig(config=config, truth=truths, seed=args.seed)
 
 
 def _write_atomically(path: Path, text: str) -> None:
@@ -95,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     ports = server.start()
     ports_file_written = False
     try:
-        info = {**ports.as_dict(), 'encoder_sample_period_s': rig.config.encoder.sample_period_s,
+        sensors = {'sensor_ids': list(rig.sensor_ids)} if rig.n_sensors > 1 else {}
+        info = {**ports.as_dict(), **sensors, 'encoder_sample_period_s': rig.config.encoder.sample_period_s,
                 'imu_sample_rate_hz': rig.config.imu.sample_rate_hz, 'time_scale': args.time_scale,
                 'system_time_at_sim_zero_s': server.system_time_at_sim_zero_s, 'pid': os.getpid()}
         text = json.dumps(info)

@@ -98,11 +98,14 @@ class TableConfig:
     # Assumptions, small against the 10 N·m available: bearing drag and belt losses.
     viscous_friction_n_m_s_per_rad: float = 0.01
     coulomb_friction_n_m: float = 0.05
+    # Assumption: a mounting block 10 cm across; two blocks' nominal centres closer than this collide.
+    block_size_m: float = 0.1
 
     def __post_init__(self) -> None:
         _require(self.disc_radius_m > 0 and self.disc_thickness_m > 0 and self.disc_density_kg_m3 > 0,
                  'table: disc_radius_m, disc_thickness_m and disc_density_kg_m3 must be > 0')
         _require(self.extra_inertia_kg_m2 >= 0, 'table.extra_inertia_kg_m2 must be >= 0')
+        _require(self.block_size_m > 0, 'table.block_size_m must be > 0')
         _require(self.viscous_friction_n_m_s_per_rad >= 0 and self.coulomb_friction_n_m >= 0,
                  'table: friction coefficients must be >= 0')
 
@@ -228,6 +231,9 @@ class GeometryConfig:
 
     radius_m: float = 0.45  # the thesis's R (§2, Fig. 2.9)
     radius_error_m: float = 0.0  # true radius = radius_m + radius_error_m
+    # Where on the table the block stands: its own table angle is the encoder's + azimuth_rad, so
+    # only the tilt (fixed in space) sees it. One sensor: 0, the block defines the encoder's zero.
+    azimuth_rad: float = 0.0
     # Spin-axis tilt from vertical (§3.5.2 measured up to 0.0015 rad). Gravity in the table
     # frame is g (sin λ cos(θ − θ_az), −sin λ sin(θ − θ_az), cos λ) (core.kinematics):
     # at table angle θ = tilt_azimuth_rad axis 1 reads +g sin λ, i.e. axis 1 points up by λ.
@@ -259,9 +265,49 @@ class SiteConfig:
         _require(math.isfinite(self.gravity_mps2) and self.gravity_mps2 > 0, 'site.gravity_mps2 must be > 0')
 
 
+MAX_SENSORS = 4  # blocks one table carries (issue 14: 1 <= N <= 4)
+# Keys of geometry and imu that belong to the table or the cell, never to one block.
+COMMON_GEOMETRY_KEYS = ('tilt_rad', 'tilt_azimuth_rad')
+COMMON_IMU_KEYS = ('sample_rate_hz',)
+SENSOR_ENTRY_KEYS = ('id', 'geometry', 'imu')
+
+
+def default_sensor_id(index: int) -> str:
+    """``sensor_<n>``, counted from 1 as an operator counts the blocks."""
+    return f'sensor_{index + 1}'
+
+
+def _require_sensor_id(sensor_id: object, where: str) -> str:
+    # A ROS name token (it becomes the sensor's namespace and its result folder's name).
+    _require(isinstance(sensor_id, str) and sensor_id.isascii() and sensor_id.replace('_', 'a').isalnum()
+             and sensor_id[:1].isalpha(),
+             f'{where} is {sensor_id!r}; expected a name of letters, digits and _ starting with a letter')
+    return str(sensor_id)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorBlock:
+    """One sensor on its block: where the block is and how the sensor's IMU keeps time."""
+
+    sensor_id: str
+    geometry: GeometryConfig
+    imu: ImuConfig
+
+    @property
+    def position_m(self) -> tuple[float, float]:
+        """The block's nominal centre on the table, r (cos az, sin az)."""
+        return (self.geometry.radius_m * math.cos(self.geometry.azimuth_rad),
+                self.geometry.radius_m * math.sin(self.geometry.azimuth_rad))
+
+
 @dataclass(frozen=True, kw_only=True)
 class RigConfig:
-    """The whole simulated rig."""
+    """The whole simulated rig.
+
+    ``geometry`` and ``imu`` describe the one sensor of a single-sensor rig. A rig file with a
+    ``sensors`` list carries one block per entry, each entry's ``geometry`` and ``imu`` keys laid
+    over those sections (``sensor_blocks``); the tilt and the sample rate stay the table's.
+    """
 
     motor: MotorConfig = field(default_factory=MotorConfig)
     table: TableConfig = field(default_factory=TableConfig)
@@ -270,6 +316,31 @@ class RigConfig:
     imu: ImuConfig = field(default_factory=ImuConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     site: SiteConfig = field(default_factory=SiteConfig)
+    sensors: tuple[SensorBlock, ...] = ()   # empty: the one sensor of geometry and imu
+
+    def __post_init__(self) -> None:
+        blocks = self.sensor_blocks
+        _require(len(blocks) <= MAX_SENSORS, f'sensors: {len(blocks)} blocks; the table carries 1..{MAX_SENSORS}')
+        ids = [b.sensor_id for b in blocks]
+        if len(set(ids)) != len(ids):
+            raise SimConfigError(f'sensors: the id {_first_repeat(ids)!r} is given twice')
+        for i, first in enumerate(blocks):
+            for second in blocks[i + 1:]:
+                gap_m = math.dist(first.position_m, second.position_m)
+                _require(gap_m >= self.table.block_size_m,
+                         f'sensors: {first.sensor_id} and {second.sensor_id} stand {gap_m:.3g} m apart, less than '
+                         f'a block ({self.table.block_size_m:g} m, table.block_size_m): two blocks at one place')
+        for block in blocks:
+            _require(block.imu.sample_rate_hz == self.imu.sample_rate_hz and block.geometry.tilt_rad
+                     == self.geometry.tilt_rad and block.geometry.tilt_azimuth_rad == self.geometry.tilt_azimuth_rad,
+                     f'sensors: {block.sensor_id} differs from the table in its tilt or the IMU rate')
+
+    @property
+    def sensor_blocks(self) -> tuple[SensorBlock, ...]:
+        """Every sensor on the table, in order (one, of geometry and imu, without a sensors list)."""
+        if self.sensors:
+            return self.sensors
+        return (SensorBlock(sensor_id=default_sensor_id(0), geometry=self.geometry, imu=self.imu),)
 
     @property
     def max_alpha_rad_s2(self) -> float:
@@ -326,9 +397,95 @@ def _vector(raw: object, size: int, *, source: str, key: str) -> tuple[float, ..
     return tuple(float(item) for item in raw)
 
 
+def _first_repeat(items: list[str]) -> str:
+    return next(item for i, item in enumerate(items) if item in items[:i])
+
+
+def _overlay(base: object, entry: object, *, where: str, common: tuple[str, ...], source: str) -> dict[str, Any]:
+    """The section's mapping with one sensor's keys laid over it (nested mappings merged)."""
+    if entry is None:
+        entry = {}
+    if not isinstance(entry, Mapping):
+        raise SimConfigError(f'{source}: {where} must be a mapping, not {type(entry).__name__}')
+    shared = sorted(set(entry) & set(common))
+    if shared:
+        raise SimConfigError(f'{source}: {where}.{shared[0]} is common to the table; set it once, '
+                             f'in the top-level section')
+    merged = dict(base) if isinstance(base, Mapping) else {}
+    for key, value in entry.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            value = {**merged[key], **value}
+        merged[key] = value
+    return merged
+
+
+def _sensor_blocks(document: Mapping[str, Any], entries: object, *, source: str) -> tuple[SensorBlock, ...]:
+    """The ``sensors`` list: each entry ``{id, geometry, imu}`` over the top-level sections."""
+    if not isinstance(entries, list) or not entries:
+        raise SimConfigError(f'{source}: sensors must be a list of 1..{MAX_SENSORS} blocks, got {entries!r}')
+    blocks = []
+    for i, entry in enumerate(entries):
+        where = f'sensors[{i}]'
+        if not isinstance(entry, Mapping):
+            raise SimConfigError(f'{source}: {where} must be a mapping, not {type(entry).__name__}')
+        unknown = sorted(set(entry) - set(SENSOR_ENTRY_KEYS), key=str)
+        if unknown:
+            raise SimConfigError(f'{source}: unknown key {where}.{unknown[0]} (known: {list(SENSOR_ENTRY_KEYS)})')
+        sensor_id = entry.get('id', default_sensor_id(i))
+        try:
+            sensor_id = _require_sensor_id(sensor_id, f'{where}.id')
+        except SimConfigError as exc:
+            raise SimConfigError(f'{source}: {exc}') from None
+        geometry = _overlay(document.get('geometry'), entry.get('geometry'), where=f'{where}.geometry',
+                            common=COMMON_GEOMETRY_KEYS, source=source)
+        imu = _overlay(document.get('imu'), entry.get('imu'), where=f'{where}.imu', common=COMMON_IMU_KEYS,
+                       source=source)
+        blocks.append(SensorBlock(
+            sensor_id=sensor_id,
+            geometry=_build(GeometryConfig, geometry, source=source, prefix=f'{where}.geometry.'),
+            imu=_build(ImuConfig, imu, source=source, prefix=f'{where}.imu.')))
+    return tuple(blocks)
+
+
 def config_from_mapping(mapping: Mapping[str, Any] | None, *, source: str = '<mapping>') -> RigConfig:
     """A RigConfig from a parsed YAML document; absent keys keep their defaults."""
-    return _build(RigConfig, mapping, source=source, prefix='')
+    if not isinstance(mapping, Mapping) or 'sensors' not in mapping:
+        return _build(RigConfig, mapping, source=source, prefix='')
+    common = {key: value for key, value in mapping.items() if key != 'sensors'}
+    blocks = _sensor_blocks(mapping, mapping['sensors'], source=source)
+    try:
+        return dataclasses.replace(_build(RigConfig, common, source=source, prefix=''), sensors=blocks)
+    except SimConfigError as exc:
+        raise SimConfigError(f'{source}: {exc}') from None
+
+
+def with_imu_rate(config: RigConfig, rate_hz: float) -> RigConfig:
+    """The rig with every IMU sampling at ``rate_hz`` (the command line's --imu-rate-hz)."""
+    blocks = tuple(dataclasses.replace(b, imu=dataclasses.replace(b.imu, sample_rate_hz=rate_hz))
+                   for b in config.sensors)
+    return dataclasses.replace(config, imu=dataclasses.replace(config.imu, sample_rate_hz=rate_hz), sensors=blocks)
+
+
+def with_sensor_count(config: RigConfig, n_sensors: int) -> RigConfig:
+    """The rig carrying ``n_sensors`` blocks.
+
+    A rig file with a ``sensors`` list: its first ``n_sensors`` (more than it lists are refused).
+    Without one: ``n_sensors`` copies of its one sensor, spaced evenly round the table at its
+    radius (azimuth + 2π k / n), so ``--sensors N`` needs no rig file of its own.
+    """
+    if not 1 <= n_sensors <= MAX_SENSORS:
+        raise SimConfigError(f'{n_sensors} sensors: the table carries 1..{MAX_SENSORS}')
+    if config.sensors:
+        if n_sensors > len(config.sensors):
+            raise SimConfigError(f'{n_sensors} sensors asked for, but the rig file places '
+                                 f'{len(config.sensors)} (its sensors list)')
+        return dataclasses.replace(config, sensors=config.sensors[:n_sensors])
+    if n_sensors == 1:
+        return config
+    geometry = config.geometry
+    blocks = tuple(SensorBlock(sensor_id=default_sensor_id(k), imu=config.imu, geometry=dataclasses.replace(
+        geometry, azimuth_rad=geometry.azimuth_rad + 2.0 * math.pi * k / n_sensors)) for k in range(n_sensors))
+    return dataclasses.replace(config, sensors=blocks)
 
 
 def load_rig_config(path: str | Path) -> RigConfig:

@@ -1,20 +1,22 @@
 """Serve a SimulatedRig on pseudo-terminals, paced to the wall clock.
 
-Four ptys, each a device as the drivers see it through pyserial:
+One pty a device, each as the drivers see it through pyserial:
 
 - motor:   bidirectional; command frames in, reply frames out (devices.motor_protocol)
 - encoder: stream of encoder frames, one per k·T_s (devices.encoder_protocol)
-- imu:     stream of ADIS16400 bursts, one per k/f_s (devices.imu_protocol)
+- imu:     stream of ADIS16400 bursts, one per k/f_s (devices.imu_protocol); one pty per sensor
+           on a rig with several (``RigPorts.imus``, in the rig's order)
 - control: what only exists in simulation, one ASCII line each way (docs/protocols/sim_control.md):
-      ``MOUNT <phi_rad> <psi_rad> <theta_rad> [TURNED]`` → ``OK``   (the operator remounts the block;
-                                                          TURNED: the sensor turned 180° in it)
+      ``MOUNT <phi_rad> <psi_rad> <theta_rad> [TURNED]`` → ``OK``   (the operator remounts every block
+                                                          the same way; TURNED: the sensor turned 180° in it)
       ``TIME?``                                 → ``TIME <sim_time_s>``
       ``STATE?``                                → ``OK t=<sim_s> omega=<rad/s> angle=<rad> faults=<list|none>``
       ``FAULT RUNAWAY <alpha_rad_s2>``          → ``OK``   (drive ignores SET_SPEED/SET_RAMP/STOP/DISABLE,
                                                           accelerates at α to the no-load limit; ESTOP brakes)
       ``FAULT ENCODER_GAIN <gain>``             → ``OK``   (encoder angle advances gain × the true angle)
       ``FAULT ENCODER_FREEZE``                  → ``OK``   (the encoder card sends no more frames)
-      ``FAULT CLEAR``                           → ``OK``   (all three undone; a runaway's speed stays)
+      ``FAULT IMU_SILENT <sensor_id>``          → ``OK``   (that sensor's IMU sends no more bursts)
+      ``FAULT CLEAR``                           → ``OK``   (all undone; a runaway's speed stays)
       anything else, or a bad argument          → ``ERR <reason>``
 
   Every command acts at once, at the rig's present time. ``STATE?`` is the true
@@ -63,7 +65,7 @@ from calib_rig.sim.rig import RigOutput, SimulatedRig
 
 MAX_CONTROL_LINE_BYTES = 256
 CONTROL_COMMANDS = ('MOUNT', 'TIME?', 'STATE?', 'FAULT')
-FAULT_KINDS = ('RUNAWAY', 'ENCODER_GAIN', 'ENCODER_FREEZE', 'CLEAR')
+FAULT_KINDS = ('RUNAWAY', 'ENCODER_GAIN', 'ENCODER_FREEZE', 'IMU_SILENT', 'CLEAR')
 _Item = TypeVar('_Item')
 
 
@@ -86,15 +88,29 @@ def _one_number(kind: str, args: list[str], what: str) -> float | str:
 
 @dataclass(frozen=True, kw_only=True)
 class RigPorts:
-    """Slave paths of the four ptys; pass them to the drivers as pyserial URLs."""
+    """Slave paths of the ptys; pass them to the drivers as pyserial URLs.
+
+    ``imus``: one per sensor, in the rig's order; ``imu`` is the first.
+    """
 
     motor: str
     encoder: str
-    imu: str
+    imus: tuple[str, ...]
     control: str
 
-    def as_dict(self) -> dict[str, str]:
-        return dataclasses.asdict(self)
+    @property
+    def imu(self) -> str:
+        return self.imus[0]
+
+    def as_dict(self) -> dict[str, str | list[str]]:
+        """The announcement's ports: ``imu`` a path with one sensor, a list of them with several."""
+        imu: str | list[str] = self.imus[0] if len(self.imus) == 1 else list(self.imus)
+        return {'motor': self.motor, 'encoder': self.encoder, 'imu': imu, 'control': self.control}
+
+
+def imu_port_name(sensor: int) -> str:
+    """The name of sensor ``sensor``'s IMU pty in ``port_stats``: imu, then imu_2, imu_3, imu_4."""
+    return 'imu' if sensor == 0 else f'imu_{sensor + 1}'
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -243,7 +259,7 @@ class _Pty:
 
 
 class RigPtyServer:
-    """Runs ``rig`` on four ptys from ``start()`` until ``stop()``. Usable as a context manager.
+    """Runs ``rig`` on its ptys from ``start()`` until ``stop()``. Usable as a context manager.
 
     Every ``tick_s`` it advances the rig to the present and writes what fell due. 5 ms: about
     four IMU bursts and five encoder frames a write at 819.2 Hz (a UART delivers them one by one;
@@ -271,6 +287,7 @@ class RigPtyServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._ptys: dict[str, _Pty] = {}
+        self._imu_names = tuple(imu_port_name(k) for k in range(rig.n_sensors))
         self._control_buffer = bytearray()
         self._sim_time_s = rig.time_s
         self._wall0_s: float | None = None
@@ -286,12 +303,14 @@ class RigPtyServer:
         if self._thread is not None:
             raise PtyServerError('server already started')
         try:
-            for name in ('motor', 'encoder', 'imu', 'control'):
+            for name in ('motor', 'encoder', *self._imu_names, 'control'):
                 self._ptys[name] = _Pty(name, max_pending_bytes=self._max_pending)
         except OSError as exc:
             self._close_ptys()
             raise PtyServerError(f'cannot open a pseudo-terminal: {exc}') from None
-        self.ports = RigPorts(**{name: p.path for name, p in self._ptys.items()})
+        paths = {name: p.path for name, p in self._ptys.items()}
+        self.ports = RigPorts(motor=paths['motor'], encoder=paths['encoder'], control=paths['control'],
+                              imus=tuple(paths[name] for name in self._imu_names))
         self._wall0_s = self._clock()
         # The host's system clock (what the drivers stamp with) at sim time 0, so that a tool can
         # compare each sample's stamp with its true time: t_system = anchor + t_sim / time_scale.
@@ -383,7 +402,7 @@ class RigPtyServer:
                         motor.send([replies])
                 if readable['control']:
                     control.send(self._control_lines(control.read()))
-                for name in ('encoder', 'imu'):
+                for name in ('encoder', *self._imu_names):
                     if readable[name]:
                         self._ptys[name].read()  # the streams take no input; discard it
                 for p in self._ptys.values():
@@ -392,7 +411,7 @@ class RigPtyServer:
             self.error = exc
 
     def _publish(self, output: RigOutput) -> None:
-        if self._record and (output.encoder_frames or output.imu_bursts):
+        if self._record and output.has_samples:
             with self._lock:
                 self._outputs.append(output)
         encoder = self._ptys['encoder']
@@ -402,17 +421,21 @@ class RigPtyServer:
             frames = [dataclasses.replace(frames[0], status=frames[0].status | EncoderStatus.TX_OVERRUN),
                       *frames[1:]]
             encoder.overrun = False
-        # Both streams encoded before either is written: the samples of a tick then reach their
+        # Every stream encoded before any is written: the samples of a tick then reach their
         # readers microseconds apart, not one stream's encoding (~0.1 ms) after the other, which
         # live showed as an IMU stamp 0.13-0.17 ms later than the encoder's (bench/live_stamps.py).
         # The first stream written wakes its reader first; on two cores the other reader can then
         # wait for a core (~0.2 ms seen). Written first in turn, each stream's least latency is
         # the same.
-        imu = self._ptys['imu']
         encoder.send(frames, encode_encoder_frame, flush=False)
-        imu.send(output.imu_bursts, encode_imu_frame, flush=False)
+        streams = [encoder]
+        for name, imu_output in zip(self._imu_names, output.imus, strict=True):
+            imu = self._ptys[name]
+            imu.send(imu_output.bursts, encode_imu_frame, flush=False)
+            streams.append(imu)
         self._writes += 1
-        for pty in (encoder, imu) if self._writes % 2 else (imu, encoder):
+        first = (self._writes + 1) % len(streams)
+        for pty in streams[first:] + streams[:first]:
             pty.flush()
 
     def _control_lines(self, data: bytes) -> list[bytes]:
@@ -478,6 +501,14 @@ class RigPtyServer:
             if isinstance(gain, str):
                 return gain, ''
             rig.inject_encoder_gain(gain)
+            return 'OK', 'applied'
+        if kind == 'IMU_SILENT':
+            if len(rest) != 1:
+                return f'ERR FAULT IMU_SILENT needs 1 sensor id, one of {", ".join(rig.sensor_ids)}', ''
+            try:
+                rig.inject_imu_silence(rest[0])
+            except SimError as exc:
+                return f'ERR {exc}', ''
             return 'OK', 'applied'
         if kind in ('ENCODER_FREEZE', 'CLEAR'):
             if rest:

@@ -7,7 +7,8 @@ Encoder (Table 4.1): sample k is taken at k·T_s and reports
 IMU: burst k is taken at t_k = k / (f_s (1 + δ)) + τ (``imu.clock_error_ppm`` δ,
 ``imu.time_offset_s`` τ; the rig schedules it). The true input is the specific
 force of ``core.kinematics`` at the true radius (nominal + radius error), with
-the table's tilt and the site's g, turned into the sensor frame by the sensor's
+the table's tilt (seen at the block's own table angle, the encoder's plus the block's
+azimuth) and the site's g, turned into the sensor frame by the sensor's
 true orientation T (the mounting with the block's angle error,
 ``block_error_rotation``). With lever arms l_i (sensor frame) axis i measures
 the specific force at its own proof mass, the nominal point moved by Tᵀ l_i in
@@ -146,8 +147,10 @@ class ImuModel:
         ``transform``: the sensor's true orientation T (table frame → sensor frame).
         """
         geometry = self._geometry
+        # The block's own table angle: the encoder's plus where it stands (only the tilt sees it).
+        block_angle_rad = np.asarray(angle_rad, dtype=float) + geometry.azimuth_rad
         specific_force = specific_force_table_frame_mps2(
-            omega_rad_s, alpha_rad_s2, radius_m=geometry.true_radius_m, table_angle_rad=angle_rad,
+            omega_rad_s, alpha_rad_s2, radius_m=geometry.true_radius_m, table_angle_rad=block_angle_rad,
             tilt_rad=geometry.tilt_rad, tilt_azimuth_rad=geometry.tilt_azimuth_rad,
             gravity_mps2=self._gravity_mps2)
         accel = np.atleast_2d(sensor_frame_input_mps2(transform, specific_force))

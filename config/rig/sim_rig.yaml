@@ -20,6 +20,7 @@ table:                         # Section 3.1: aluminium disc, 90 cm across, 4 cm
   extra_inertia_kg_m2: 0.10125 # ASSUMPTION: block + sensor, 0.5 kg at 0.45 m
   viscous_friction_n_m_s_per_rad: 0.01   # ASSUMPTION: small bearing/belt drag
   coulomb_friction_n_m: 0.05             # ASSUMPTION
+  block_size_m: 0.1            # ASSUMPTION: a block 10 cm across; two blocks' centres closer than this collide
   # => I = 7.06 kg.m^2, alpha_max = (5 * 2.0337 - 0.05) / 7.06 = 1.43 rad/s^2,
   #    0 -> 15 rad/s in about 10.5 s at the torque limit
 
@@ -50,6 +51,7 @@ imu:                           # ADIS16400; accelerometer errors and noise come 
 geometry:                      # where the sensor really is
   radius_m: 0.45               # the thesis's R
   radius_error_m: 0.0          # true radius = radius_m + radius_error_m
+  azimuth_rad: 0.0             # where the block stands: its table angle = the encoder's + azimuth_rad
   tilt_rad: 0.0                # spin-axis tilt (Section 3.5.2 found up to 0.0015 rad): table-frame
                                # gravity g (sin t cos(a - az), -sin t sin(a - az), cos t), a = table angle
   tilt_azimuth_rad: 0.0        # the table angle az at which axis 1 (tangential) points up by tilt_rad
@@ -66,3 +68,13 @@ geometry:                      # where the sensor really is
 
 site:                          # where the rig stands
   gravity_mps2: 9.80665        # the true local g of the simulated physics (standard gravity)
+
+# Several sensors (at most 4): a list of blocks, each entry's geometry and imu keys laid over the
+# sections above (absent keys keep them); the tilt and the IMU rate are the table's, set above only.
+# Without a list, `--sensors N` places N copies of the one sensor evenly round the table at its
+# radius (azimuth + 2 pi k / N). For example:
+# sensors:
+#   - id: sensor_1                 # a ROS name: the sensor's namespace and its result's folder
+#   - id: sensor_2
+#     geometry: {azimuth_rad: 3.14159, radius_m: 0.40, lever_arms_m: {x: [0.001, 0.0, 0.0]}}
+#     imu: {time_offset_s: 0.002}  # each IMU keeps its own time

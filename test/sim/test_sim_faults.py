@@ -261,7 +261,7 @@ def test_state_reports_the_truth_and_every_active_fault(server, log):
 
 
 @pytest.mark.parametrize(('line', 'why'), [
-    ('FAULT', 'FAULT needs a kind: one of RUNAWAY, ENCODER_GAIN, ENCODER_FREEZE, CLEAR'),
+    ('FAULT', 'FAULT needs a kind: one of RUNAWAY, ENCODER_GAIN, ENCODER_FREEZE, IMU_SILENT, CLEAR'),
     ('FAULT SMOKE', "unknown fault 'SMOKE'"),
     ('FAULT RUNAWAY', 'FAULT RUNAWAY needs 1 number <alpha_rad_s2>, got 0 arguments'),
     ('FAULT RUNAWAY 1 2', 'FAULT RUNAWAY needs 1 number <alpha_rad_s2>, got 2 arguments'),

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +37,7 @@ from calib_rig.core.plan import (
 from calib_rig.core.rig_model import ExtendedEstimate, ExtendedSums, RigDescription, estimate_extended
 
 _PIECE = 16_384
+_Found = TypeVar('_Found')
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -112,6 +113,17 @@ def predict_extended(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma
     mean anything. ȧ_ref is differenced from the idealised input, whose α steps at the ramps'
     corners where the run's windowed fit rounds them, so the time-offset σ is slightly optimistic.
     """
+    sums = plan_extended_sums(plan, rate_hz=rate_hz, noise_sigma_mps2=noise_sigma_mps2)
+    return estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
+                             sensor_prior_sigma=np.sqrt(np.diag(prior_sigma.covariance())))
+
+
+def plan_extended_sums(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma) -> ExtendedSums:
+    """Σ AᵀR⁻¹A of the extended model over the plan's idealised trajectory (predict_extended's data).
+
+    The measured input is the reference itself (the model's noiseless reading at nominal), so the
+    moments are 0: only the information matters. core.shared_rig stacks these for several blocks.
+    """
     trajectory = sample_trajectory(plan, rate_hz=rate_hz)
     in_leg = trajectory.leg_index >= 0
     reference, legs = plan_reference_mps2(plan, rate_hz=rate_hz)
@@ -123,8 +135,7 @@ def predict_extended(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma
         # z = the reference: the model's noiseless reading at nominal; the sums' values do not matter here.
         sums.add(stamp_ns=stamps[piece], measured_mps2=reference[piece], reference_mps2=reference[piece],
                  leg_index=legs[piece], table_omega_rad_s=omega[piece])
-    return estimate_extended(sums, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
-                             sensor_prior_sigma=np.sqrt(np.diag(prior_sigma.covariance())))
+    return sums
 
 
 def scale_speeds(plan: Plan, *, factor: float) -> Plan:
@@ -212,12 +223,23 @@ def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
                              extended=extended)
         return bool(np.all(found.judged_sigma <= target)), found
 
+    best, reached = smallest_factor(meets, low=low, high=high, rel_tol=rel_tol)
+    return best if reached else replace(best, reached=False)
+
+
+def smallest_factor(meets: Callable[[float], tuple[bool, _Found]], *, low: float, high: float,
+                    rel_tol: float = 1e-3) -> tuple[_Found, bool]:
+    """The smallest factor in [low, high] that ``meets``, by bisection (``meets`` monotone in the factor).
+
+    Returns what ``meets`` gave for it and True; or, when even ``high`` misses, what it gave for ``high``
+    and False. shortest_plan's search, for other criteria (core.shared_rig: every block of a table).
+    """
     ok, best = meets(high)
     if not ok:
-        return replace(best, reached=False)
+        return best, False
     ok_low, at_low = meets(low)
     if ok_low:
-        return at_low
+        return at_low, True
     while high - low > rel_tol * high:
         mid = 0.5 * (low + high)
         ok, found = meets(mid)
@@ -225,7 +247,7 @@ def shortest_plan(plan: Plan, *, rate_hz: float, noise_sigma_mps2: NoiseSigma,
             high, best = mid, found
         else:
             low = mid
-    return best
+    return best, True
 
 
 def ramp_time_s(plan: Plan) -> float:

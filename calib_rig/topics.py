@@ -43,6 +43,15 @@ CELL_TOPIC_TYPES = {
 # linear_acceleration and its propagated covariance; not part of a cell run's bag.
 TOPIC_IMU_CORRECTED = 'imu/data'
 
+# A cell with several sensors: each sensor's nodes run in the namespace <cell>/<sensor id>, so its
+# streams and result are these names under it; the table's (table/state, motor/state) stay the cell's.
+SENSOR_TOPICS = (TOPIC_IMU, TOPIC_IMU_CORRECTED, TOPIC_REFERENCE, TOPIC_ERROR_STATE, TOPIC_RESULT, TOPIC_CONFIG)
+
+
+def sensor_topic(topic: str, sensor: str = '') -> str:
+    """Sensor ``sensor``'s ``topic`` relative to the cell (``sensor_2/imu/data_raw``); ``topic`` without one."""
+    return f'{sensor}/{topic}' if sensor else topic
+
 # What the gateway (nodes.gateway) republishes, read-only, from the cell's private domain onto the
 # factory domain: (topic, type, QoS kind). The QoS kinds are nodes.common's profiles:
 # 'sensor' = SENSOR_QOS (best effort), 'reliable' = RELIABLE_QOS, 'latched' = LATCHED_QOS
@@ -65,3 +74,12 @@ GATEWAY_TOPICS: tuple[tuple[str, str, str], ...] = (
 # builds its TFMessage, third_party/tf2_msgs/, where no real one is importable). Without it the gateway
 # leaves the topic out and says so; every other topic's type missing is a startup error.
 GATEWAY_OPTIONAL_TOPICS: frozenset[str] = frozenset({TOPIC_TF_STATIC})
+
+
+def gateway_topics(sensor_ids: tuple[str, ...] = ()) -> tuple[tuple[str, str, str], ...]:
+    """GATEWAY_TOPICS of a cell with these sensors: each sensor's streams and result under its id."""
+    if not sensor_ids:
+        return GATEWAY_TOPICS
+    return tuple((sensor_topic(topic, sensor_id), kind, qos)
+                 for topic, kind, qos in GATEWAY_TOPICS
+                 for sensor_id in (sensor_ids if topic in SENSOR_TOPICS else ('',)))

@@ -43,7 +43,7 @@ from calib_rig.bag.fields import HEAD
 from calib_rig.bag.integrity import crc_line
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.results import read_calibration, write_calibration
-from calib_rig.topics import TOPIC_IMU, TOPIC_REFERENCE
+from calib_rig.topics import TOPIC_IMU, TOPIC_REFERENCE, sensor_topic
 
 _BLOCK = 1 << 20
 
@@ -86,8 +86,10 @@ def bag_evidence(bag: Path | str, *, verify: bool = True, relative_to: Path | st
         return reader_evidence(reader, verify=verify, relative_to=relative_to)
 
 
-def pairs_in_bag(reader: BagReader) -> int:
+def pairs_in_bag(reader: BagReader, *, sensor: str = '') -> int:
     """Measured/reference pairs a replay of the bag can make: stamps found on both imu/data_raw and imu/reference.
+
+    ``sensor``: of a run with several sensors, that sensor's streams (``<sensor>/imu/data_raw``).
 
     The estimator pairs by stamp (core.pairing); a sample the recorder did not get (the streams
     are best effort) is missing from the bag although the live estimator may have used it.
@@ -95,7 +97,7 @@ def pairs_in_bag(reader: BagReader) -> int:
     stamps: list[set[int]] = []
     for topic in (TOPIC_IMU, TOPIC_REFERENCE):
         try:
-            name = reader.resolve(topic)
+            name = reader.resolve(sensor_topic(topic, sensor))
         except MissingTopicsError:
             return 0
         found = set()
@@ -106,7 +108,7 @@ def pairs_in_bag(reader: BagReader) -> int:
     return len(stamps[0] & stamps[1])
 
 
-def add_evidence(calibration_yaml: Path | str, bag: Path | str) -> dict[str, Any]:
+def add_evidence(calibration_yaml: Path | str, bag: Path | str, *, sensor: str = '') -> dict[str, Any]:
     """Write ``bag``'s evidence into an existing calibration.yaml (replacing any); returns the section.
 
     The file is read and written back through core.results, so everything else in it stays as it
@@ -117,13 +119,13 @@ def add_evidence(calibration_yaml: Path | str, bag: Path | str) -> dict[str, Any
     For a live result (the cell runner's seal) the section also says ``pairs_in_bag``, and
     ``pairs_missing_from_bag`` when the bag holds fewer pairs than the estimator made
     (estimator.n_pairs + rejected.leg_end_guard): samples the recorder lost, so that the replay
-    of this bag cannot equal this result.
+    of this bag cannot equal this result. ``sensor``: the result is that one's of several sensors.
     """
     path = Path(calibration_yaml)
     result = read_calibration(path)
     with BagReader(bag) as reader:
         evidence = reader_evidence(reader, relative_to=path.parent)
-        in_bag = pairs_in_bag(reader)
+        in_bag = pairs_in_bag(reader, sensor=sensor)
     made = pairs_made(result.estimator)
     evidence['pairs_in_bag'] = in_bag
     if made is not None and in_bag < made:

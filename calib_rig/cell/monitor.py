@@ -20,7 +20,15 @@ from calib_rig.nodes.common import (
     PolledInputs,
     PublisherGuard,
 )
-from calib_rig.topics import TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT, TOPIC_TABLE
+from calib_rig.topics import (
+    TOPIC_ERROR_STATE,
+    TOPIC_IMU,
+    TOPIC_MOTOR,
+    TOPIC_REFERENCE,
+    TOPIC_RESULT,
+    TOPIC_TABLE,
+    sensor_topic,
+)
 from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState, TableState
 
 STATE_NAMES = {MotorState.STATE_IDLE: 'idle', MotorState.STATE_RUNNING: 'running',
@@ -35,13 +43,19 @@ POLL_PERIOD_S = 0.02
 
 
 class CellMonitor(Node):
-    """Listens to the cell for the progress line and for the end of the run."""
+    """Listens to the cell for the progress line and for the end of the run.
 
-    def __init__(self, namespace: str, *, spec: SensorSpec, progress: bool = True):
+    ``sensor_ids``: a cell with several sensors, each one's streams and result under ``<id>/``.
+    """
+
+    def __init__(self, namespace: str, *, spec: SensorSpec, progress: bool = True,
+                 sensor_ids: tuple[str, ...] = ()):
         super().__init__('cell_monitor', namespace=namespace)
+        self.sensor_ids = sensor_ids
+        self._keys = sensor_ids or ('',)      # '' the one sensor's streams, at the cell's own names
         self.motor: MotorState | None = None
-        self.error_state: ErrorState | None = None
-        self.result: CalibrationResult | None = None
+        self.error_states: dict[str, ErrorState] = {}
+        self.results: dict[str, CalibrationResult] = {}    # by sensor id ('' for the one sensor)
         # σ of different units on one scale: as a fraction of each parameter's spec tolerance.
         self._tolerances = spec.limits()
         # The encoder's speed: whether the table is at rest before the runner ends anything.
@@ -52,19 +66,23 @@ class CellMonitor(Node):
         self.inputs.add(MotorState, TOPIC_MOTOR, self._on_motor, qos=MOTOR_STATE_QOS)
         # Only the progress line reads ErrorState, a few times a second, while it comes with every
         # n-th update: bytes only, deserialised when shown, and none with --quiet.
-        self._error_state_cdr: bytes | None = None
+        self._error_state_cdr: dict[str, bytes] = {}
         if progress:
-            self.inputs.add(ErrorState, TOPIC_ERROR_STATE, self._on_error_state, qos=RELIABLE_QOS)
+            for key in self._keys:
+                self.inputs.add(ErrorState, sensor_topic(TOPIC_ERROR_STATE, key),
+                                lambda batch, key=key: self._on_error_state(key, batch), qos=RELIABLE_QOS)
         # Of the encoder only the newest ω matters (newest-only: one take a poll), and only once the runner
         # asks whether the table is at rest, before it ends the cell or when it answers the operator:
         # listen_to_encoder. Read all run long, its 500 messages a second woke the runner 500 times a
         # second for nothing (bench/RESULTS.md, "the runner's encoder on demand").
         self._table_input = None
         self.encoder_asked_s: float | None = None
-        self.create_subscription(CalibrationResult, TOPIC_RESULT, self._on_result, LATCHED_QOS)
+        for key in self._keys:
+            self.create_subscription(CalibrationResult, sensor_topic(TOPIC_RESULT, key),
+                                     lambda msg, key=key: self._on_result(key, msg), LATCHED_QOS)
         # Every control-relevant stream has one writer; a second one ends the run (runner: ABORTED).
-        self.guard = PublisherGuard(self, (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_TABLE, TOPIC_MOTOR),
-                                    on_foreign=lambda topic, names: None)
+        streams = [sensor_topic(topic, key) for key in self._keys for topic in (TOPIC_IMU, TOPIC_REFERENCE)]
+        self.guard = PublisherGuard(self, (*streams, TOPIC_TABLE, TOPIC_MOTOR), on_foreign=lambda topic, names: None)
         self.stop_client = self.create_client(Trigger, 'motor/stop')
         self.estop_client = self.create_client(Trigger, 'motor/estop')
         self.inputs.start()
@@ -104,11 +122,25 @@ class CellMonitor(Node):
             speeds.append(abs(float(self.motor.omega_reported_rad_s)))
         return speeds
 
-    def _on_error_state(self, batch: list[bytes]) -> None:
-        self._error_state_cdr = batch[-1]
+    @property
+    def result(self) -> CalibrationResult | None:
+        """The one sensor's result (a cell without several sensors)."""
+        return self.results.get('')
 
-    def _on_result(self, msg: CalibrationResult) -> None:
-        self.result = msg
+    @property
+    def error_state(self) -> ErrorState | None:
+        return self.error_states.get('')
+
+    @property
+    def all_results(self) -> bool:
+        """Every sensor's result is in."""
+        return all(key in self.results for key in self._keys)
+
+    def _on_error_state(self, key: str, batch: list[bytes]) -> None:
+        self._error_state_cdr[key] = batch[-1]
+
+    def _on_result(self, key: str, msg: CalibrationResult) -> None:
+        self.results[key] = msg
 
     def request_stop(self, timeout_s: float = 2.0, *, emergency: bool = False) -> bool:
         """Ask the motor node to stop the table (ESTOP: brake); True when it answered."""
@@ -125,17 +157,28 @@ class CellMonitor(Node):
             return 'waiting for the motor command node...'
         text = (f'leg {motor.leg_index + 1}/{n_legs} {motor.leg_name:<12.12} {STATE_NAMES.get(motor.state, "?"):<7} '
                 f't={motor.plan_time_s:6.1f} s  ω={motor.omega_reported_rad_s:+7.3f} rad/s')
-        if self._error_state_cdr is not None:
-            self.error_state = deserialize_message(self._error_state_cdr, ErrorState)
-            self._error_state_cdr = None
-        est = self.error_state
-        if est is not None:
-            relative = np.asarray(est.sigma, dtype=float) / self._tolerances
-            worst = int(np.argmax(relative))
-            undetermined = '' if est.information_rank == 12 else f' ({12 - est.information_rank} not observable)'
-            text += (f'  n={est.samples_used:<7d} rank {est.information_rank:2d}{undetermined}  '
-                     f'largest σ {relative[worst]:.2g}×tol ({PARAMETER_NAMES[worst]})')
-        if motor.state == MotorState.STATE_DONE and self.result is None:
+        for key, cdr in self._error_state_cdr.items():
+            self.error_states[key] = deserialize_message(cdr, ErrorState)
+        self._error_state_cdr.clear()
+        if not self.sensor_ids:
+            est = self.error_state
+            if est is not None:
+                relative = np.asarray(est.sigma, dtype=float) / self._tolerances
+                worst = int(np.argmax(relative))
+                undetermined = '' if est.information_rank == 12 else f' ({12 - est.information_rank} not observable)'
+                text += (f'  n={est.samples_used:<7d} rank {est.information_rank:2d}{undetermined}  '
+                         f'largest σ {relative[worst]:.2g}×tol ({PARAMETER_NAMES[worst]})')
+        for sensor_id in self.sensor_ids:    # several sensors: each one's pairs, rank and largest σ, short
+            est = self.error_states.get(sensor_id)
+            if sensor_id in self.results:
+                text += f' | {sensor_id}: result in'
+            elif est is None:
+                text += f' | {sensor_id}: -'
+            else:
+                relative = np.asarray(est.sigma, dtype=float) / self._tolerances
+                text += (f' | {sensor_id}: n={est.samples_used} r{est.information_rank} '
+                         f'σ {float(np.max(relative)):.2g}×tol')
+        if motor.state == MotorState.STATE_DONE and not self.all_results:
             # The estimator waits its finish grace for the last pairs, then solves and writes the report.
             text = 'plan complete, table at rest: waiting for the estimator\'s final result and report  ' + text
         return text

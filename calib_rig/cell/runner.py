@@ -18,6 +18,12 @@
 - a node dies, the interlock faults, or Ctrl-C → command the table to stop
   first, then end every process by its pid (the recorder last, so the bag is
   closed with the end of the run in it), exit non-zero naming what failed.
+
+Several sensors (``--sensors N``, simulation): the table's nodes (recorder, gateway, encoder,
+motor command) run in the cell's namespace with the table's configuration; each sensor's IMU
+driver, reference model and estimator run in ``<namespace>/<sensor id>`` with that sensor's
+configuration (``sensors/<id>/cell_config.yaml``), ``table/state`` and ``motor/state`` remapped to
+the table's. Each sensor's result is in ``sensors/<id>/``; ``summary.yaml`` lists them all.
 """
 
 from __future__ import annotations
@@ -41,16 +47,21 @@ from calib_rig.cell.monitor import CellMonitor
 from calib_rig.cell.outcomes import VERDICT_OUTCOMES, Outcome
 from calib_rig.core.cell_config import (
     DEFAULT_SITE_FILE,
+    MAX_SENSORS,
     SIMULATED_SITE_FILE,
     CellConfig,
     Ports,
+    RecordedFile,
     Sampling,
+    SensorPlace,
     build_cell_config,
+    hardware_sensor_places,
     parse_devices,
 )
 from calib_rig.core.certificate import certificate_markdown
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
+from calib_rig.core.results import read_calibration
 from calib_rig.core.rig_model import DEFAULT_RIG_DESCRIPTION
 from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.process import (
@@ -62,8 +73,15 @@ from calib_rig.process import (
     private_environment,
     stop_process,
 )
-from calib_rig.sim.config import IMU_MAX_SAMPLE_RATE_HZ, IMU_MIN_SAMPLE_RATE_HZ, RigConfig, load_rig_config
-from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE
+from calib_rig.sim.config import (
+    IMU_MAX_SAMPLE_RATE_HZ,
+    IMU_MIN_SAMPLE_RATE_HZ,
+    RigConfig,
+    load_rig_config,
+    with_sensor_count,
+)
+from calib_rig.sim.errors import SimConfigError
+from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_TABLE
 from calib_rig_msgs.msg import MotorState
 
 REPO = Path(__file__).resolve().parents[2]
@@ -104,8 +122,12 @@ def parse_args(argv):
         prog='run_cell.sh', description='Run the calibration cell: simulated by default, real ports when '
                                         'the configuration names them.')
     parser.add_argument('--plan', type=Path, default=DEFAULTS['plan'], help='test plan (config/plans/*.yaml)')
-    parser.add_argument('--truth', type=Path, default=DEFAULTS['truth'],
-                        help='simulation only: the injected sensor errors and noise')
+    parser.add_argument('--truth', type=Path, action='append', default=None,
+                        help='simulation only: the injected sensor errors and noise; once per sensor, in order '
+                             f'(default for a sensor without one: {DEFAULTS["truth"].relative_to(REPO)})')
+    parser.add_argument('--sensors', type=int, default=1,
+                        help=f'simulation only: sensors on the table, 1..{MAX_SENSORS}, each on its own block (the '
+                             'rig file\'s sensors list, or spaced evenly round the table at its radius)')
     parser.add_argument('--seed', type=int, default=1, help='simulation only: random seed')
     parser.add_argument('--namespace', default='cell', help='ROS namespace of the whole cell (default: cell)')
     parser.add_argument('--out', type=Path, default=None, help='run folder (default: runs/<time stamp>)')
@@ -150,7 +172,8 @@ def parse_args(argv):
 
 
 def _check_ports_exist(ports: Ports, source: Path) -> None:
-    for device, url in (('motor', ports.motor), ('encoder', ports.encoder), ('imu', ports.imu)):
+    imus = [('imu' if len(ports.imus) == 1 else f'imu[{k}]', url) for k, url in enumerate(ports.imus)]
+    for device, url in (('motor', ports.motor), ('encoder', ports.encoder), *imus):
         # A device path must exist; a pyserial URL (socket://, rfc2217://...) is the driver's to open.
         if '://' not in url and not os.path.exists(url):
             raise RunFailed(f'{source}: {device} port {url} does not exist')
@@ -164,15 +187,36 @@ def _run_dir(out: Path | None) -> Path:
     return run_dir.resolve()
 
 
+def truth_files(args) -> list[Path]:
+    """One truth file per sensor: those given, in order, then the default for the rest."""
+    given = list(args.truth or [])
+    if len(given) > args.sensors:
+        raise RunFailed(f'{len(given)} --truth files for {args.sensors} sensor{"s" if args.sensors > 1 else ""}: '
+                        'give at most one per sensor (--sensors N)')
+    return [Path(path).resolve() for path in given] + [DEFAULTS['truth']] * (args.sensors - len(given))
+
+
 def prepare(args) -> tuple[CellConfig, Path, RigConfig | None, tuple[Sampling, Ports] | None]:
-    """Step 1 of the module doc: the whole configuration checked, nothing started, nothing written."""
+    """Step 1 of the module doc: the whole configuration checked, nothing started, nothing written.
+
+    With several sensors the configuration is the table's (CellConfig.with_sensors); each
+    sensor's own comes from it (CellConfig.for_sensor) once the ports are known.
+    """
     simulated = args.ports is None
     run_dir = _run_dir(args.out)
     if not simulated and args.imu_rate_hz is not None:
         raise RunFailed('--imu-rate-hz sets the simulated IMU; on hardware the ports file states the rate the '
                         'IMU is configured to (imu_sample_rate_hz), and the driver verifies it')
+    if not 1 <= args.sensors <= MAX_SENSORS:
+        raise RunFailed(f'--sensors {args.sensors} is outside 1..{MAX_SENSORS}')
+    if not simulated and args.sensors > 1:
+        raise RunFailed('--sensors is the simulator\'s; on hardware the ports file lists one IMU port per sensor '
+                        '(imu: [...]) and where each block stands (sensors: [...])')
+    if not simulated and args.truth:
+        raise RunFailed('--truth is the simulated sensor\'s; on hardware the sensor is the truth')
+    truths = truth_files(args) if simulated else []
     config = build_cell_config(plan_file=args.plan, sensor_spec_file=args.sensor_spec, params_file=args.params,
-                               truth_file=args.truth if simulated else None, simulated=simulated,
+                               truth_file=truths[0] if simulated else None, simulated=simulated,
                                run_id=run_dir.name, rig_tolerances_file=args.rig_tolerances,
                                site_file=args.site or DEFAULTS['site_simulated' if simulated else 'site'])
     if args.rig_terms is not None:
@@ -181,8 +225,16 @@ def prepare(args) -> tuple[CellConfig, Path, RigConfig | None, tuple[Sampling, P
         config = config.with_override('recorder', 'bag_version', args.bag_version)
     rig = devices = None
     if simulated:
-        rig = load_rig_config(args.rig_config)
-        if abs(rig.geometry.radius_m - config.plan.radius_m) > 1e-12:
+        try:
+            rig = with_sensor_count(load_rig_config(args.rig_config), args.sensors)
+        except SimConfigError as exc:
+            raise RunFailed(f'{args.rig_config}: {exc}' if str(args.rig_config) not in str(exc) else str(exc)) from None
+        if args.sensors > 1:
+            # Each block where the rig file stands it, as the operator measured it (its error is the rig's).
+            config = config.with_sensors(tuple(
+                SensorPlace(sensor_id=block.sensor_id, radius_m=block.geometry.radius_m,
+                            azimuth_rad=block.geometry.azimuth_rad) for block in rig.sensor_blocks))
+        elif abs(rig.geometry.radius_m - config.plan.radius_m) > 1e-12:
             raise RunFailed(f'{args.rig_config}: geometry.radius_m = {rig.geometry.radius_m:g} m but the plan '
                             f'{config.plan.source} has radius_m = {config.plan.radius_m:g} m: the simulated sensor '
                             'sits where the plan says (a radius error is geometry.radius_error_m)')
@@ -191,9 +243,12 @@ def prepare(args) -> tuple[CellConfig, Path, RigConfig | None, tuple[Sampling, P
                             f'{IMU_MIN_SAMPLE_RATE_HZ:g}..{IMU_MAX_SAMPLE_RATE_HZ:g} Hz')
     else:
         ports_file = Path(args.ports)
-        devices = parse_devices(load_yaml_file(ports_file, what='ports file'), source=str(ports_file),
-                                simulated=False)
+        document = load_yaml_file(ports_file, what='ports file')
+        devices = parse_devices(document, source=str(ports_file), simulated=False)
         _check_ports_exist(devices[1], ports_file)
+        places = hardware_sensor_places(document, devices[1], source=str(ports_file))
+        if places:
+            config = config.with_sensors(places)
     return config, run_dir, rig, devices
 
 
@@ -210,12 +265,39 @@ def _wait_for_ports(ports_file: Path, sim, timeout_s: float = 20.0) -> tuple[Sam
     raise RunFailed(f'the simulator did not write {ports_file} within {timeout_s} s')
 
 
+# A sensor's own nodes: one of each per sensor when the table carries several.
+SENSOR_NODES = ('estimator', 'reference_model', 'imu_driver')
+SENSORS_DIR = 'sensors'
+SUMMARY_NAME = 'summary.yaml'
+
+
+def launch_list(sensor_ids: tuple[str, ...]) -> list[tuple[str, str, str, str]]:
+    """(process name, node, module, sensor id or '') in start order: NODE_MODULES, the sensor nodes once a sensor."""
+    entries = []
+    for node, module in NODE_MODULES:
+        if node in SENSOR_NODES and sensor_ids:
+            entries += [(f'{node}@{sensor_id}', node, module, sensor_id) for sensor_id in sensor_ids]
+        else:
+            entries.append((node, node, module, ''))
+    return entries
+
+
 def _node_argv(name: str, module: str, *, namespace: str, config_file: Path, run_dir: Path,
-               factory_domain: int, private_transport: str) -> list[str]:
+               factory_domain: int, private_transport: str, sensor_id: str = '',
+               sensor_ids: tuple[str, ...] = ()) -> list[str]:
     if name == 'gateway':   # not a cell node: it bridges the private domain to the factory's
         return [sys.executable, '-m', module, '--namespace', namespace, '--factory-domain', str(factory_domain),
-                '--private-transport', private_transport]
-    argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}',
+                '--private-transport', private_transport, *(('--sensors', ','.join(sensor_ids)) if sensor_ids else ())]
+    if sensor_id:
+        # The sensor's namespace under the cell's, and the table's streams at the cell's names (ros2 launch's
+        # PushRosNamespace with remappings): its nodes run unchanged, their relative names under <cell>/<id>.
+        remaps = [arg for topic in (TOPIC_TABLE, TOPIC_MOTOR) for arg in ('-r', f'{topic}:={namespace}/{topic}')]
+        run_dir = run_dir / SENSORS_DIR / sensor_id
+        config_file = run_dir / CELL_CONFIG_NAME
+        namespace = f'{namespace}/{sensor_id}'
+    else:
+        remaps = []
+    argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}', *remaps,
             '-p', f'cell_config_file:={config_file}']
     # Where to write: the only per-node fact that is not in the cell configuration.
     if name == 'recorder':
@@ -275,7 +357,9 @@ def _serve_operator(console: OperatorConsole | None, monitor: CellMonitor, motor
     leg = motor_state.leg_index if motor_state is not None else -1
     if awaiting and leg not in prompted:
         prompted.add(leg)
-        print(f'\nrun_cell: the table is at rest. Mount the sensor for {_mounting_text(config, leg)}, '
+        which = (f'every sensor ({", ".join(config.sensor_ids)}), each on its block,' if config.sensors
+                 else 'the sensor')
+        print(f'\nrun_cell: the table is at rest. Mount {which} for {_mounting_text(config, leg)}, '
               'then press Enter (Ctrl-C or end of input aborts)', file=sys.stderr, flush=True)
     presses = console.presses()
     if presses and not awaiting:
@@ -295,6 +379,7 @@ def _serve_operator(console: OperatorConsole | None, monitor: CellMonitor, motor
 
 def run(args) -> Outcome:
     config, run_dir, _, hardware = prepare(args)   # refusals here: exit 2, nothing started
+    sensor_ids = config.sensor_ids
     simulated = hardware is None
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     logs = run_dir / 'logs'
@@ -326,7 +411,9 @@ def run(args) -> Outcome:
     try:
         if simulated:
             ports_file = run_dir / 'sim_ports.yaml'
-            sim_argv = [sys.executable, '-m', 'calib_rig.sim', '--truth', str(Path(args.truth).resolve()),
+            truths = truth_files(args)
+            sim_argv = [sys.executable, '-m', 'calib_rig.sim', *(a for t in truths for a in ('--truth', str(t))),
+                        '--sensors', str(args.sensors),
                         '--seed', str(args.seed), '--config', str(Path(args.rig_config).resolve()),
                         '--ports-file', str(ports_file)]
             if args.imu_rate_hz is not None:
@@ -342,18 +429,20 @@ def run(args) -> Outcome:
                                                               'private_transport': args.private_transport}))
         config_file = run_dir / CELL_CONFIG_NAME
         config_file.write_text(config.to_yaml())
+        sensor_configs = _write_sensor_configs(config, run_dir, truths=truth_files(args) if simulated else [])
         rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        monitor = CellMonitor(namespace, spec=config.spec, progress=not args.quiet)
+        monitor = CellMonitor(namespace, spec=config.spec, progress=not args.quiet, sensor_ids=sensor_ids)
         motor = None
-        for name, module in NODE_MODULES:
+        for process_name, name, module, sensor_id in launch_list(sensor_ids):
             if name == 'motor_command':
                 # The table moves only once the estimator and the recorder listen to the streams:
                 # an estimator still starting when the plan starts would miss its first pairs.
-                _wait_for_listeners(monitor, group, namespace, interrupted)
+                _wait_for_listeners(monitor, group, namespace, interrupted, sensor_ids=sensor_ids)
             argv = _node_argv(name, module, namespace=namespace, config_file=config_file, run_dir=run_dir,
-                              factory_domain=factory_domain, private_transport=args.private_transport)
+                              factory_domain=factory_domain, private_transport=args.private_transport,
+                              sensor_id=sensor_id, sensor_ids=sensor_ids)
             # The motor node's standard input is the operator's channel (OperatorConsole).
-            started = group.start(name, argv, env=env, log_path=str(logs / f'{name}.log'),
+            started = group.start(process_name, argv, env=env, log_path=str(logs / f'{process_name}.log'),
                                   stdin=subprocess.PIPE if name == 'motor_command' else None)
             priorities.apply(started)
             if name == 'motor_command':
@@ -385,7 +474,7 @@ def run(args) -> Outcome:
             motor_state = monitor.motor
             if motor_state is not None and motor_state.state == MotorState.STATE_FAULT:
                 raise RunFailed(f'interlock stopped the table: {motor_state.fault_reason}', outcome=Outcome.ABORTED)
-            if monitor.result is not None and motor_state is not None and motor_state.state == MotorState.STATE_DONE:
+            if monitor.all_results and motor_state is not None and motor_state.state == MotorState.STATE_DONE:
                 break
             _serve_operator(console, monitor, motor, config, prompted)
             now = time.monotonic()
@@ -405,15 +494,27 @@ def run(args) -> Outcome:
                 _progress(monitor.progress_line(len(plan.legs)), tty=tty)
         if not args.quiet and tty:
             print(file=sys.stderr)
-        result = monitor.result
+        results = dict(monitor.results)
         _bring_to_rest(monitor, quiet=args.quiet)
         _stop_all(group)
-        _seal_run_folder(run_dir, config, operator=args.operator)
-        outcome = VERDICT_OUTCOMES.get(result.overall_verdict, Outcome.INTERNAL_ERROR)
-        verdict = {0: 'PASS', 1: 'FAIL', 2: 'INCONCLUSIVE', 3: 'NOT OBSERVABLE'}.get(result.overall_verdict, '?')
-        print(f'calibration complete: {verdict}; rank {result.information_rank}/12; run folder {run_dir}')
-        if result.summary:
-            print(result.summary)
+        if not sensor_ids:
+            result = results['']
+            _seal_run_folder(run_dir, config, operator=args.operator)
+            verdict = VERDICT_NAMES.get(result.overall_verdict, '?')
+            print(f'calibration complete: {verdict}; rank {result.information_rank}/12; run folder {run_dir}')
+            if result.summary:
+                print(result.summary)
+            return VERDICT_OUTCOMES.get(result.overall_verdict, Outcome.INTERNAL_ERROR)
+        for sensor_id, sensor_config in zip(sensor_ids, sensor_configs, strict=True):
+            _seal_run_folder(run_dir / SENSORS_DIR / sensor_id, sensor_config, operator=args.operator,
+                             bag=run_dir / 'bag', sensor_id=sensor_id)
+        outcome = _write_summary(run_dir, config, results)
+        print(f'calibration complete: {outcome.name.replace("_", " ")} over {len(sensor_ids)} sensors; '
+              f'run folder {run_dir}')
+        for entry in yaml.safe_load((run_dir / SUMMARY_NAME).read_text())['sensors']:
+            aborted = f'ABORTED ({entry["aborted"]}), ' if 'aborted' in entry else ''
+            print(f'  {entry["id"]}: {aborted}{entry["verdict"]}; rank {entry["information_rank"]}/12; '
+                  f'{entry["calibration"]}')
         return outcome
     except (RunFailed, CalibRigError) as exc:
         if not args.quiet and sys.stderr.isatty():
@@ -449,6 +550,11 @@ NICENESS = {'motor_command': -10, 'simulator': -5, 'imu_driver': -5, 'encoder': 
 UNPRIVILEGED_SHIFT = 10
 
 
+def niceness(process_name: str) -> int:
+    """NICENESS of a process: by its node (``estimator@sensor_2`` is an estimator)."""
+    return NICENESS.get(process_name.split('@')[0], 0)
+
+
 def _set_niceness(pid: int, niceness: int) -> None:
     """Niceness is per thread on Linux: set it on every thread there is now; later ones inherit it."""
     for task in sorted(Path(f'/proc/{pid}/task').iterdir()) or [Path(str(pid))]:
@@ -464,7 +570,7 @@ class _Priorities:
 
     def apply(self, process) -> None:
         try:
-            _set_niceness(process.pid, NICENESS.get(process.name, 0) + self.shift)
+            _set_niceness(process.pid, niceness(process.name) + self.shift)
         except PermissionError:
             if self.shift:
                 return
@@ -472,7 +578,7 @@ class _Priorities:
             for started in self._group.processes:
                 if started.alive():
                     try:
-                        _set_niceness(started.pid, NICENESS.get(started.name, 0) + self.shift)
+                        _set_niceness(started.pid, niceness(started.name) + self.shift)
                     except (PermissionError, FileNotFoundError, ProcessLookupError):
                         pass
         except (FileNotFoundError, ProcessLookupError):
@@ -564,13 +670,72 @@ def _software_version() -> str:
     return done.stdout.strip() if done.returncode == 0 else 'version unknown (not a git checkout)'
 
 
-def _seal_run_folder(run_dir: Path, config: CellConfig, *, operator: str) -> None:
-    """Once the recorder has closed the bag: its evidence into calibration.yaml, the certificate into report.md."""
+VERDICT_NAMES = {0: 'PASS', 1: 'FAIL', 2: 'INCONCLUSIVE', 3: 'NOT OBSERVABLE'}
+
+
+def _write_sensor_configs(config: CellConfig, run_dir: Path, *, truths: list[Path]) -> list[CellConfig]:
+    """Each sensor's own configuration, in ``sensors/<id>/cell_config.yaml`` (none for a single sensor)."""
+    configs = []
+    for index, sensor_id in enumerate(config.sensor_ids):
+        truth = RecordedFile(str(truths[index]), truths[index].read_text()) if truths else None
+        sensor_config = config.for_sensor(index, truth=truth)
+        folder = run_dir / SENSORS_DIR / sensor_id
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / CELL_CONFIG_NAME).write_text(sensor_config.to_yaml())
+        configs.append(sensor_config)
+    return configs
+
+
+def overall_outcome(outcomes: list[Outcome]) -> Outcome:
+    """Of several sensors: PASS only if every one passed; else FAIL if one failed; else the least decided
+    (an aborted sensor's, ABORTED, above an undecided one's)."""
+    if all(o is Outcome.PASS for o in outcomes):
+        return Outcome.PASS
+    if Outcome.FAIL in outcomes:
+        return Outcome.FAIL
+    return max(o for o in outcomes if o is not Outcome.PASS)
+
+
+def _write_summary(run_dir: Path, config: CellConfig, results: dict) -> Outcome:
+    """``summary.yaml``: each sensor's identity, place and verdict, and the run's outcome (its exit status).
+
+    A sensor whose run did not complete (its IMU went silent while the table went on for the others)
+    is ABORTED, named with the reason its calibration.yaml gives.
+    """
+    sensors, outcomes = [], []
+    for place in config.sensors:
+        result = results[place.sensor_id]
+        run = read_calibration(run_dir / SENSORS_DIR / place.sensor_id / 'calibration.yaml')
+        outcomes.append(Outcome.ABORTED if not run.run_complete else
+                        VERDICT_OUTCOMES.get(result.overall_verdict, Outcome.INTERNAL_ERROR))
+        sensors.append({
+            'id': place.sensor_id,
+            # The ADIS16400 burst carries no serial number: the identity is the spec's part name and the block.
+            'identity': f'{config.spec.name} on block {place.sensor_id} (no serial number in the data stream)',
+            'radius_m': place.radius_m, 'azimuth_rad': place.azimuth_rad,
+            'verdict': VERDICT_NAMES.get(result.overall_verdict, '?'),
+            'information_rank': int(result.information_rank),
+            'calibration': f'{SENSORS_DIR}/{place.sensor_id}/calibration.yaml',
+            'report': f'{SENSORS_DIR}/{place.sensor_id}/report.md',
+            **({'aborted': run.incomplete_reason} if not run.run_complete else {})})
+    outcome = overall_outcome(outcomes)
+    document = {'run_id': config.run_id, 'plan': config.plan.name, 'outcome': outcome.name,
+                'exit_status': int(outcome), 'sensors': sensors}
+    (run_dir / SUMMARY_NAME).write_text(yaml.safe_dump(document, sort_keys=False))
+    return outcome
+
+
+def _seal_run_folder(run_dir: Path, config: CellConfig, *, operator: str, bag: Path | None = None,
+                     sensor_id: str = '') -> None:
+    """Once the recorder has closed the bag: its evidence into calibration.yaml, the certificate into report.md.
+
+    ``run_dir`` the folder of the result (a sensor's, of several); ``bag`` the run's bag (``run_dir/bag``).
+    """
     calibration_path = run_dir / 'calibration.yaml'
     if not calibration_path.is_file():
         return
     try:
-        evidence = add_evidence(calibration_path, run_dir / 'bag')
+        evidence = add_evidence(calibration_path, bag if bag is not None else run_dir / 'bag', sensor=sensor_id)
     except CalibRigError as exc:
         print(f'run_cell: the bag\'s evidence could not be added: {exc}', file=sys.stderr)
     else:
@@ -592,19 +757,32 @@ def _seal_run_folder(run_dir: Path, config: CellConfig, *, operator: str) -> Non
 LISTENERS = {'estimator': (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR), 'recorder': (TOPIC_IMU, TOPIC_REFERENCE)}
 
 
+def listener_topics(namespace: str, sensor_ids: tuple[str, ...]) -> list[tuple[str, str, list[str]]]:
+    """(node, its namespace, the absolute topics it must subscribe to) before the table moves."""
+    cell = namespace.rstrip('/')
+    if not sensor_ids:
+        return [(node, namespace, [f'{cell}/{t}' for t in topics]) for node, topics in LISTENERS.items()]
+    out = []
+    for sensor_id in sensor_ids:
+        out.append(('estimator', f'{cell}/{sensor_id}',
+                    [f'{cell}/{t}' if t == TOPIC_MOTOR else f'{cell}/{sensor_id}/{t}' for t in LISTENERS['estimator']]))
+    out.append(('recorder', namespace, [f'{cell}/{sensor_id}/{t}' for sensor_id in sensor_ids
+                                        for t in LISTENERS['recorder']]))
+    return out
+
+
 def _wait_for_listeners(monitor: Node, group: ProcessGroup, namespace: str, interrupted: list,
-                        timeout_s: float = 60.0) -> None:
+                        timeout_s: float = 60.0, sensor_ids: tuple[str, ...] = ()) -> None:
     """Until the graph shows LISTENERS' subscriptions (a node that dies meanwhile fails the run)."""
     deadline = time.monotonic() + timeout_s
-    prefix = namespace.rstrip('/') + '/'
     while True:
         waiting = []
-        for node, topics in LISTENERS.items():
+        for node, node_namespace, topics in listener_topics(namespace, sensor_ids):
             try:
-                subscribed = {name for name, _ in monitor.get_subscriber_names_and_types_by_node(node, namespace)}
+                subscribed = {name for name, _ in monitor.get_subscriber_names_and_types_by_node(node, node_namespace)}
             except Exception:  # rclpy raises NodeNameNonExistentError until the node is in the graph
                 subscribed = set()
-            waiting += [f'{node} on {t}' for t in topics if prefix + t not in subscribed]
+            waiting += [f'{node} on {t}' for t in topics if t not in subscribed]
         if not waiting:
             return
         dead = group.first_dead()

@@ -33,6 +33,12 @@ a file another process has read, or restates a limit another process holds::
       sensor_spec: {path: ..., text: ...}
       params: {path: ..., text: ...}
       truth: {path: ..., text: ...}        # simulation only
+
+Several sensors on one table (``with_sensors``): the table's document lists them,
+``sensors: [{id, radius_m, azimuth_rad}, ...]``, its ports ``imu`` a list in that order, and its
+speed limit follows from the outermost block. Each sensor's nodes read a document of their own
+(``for_sensor``, in ``sensors/<id>/cell_config.yaml``) with ``sensor: {id, radius_m, azimuth_rad}``:
+the single-sensor document of that sensor, its plan at its block's radius, its IMU port, its truth.
 """
 
 from __future__ import annotations
@@ -68,6 +74,33 @@ SIMULATED_SITE_FILE = Path(__file__).resolve().parents[2] / 'config' / 'site_sim
 _UNSURVEYED_SITE = Site(gravity_mps2=STANDARD_GRAVITY_MPS2, gravity_uncertainty_mps2=0.026,
                         how='not given: standard gravity', source='<default>')
 DEVICE_PORTS = ('motor', 'encoder', 'imu')
+MAX_SENSORS = 4   # sim.config's too: the blocks one table carries
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorPlace:
+    """One of several sensors on the table: its name (a ROS name token, its namespace) and its block's place."""
+
+    sensor_id: str
+    radius_m: float
+    azimuth_rad: float = 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {'id': self.sensor_id, 'radius_m': float(self.radius_m), 'azimuth_rad': float(self.azimuth_rad)}
+
+
+def _sensor_place(item: Any, *, where: str) -> SensorPlace:
+    if not isinstance(item, Mapping) or set(item) != {'id', 'radius_m', 'azimuth_rad'}:
+        raise ParameterFileError(f'{where} must be a mapping of id, radius_m, azimuth_rad, got {item!r}')
+    sensor_id = item['id']
+    if not (isinstance(sensor_id, str) and sensor_id.isascii() and sensor_id[:1].isalpha()
+            and sensor_id.replace('_', 'a').isalnum()):
+        raise ParameterFileError(f'{where}.id is {sensor_id!r}; expected a name of letters, digits and _')
+    azimuth = item['azimuth_rad']
+    if isinstance(azimuth, bool) or not isinstance(azimuth, (int, float)) or not math.isfinite(azimuth):
+        raise ParameterFileError(f'{where}.azimuth_rad is {azimuth!r}; expected a finite number')
+    return SensorPlace(sensor_id=sensor_id, radius_m=_positive(item['radius_m'], where=f'{where}.radius_m'),
+                       azimuth_rad=float(azimuth))
 
 
 @dataclass(frozen=True)
@@ -98,12 +131,22 @@ class Sampling:
 
 @dataclass(frozen=True, kw_only=True)
 class Ports:
-    """pyserial URLs of the three devices; ``control`` is the simulator's remount port (empty on hardware)."""
+    """pyserial URLs of the devices; ``control`` is the simulator's remount port (empty on hardware).
+
+    ``imus``: one IMU port per sensor, in the sensors' order (``imu`` alone: the one sensor's).
+    """
 
     motor: str
     encoder: str
     imu: str
     control: str = ''
+    imus: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.imus:
+            object.__setattr__(self, 'imus', (self.imu,))
+        elif self.imus[0] != self.imu:
+            raise ValueError(f'Ports: imu {self.imu} is not the first of imus {self.imus}')
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -124,6 +167,13 @@ class CellConfig:
     # as such, so the document says where each value came from.
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     source: str = '<memory>'
+    # Several sensors: the table's document lists them all; each sensor's own document names its one.
+    sensors: tuple[SensorPlace, ...] = ()
+    sensor: SensorPlace | None = None
+
+    @property
+    def sensor_ids(self) -> tuple[str, ...]:
+        return tuple(place.sensor_id for place in self.sensors)
 
     @property
     def limits(self) -> TableLimits:
@@ -132,9 +182,15 @@ class CellConfig:
                            max_alpha_rad_s2=motor['max_alpha_rad_s2'], overspeed_margin=motor['overspeed_margin'])
 
     @property
+    def radius_m(self) -> float:
+        """The radius the speed limit follows from: the outermost block's (a = ω² r), else the plan's."""
+        return max(place.radius_m for place in self.sensors) if self.sensors else self.plan.radius_m
+
+    @property
     def omega_limit_rad_s(self) -> float:
         """The largest safe table speed of this plan and sensor (kinematics.max_safe_omega_rad_s)."""
-        return safe_omega_limit_rad_s(self.plan, self.spec, self.limits, gravity_mps2=self.site.gravity_mps2)
+        return safe_omega_limit_rad_s(self.plan, self.spec, self.limits, gravity_mps2=self.site.gravity_mps2,
+                                      radius_m=self.radius_m)
 
     def node(self, name: str) -> Mapping[str, Any]:
         return self.nodes[name]
@@ -147,7 +203,37 @@ class CellConfig:
         return self.sampling, self.ports
 
     def with_devices(self, *, sampling: Sampling, ports: Ports) -> CellConfig:
+        expected = max(len(self.sensors), 1)
+        if len(ports.imus) != expected:
+            raise ParameterFileError(f'{len(ports.imus)} IMU port{"s" if len(ports.imus) != 1 else ""} for '
+                                     f'{expected} sensor{"s" if expected != 1 else ""}: one port per sensor')
         return replace(self, sampling=sampling, ports=ports)
+
+    def with_sensors(self, places: tuple[SensorPlace, ...]) -> CellConfig:
+        """The table's configuration for several sensors, its plan checked at the outermost block."""
+        if not 2 <= len(places) <= MAX_SENSORS:
+            raise ParameterFileError(f'{len(places)} sensors: a cell with several carries 2..{MAX_SENSORS}')
+        ids = [place.sensor_id for place in places]
+        if len(set(ids)) != len(ids):
+            raise ParameterFileError(f'two sensors named {next(i for k, i in enumerate(ids) if i in ids[:k])!r}')
+        return _checked(replace(self, sensors=tuple(places)))
+
+    def for_sensor(self, index: int, *, truth: RecordedFile | None = None) -> CellConfig:
+        """Sensor ``index``'s own document: its block's radius in the plan, its IMU port, its truth, its frame."""
+        place = self.sensors[index]
+        files = dict(self.files)
+        if truth is not None:
+            files['truth'] = truth
+        ports = self.ports
+        if ports is not None:
+            ports = replace(ports, imu=ports.imus[index], imus=(ports.imus[index],))
+        overrides = {n: dict(v) for n, v in self.overrides.items()}
+        # Each sensor's axes are a frame of their own (REP-145, tf2): <id>/imu_link, not one imu_link for all.
+        frame = overrides.get('imu_driver', {}).get('frame_id', self.nodes['imu_driver']['frame_id'])
+        overrides.setdefault('imu_driver', {})['frame_id'] = f'{place.sensor_id}/{frame}'
+        return _config_from_files(files, run_id=self.run_id, simulated=self.simulated, sampling=self.sampling,
+                                  ports=ports, source=f'{self.source} (sensor {place.sensor_id})',
+                                  overrides=overrides, sensor=place)
 
     def with_override(self, node: str, name: str, value: Any) -> CellConfig:
         """This configuration with one node parameter set from the command line (checked like the file)."""
@@ -162,8 +248,13 @@ class CellConfig:
             document['sampling'] = {'imu_rate_hz': float(self.sampling.imu_rate_hz),
                                     'encoder_sample_period_s': float(self.sampling.encoder_sample_period_s)}
         if self.ports is not None:
-            document['ports'] = {'motor': self.ports.motor, 'encoder': self.ports.encoder, 'imu': self.ports.imu,
+            imu: str | list[str] = self.ports.imu if len(self.ports.imus) == 1 else list(self.ports.imus)
+            document['ports'] = {'motor': self.ports.motor, 'encoder': self.ports.encoder, 'imu': imu,
                                  'control': self.ports.control}
+        if self.sensors:
+            document['sensors'] = [place.as_dict() for place in self.sensors]
+        if self.sensor is not None:
+            document['sensor'] = self.sensor.as_dict()
         if self.overrides:
             document['overrides'] = {node: dict(values) for node, values in self.overrides.items()}
         document['files'] = {kind: {'path': f.path, 'text': f.text} for kind, f in self.files.items()}
@@ -171,8 +262,10 @@ class CellConfig:
 
 
 def safe_omega_limit_rad_s(plan: Plan, spec: SensorSpec, limits: TableLimits, *,
-                           gravity_mps2: float = STANDARD_GRAVITY_MPS2) -> float:
-    return max_safe_omega_rad_s(radius_m=plan.radius_m, sensor_range_mps2=spec.range_mps2,
+                           gravity_mps2: float = STANDARD_GRAVITY_MPS2, radius_m: float | None = None) -> float:
+    """The limit at ``radius_m`` (the outermost sensor's), the plan's radius if not given."""
+    return max_safe_omega_rad_s(radius_m=plan.radius_m if radius_m is None else radius_m,
+                                sensor_range_mps2=spec.range_mps2,
                                 table_rating_rad_s=limits.table_rating_rad_s, range_margin=limits.range_margin,
                                 max_alpha_rad_s2=limits.max_alpha_rad_s2, gravity_mps2=gravity_mps2)
 
@@ -193,11 +286,14 @@ def _apply_overrides(nodes: Mapping[str, Mapping[str, Any]], overrides: Mapping[
 
 def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simulated: bool,
                        sampling: Sampling | None, ports: Ports | None, source: str,
-                       overrides: Mapping[str, Mapping[str, Any]] | None = None) -> CellConfig:
+                       overrides: Mapping[str, Mapping[str, Any]] | None = None,
+                       sensors: tuple[SensorPlace, ...] = (), sensor: SensorPlace | None = None) -> CellConfig:
     for kind in REQUIRED_FILES:
         if kind not in files:
             raise ParameterFileError(f'{source}: no {FILE_WHAT[kind]} recorded (files.{kind})')
     plan = parse_plan(files['plan'].text, source=files['plan'].path)
+    if sensor is not None:   # one of several: its block's radius is its reference's and its estimate's
+        plan = replace(plan, radius_m=sensor.radius_m)
     spec = parse_spec(files['sensor_spec'].text, source=files['sensor_spec'].path)
     params = files['params']
     nodes = parse_params_document(parse_yaml_text(params.text, source=params.path, what='cell parameter file'),
@@ -213,7 +309,13 @@ def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simula
         nodes = _apply_overrides(nodes, overrides, source=f'{source} (overrides)')
     config = CellConfig(run_id=run_id, simulated=simulated, plan=plan, spec=spec, truth=truth, site=site, nodes=nodes,
                         files=dict(files), sampling=sampling, ports=ports, rig_tolerances=rig_tolerances,
-                        overrides=dict(overrides or {}), source=source)
+                        overrides=dict(overrides or {}), source=source, sensors=sensors, sensor=sensor)
+    return _checked(config)
+
+
+def _checked(config: CellConfig) -> CellConfig:
+    """The configuration, once its plan is within the speed limit of its radius, range and table."""
+    plan, spec, files, params = config.plan, config.spec, config.files, config.files['params']
     limit = config.omega_limit_rad_s
     try:
         check_plan_limits(plan, max_safe_omega_rad_s=limit, max_alpha_rad_s2=config.limits.max_alpha_rad_s2)
@@ -221,7 +323,7 @@ def _config_from_files(files: Mapping[str, RecordedFile], *, run_id: str, simula
         # Say where the limit comes from: a spec for a smaller range lowers it.
         raise PlanError(f'{exc}; the limit follows from the sensor range {spec.range_mps2:g} m/s² '
                         f'({spec.range_mps2 / STANDARD_GRAVITY_MPS2:.3g} g, {files["sensor_spec"].path}), range_margin '
-                        f'{config.limits.range_margin:g}, radius {plan.radius_m:g} m and the table rating '
+                        f'{config.limits.range_margin:g}, radius {config.radius_m:g} m and the table rating '
                         f'{config.limits.table_rating_rad_s:g} rad/s ({params.path})') from None
     return config
 
@@ -262,14 +364,19 @@ def parse_devices(document: Any, *, source: str, simulated: bool) -> tuple[Sampl
         imu: /dev/ttyUSB2
         imu_sample_rate_hz: 819.2     # what the IMU is configured to (819.2 / (SMPL_PRD + 1))
         encoder_sample_period_s: 0.002
+
+    Several sensors: ``imu`` a list of one port per sensor, and (hardware) ``sensors`` a list as
+    long, in the same order, of where each block stands (``hardware_sensor_places``).
     """
     if not isinstance(document, Mapping):
         raise ParameterFileError(f'{source}: expected a mapping of ports and rates, found {type(document).__name__}')
     known = set(DEVICE_PORTS) | {'imu_sample_rate_hz', 'encoder_sample_period_s'}
+    if not simulated:
+        known.add('sensors')     # where each block stands, when there are several (hardware_sensor_places)
     if simulated:
         # The simulator's announcement; system_time_at_sim_zero_s anchors its true sample times
         # to the host clock for tools (bench/live_stamps.py), nothing in the cell uses it.
-        known |= {'control', 'time_scale', 'pid', 'system_time_at_sim_zero_s'}
+        known |= {'control', 'time_scale', 'pid', 'system_time_at_sim_zero_s', 'sensor_ids'}
     unknown = sorted(set(document) - known, key=str)
     if unknown:
         raise ParameterFileError(f'{source}: unknown key {unknown[0]}; expected {sorted(known)}')
@@ -278,21 +385,53 @@ def parse_devices(document: Any, *, source: str, simulated: bool) -> tuple[Sampl
         raise ParameterFileError(f'{source}: missing key {missing[0]}'
                                  + (' (the rate the device is configured to; the driver verifies it)'
                                     if 'rate' in missing[0] or 'period' in missing[0] else ''))
-    for key in DEVICE_PORTS + (('control',) if simulated and 'control' in document else ()):
+    # imu: one port, or a list of one per sensor (several sensors), in the sensors' order.
+    raw_imu = document['imu']
+    imus = tuple(raw_imu) if isinstance(raw_imu, list) else (raw_imu,)
+    if not 1 <= len(imus) <= MAX_SENSORS:
+        raise ParameterFileError(f'{source}: imu lists {len(imus)} ports; expected 1..{MAX_SENSORS}, one per sensor')
+    for key in ('motor', 'encoder') + (('control',) if simulated and 'control' in document else ()):
         if not isinstance(document[key], str) or not document[key]:
             raise ParameterFileError(f'{source}: {key} is {document[key]!r}; expected a port (path or URL)')
-    urls = [document[k] for k in DEVICE_PORTS]
-    if len(set(urls)) != len(urls):
-        raise ParameterFileError(f'{source}: two devices on one port ({", ".join(urls)})')
+    for k, url in enumerate(imus):
+        if not isinstance(url, str) or not url:
+            where = 'imu' if len(imus) == 1 else f'imu[{k}]'
+            raise ParameterFileError(f'{source}: {where} is {url!r}; expected a port (path or URL)')
+    named = [('motor', document['motor']), ('encoder', document['encoder'])]
+    named += [('imu' if len(imus) == 1 else f'imu[{k}]', url) for k, url in enumerate(imus)]
+    for k, (name, url) in enumerate(named):
+        other = next((n for n, u in named[:k] if u == url), None)
+        if other is not None:
+            raise ParameterFileError(f'{source}: two devices on one port: {other} and {name} are both {url}')
     sampling = Sampling(imu_rate_hz=_positive(document['imu_sample_rate_hz'], where=f'{source}: imu_sample_rate_hz'),
                         encoder_sample_period_s=_positive(document['encoder_sample_period_s'],
                                                           where=f'{source}: encoder_sample_period_s'))
     if sampling.imu_rate_hz > IMU_INTERNAL_SAMPLE_RATE_HZ + 1e-9:
         raise ParameterFileError(f'{source}: imu_sample_rate_hz = {sampling.imu_rate_hz:g} Hz is above the '
                                  f'IMU\'s internal rate {IMU_INTERNAL_SAMPLE_RATE_HZ:g} Hz')
-    ports = Ports(motor=document['motor'], encoder=document['encoder'], imu=document['imu'],
+    ports = Ports(motor=document['motor'], encoder=document['encoder'], imu=imus[0], imus=imus,
                   control=str(document.get('control', '') or '') if simulated else '')
     return sampling, ports
+
+
+def hardware_sensor_places(document: Mapping[str, Any], ports: Ports, *, source: str) -> tuple[SensorPlace, ...]:
+    """The hardware ports file's ``sensors``: where each block stands, one per IMU port (() for one sensor).
+
+        imu: [/dev/ttyUSB2, /dev/ttyUSB3]
+        sensors:                      # measured on the table, in the order of the IMU ports
+          - {id: left, radius_m: 0.45, azimuth_rad: 0.0}
+          - {id: right, radius_m: 0.40, azimuth_rad: 3.1416}
+    """
+    raw = document.get('sensors')
+    if len(ports.imus) == 1:
+        if raw is not None:
+            raise ParameterFileError(f'{source}: sensors is for several IMU ports; one sensor stands where the '
+                                     'plan says (its radius_m)')
+        return ()
+    if not isinstance(raw, list) or len(raw) != len(ports.imus):
+        raise ParameterFileError(f'{source}: {len(ports.imus)} IMU ports need sensors: a list of as many '
+                                 '{id, radius_m, azimuth_rad}, where each block stands, in the same order')
+    return tuple(_sensor_place(item, where=f'{source}: sensors[{k}]') for k, item in enumerate(raw))
 
 
 def parse_cell_config(text: str, *, source: str) -> CellConfig:
@@ -324,8 +463,15 @@ def parse_cell_config(text: str, *, source: str) -> CellConfig:
     overrides = document.get('overrides') or {}
     if not isinstance(overrides, Mapping) or not all(isinstance(v, Mapping) for v in overrides.values()):
         raise ParameterFileError(f'{source}: overrides must map node: {{parameter: value}}')
+    raw_sensors = document.get('sensors') or []
+    if not isinstance(raw_sensors, list):
+        raise ParameterFileError(f'{source}: sensors must be a list of {{id, radius_m, azimuth_rad}}')
+    sensors = tuple(_sensor_place(item, where=f'{source}: sensors[{k}]') for k, item in enumerate(raw_sensors))
+    sensor = (_sensor_place(document['sensor'], where=f'{source}: sensor') if document.get('sensor') is not None
+              else None)
     return _config_from_files(files, run_id=str(document.get('run_id') or ''), simulated=simulated,
-                              sampling=sampling, ports=ports, source=source, overrides=overrides)
+                              sampling=sampling, ports=ports, source=source, overrides=overrides,
+                              sensors=sensors, sensor=sensor)
 
 
 def load_cell_config(path: str | Path) -> CellConfig:

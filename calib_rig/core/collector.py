@@ -49,6 +49,22 @@ class ReferenceSample(NamedTuple):  # NamedTuple for speed, as core.pairing.Pair
 CollectedPair = Pair[tuple[float, float, float], ReferenceSample]
 
 
+def imu_ended_reason(*, newest_measured_ns: int | None, done_stamp_ns: int | None) -> str:
+    """Why a run whose plan completed is still not complete for its sensor ('' if it is).
+
+    The IMU stream must reach past the plan's end (the DONE state's stamp): a stream that ended
+    before it (one sensor of several gone silent, the table running on for the others) left part
+    of the plan without data, so the result is the pairs of an aborted run, never a PASS. The live
+    estimator and the replay judge by this one rule.
+    """
+    if done_stamp_ns is None or (newest_measured_ns is not None and newest_measured_ns > done_stamp_ns):
+        return ''
+    last = ('no IMU sample was ever heard' if newest_measured_ns is None else
+            f'its last IMU sample is stamped {(done_stamp_ns - newest_measured_ns) * 1e-9:.1f} s before the plan '
+            'completed')
+    return f'the IMU stream ended before the plan did ({last}): this sensor\'s run was aborted'
+
+
 class PairCollector:
     """Pairs by stamp (core.pairing), tags each pair with its leg, keeps what was used.
 

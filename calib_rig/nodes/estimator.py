@@ -29,7 +29,7 @@ from std_msgs.msg import String
 
 from calib_rig.bag.fields import ERROR_STATE_FLOATS, ErrorStatePacker, imu_fields
 from calib_rig.core.calibration import calibrate
-from calib_rig.core.collector import PairCollector
+from calib_rig.core.collector import PairCollector, imu_ended_reason
 from calib_rig.core.errors import CalibRigError, EstimatorError
 from calib_rig.core.estimator import ErrorStateEstimator
 from calib_rig.core.observability import information_rank
@@ -59,6 +59,9 @@ from calib_rig_msgs.msg import CalibrationResult, ErrorState, MotorState
 
 # How often the input streams are read (PolledInputs): the latency it adds at most, s.
 POLL_PERIOD_S = 0.005
+# After the plan completed, no IMU sample for this long and none stamped past the plan's end: the stream
+# has ended (a sensor silent mid-run, one of several), not lagging, whose references would still come.
+IMU_ENDED_S = 10.0
 
 _VERDICT_CODES = {Verdict.PASS.value: CalibrationResult.VERDICT_PASS,
                   Verdict.FAIL.value: CalibrationResult.VERDICT_FAIL,
@@ -106,6 +109,7 @@ class EstimatorNode(Node):
         self._rank = 0
         self.done_at: float | None = None
         self.reference_heard_at = time.monotonic()
+        self.measured_heard_at = time.monotonic()
         self.newest_measured_ns: int | None = None
         self.finished = False
         self.failure = ''
@@ -163,6 +167,7 @@ class EstimatorNode(Node):
     def _on_measured(self, batch: list[bytes]) -> None:
         if TOPIC_IMU not in self._checked:
             self._check_layout(TOPIC_IMU, batch[0])
+        self.measured_heard_at = time.monotonic()
         add, pairs = self.collector.add_measured, []
         newest = self.newest_measured_ns
         for raw in batch:
@@ -257,12 +262,16 @@ class EstimatorNode(Node):
         done_ns = self.collector.done_stamp_ns
         imu_past_end = done_ns is not None and self.newest_measured_ns is not None and self.newest_measured_ns > done_ns
         quiet = now - max(self.done_at, self.reference_heard_at) >= self.finish_grace_s
-        if not (imu_past_end and quiet) and now - self.done_at < self.finish_timeout_s:
+        imu_ended = (not imu_past_end and quiet and now - max(self.done_at, self.measured_heard_at) >= IMU_ENDED_S)
+        if not (imu_past_end and quiet) and not imu_ended and now - self.done_at < self.finish_timeout_s:
             return
-        if not (imu_past_end and quiet):
+        # The plan ran on without this sensor's data: whatever its pairs say, its run is not complete.
+        ended = imu_ended_reason(newest_measured_ns=self.newest_measured_ns, done_stamp_ns=done_ns)
+        if ended:
+            self.get_logger().error(ended)
+        elif not quiet:
             self.get_logger().warning(f'finishing {self.finish_timeout_s:g} s after the plan completed although '
-                                      + ('the IMU stream has not passed its end' if not imu_past_end
-                                         else 'references still arrive'))
+                                      'references still arrive')
         self.pairer.flush()
         self.finished = True
         if not len(self.collector):
@@ -276,8 +285,8 @@ class EstimatorNode(Node):
                                 out_dir=self.output_dir or None, rejected=rejected,
                                 # Finishing only follows DONE; a foreign sample may be in the pairs
                                 # once a second publisher was seen: then the result is never PASS.
-                                run_complete=self.done_at is not None and not self.guard.foreign,
-                                incomplete_reason=self.guard.summary,
+                                run_complete=self.done_at is not None and not self.guard.foreign and not ended,
+                                incomplete_reason='; '.join(r for r in (ended, self.guard.summary) if r),
                                 rig=self.rig, site=self.site if self.rig is not None else None)
         except (CalibRigError, ValueError) as exc:
             self._fail(f'final estimate failed: {exc}')

@@ -136,7 +136,7 @@ from calib_rig.nodes.common import (
     message_class,
 )
 from calib_rig.process import PRIVATE_ENVIRONMENTS, end_with_runner, stop_on_signals
-from calib_rig.topics import GATEWAY_OPTIONAL_TOPICS, GATEWAY_TOPICS
+from calib_rig.topics import GATEWAY_OPTIONAL_TOPICS, GATEWAY_TOPICS, gateway_topics
 
 NODE_NAME = 'gateway'
 DEFAULT_NAMESPACE = '/cell'
@@ -381,6 +381,9 @@ def _parse_args(argv):
     parser.add_argument('--factory-transports', choices=FACTORY_TRANSPORTS, default='DEFAULT',
                         help='Fast DDS builtin transports of the factory side (default: DEFAULT, UDP and shared '
                              'memory); whatever FASTDDS_BUILTIN_TRANSPORTS the process has is not used')
+    parser.add_argument('--sensors', default='',
+                        help='a cell with several sensors: their ids, comma separated (each one\'s streams and '
+                             'result are forwarded under <namespace>/<id>/)')
     return parser.parse_args(argv)
 
 
@@ -399,9 +402,10 @@ def main(argv=None) -> int:
         # A custom context gets no rclpy signal handler: SIGINT and SIGTERM end the spin loop (SIGINT set
         # explicitly: a shell starts a background job with it ignored).
         stop = stop_on_signals()
+        sensor_ids = tuple(s for s in args.sensors.split(',') if s)
         gateway = Gateway(namespace=args.namespace, private_domain=private_domain,
                           factory_domain=args.factory_domain, private_transport=args.private_transport,
-                          factory_transports=args.factory_transports)
+                          factory_transports=args.factory_transports, topics=gateway_topics(sensor_ids))
         left_out = ''.join(f'; not forwarded: {topic}, {why}' for topic, why in gateway.not_forwarded.items())
         print(f'gateway: {gateway.namespace} private domain {private_domain} ({args.private_transport}) '
               f'-> factory domain {args.factory_domain}: {len(gateway.forwarded)} topics, '

@@ -40,6 +40,7 @@ from calib_rig.nodes.common import (
     MOTOR_STATE_QOS,
     NEWEST_ONLY_QOS,
     OK,
+    WARN,
     Diagnostics,
     PolledInputs,
     PublisherGuard,
@@ -51,7 +52,7 @@ from calib_rig.nodes.common import (
     run_node,
     stats_key_values,
 )
-from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_TABLE
+from calib_rig.topics import TOPIC_IMU, TOPIC_MOTOR, TOPIC_TABLE, sensor_topic
 from calib_rig_msgs.msg import MotorState, TableState
 
 
@@ -133,10 +134,13 @@ class MotorCommandNode(Node):
             raise StartupError(f'motor_command: {exc}') from None
         self.get_logger().info(
             f'plan {self.plan.name!r}: {len(self.plan.legs)} legs, {self.plan.duration_s:.1f} s; '
-            f'speed limit {self.omega_limit_rad_s:.3f} rad/s at r = {self.plan.radius_m} m')
+            f'speed limit {self.omega_limit_rad_s:.3f} rad/s at r = {config.radius_m} m')
         self.status = None
         self._last_table_s = None
-        self._last_imu_s = None
+        # Each sensor's IMU stream (one without several sensors): when it was last heard.
+        self.imu_topics = tuple(sensor_topic(TOPIC_IMU, sensor_id) for sensor_id in config.sensor_ids) or (TOPIC_IMU,)
+        self._last_imu_s: dict[str, float | None] = dict.fromkeys(self.imu_topics)
+        self.silent_imus: list[str] = []    # of several, those gone stale while the others go on
         self._last_omega_rad_s = 0.0
         self._published_state = (self.runner.state, self.runner.leg_index)
         self.exit_status = 0
@@ -154,15 +158,16 @@ class MotorCommandNode(Node):
         # readers keep the newest message only (NEWEST_ONLY_QOS: one take a tick, not every sample).
         self.inputs = PolledInputs(self, period_s=None)
         self.inputs.add(TableState, TOPIC_TABLE, self._on_table, qos=NEWEST_ONLY_QOS)
-        self.inputs.add(Imu, TOPIC_IMU, self._on_imu, qos=NEWEST_ONLY_QOS)
+        for topic in self.imu_topics:
+            self.inputs.add(Imu, topic, lambda _batch, topic=topic: self._on_imu(topic), qos=NEWEST_ONLY_QOS)
         self._table_checked = False
         # Stopping is the only request anyone may make; a remount is confirmed at the runner's
         # terminal, which writes "CONFIRM <leg>" to this node's standard input (OperatorChannel).
         self.create_service(Trigger, 'motor/stop', self._on_stop_request)
         self.create_service(Trigger, 'motor/estop', self._on_estop_request)
         self.operator = OperatorChannel(sys.stdin) if self.mount_client is None else None
-        # The interlock trusts one encoder and one IMU: a second writer on either stops the table.
-        self.guard = PublisherGuard(self, (TOPIC_TABLE, TOPIC_IMU), on_foreign=self._on_foreign_publisher)
+        # The interlock trusts one encoder and one IMU a sensor: a second writer on any stops the table.
+        self.guard = PublisherGuard(self, (TOPIC_TABLE, *self.imu_topics), on_foreign=self._on_foreign_publisher)
         # 50 Hz: the reference model waits for a state stamped after each IMU sample (20 ms floor). On a
         # thread of its own (an executor timer at 50 Hz costs ~3 % of a core in rclpy's wait-set rebuild alone,
         # bench/RESULTS.md), with its own lock: a publish that blocks never holds the interlock's.
@@ -189,8 +194,8 @@ class MotorCommandNode(Node):
         self._last_table_s = time.monotonic()
         self._last_omega_rad_s = table_omega_rad_s(batch[-1])
 
-    def _on_imu(self, _batch: list[bytes]) -> None:
-        self._last_imu_s = time.monotonic()
+    def _on_imu(self, topic: str) -> None:
+        self._last_imu_s[topic] = time.monotonic()
 
     def _confirmations(self) -> None:
         """The operator's word from the runner's terminal: confirm the awaited remount, refuse any other."""
@@ -275,11 +280,31 @@ class MotorCommandNode(Node):
         return ''
 
     def _stale_stream(self, now: float) -> str:
-        """Why a stream is stale ('' if both are fresh)."""
-        for name, last in (('encoder (table/state)', self._last_table_s), ('IMU (imu/data_raw)', self._last_imu_s)):
-            if last is None or now - last > self.stale_timeout_s:
-                age = 'never heard' if last is None else f'silent for {now - last:.2f} s'
-                return f'{name} stale: {age} (timeout {self.stale_timeout_s} s)'
+        """Why the run cannot go on ('' if it can): the encoder stale, or every IMU.
+
+        With several sensors one IMU gone silent costs that sensor's result, not the run's: the
+        table goes on for the others (its estimator names it), and stops once no IMU is heard.
+        """
+        def stale(last: float | None) -> str:
+            if last is None:
+                return 'never heard'
+            return f'silent for {now - last:.2f} s' if now - last > self.stale_timeout_s else ''
+
+        encoder = stale(self._last_table_s)
+        if encoder:
+            return f'encoder ({TOPIC_TABLE}) stale: {encoder} (timeout {self.stale_timeout_s} s)'
+        imus = {topic: stale(last) for topic, last in self._last_imu_s.items()}
+        silent = [topic for topic, why in imus.items() if why]
+        # Before the plan starts every sensor must be heard: one that does not answer is not tested.
+        if silent and (len(silent) == len(imus) or self.runner.state == RunState.IDLE):
+            which = ', '.join(f'{topic} {imus[topic]}' for topic in silent)
+            return f'IMU{"s" if len(silent) > 1 else ""} stale: {which} (timeout {self.stale_timeout_s} s)'
+        if silent != self.silent_imus:
+            newly = [topic for topic in silent if topic not in self.silent_imus]
+            if newly:
+                self.get_logger().error(f'{", ".join(newly)} stale ({", ".join(imus[t] for t in newly)}): that '
+                                        'sensor\'s result is lost; the table goes on for the others')
+            self.silent_imus = silent
         return ''
 
     def _execute(self, commands) -> None:
@@ -373,6 +398,8 @@ class MotorCommandNode(Node):
                             omega_command_rad_s=runner.omega_command_rad_s) + stats_key_values(self.driver.stats)
         if runner.state == RunState.FAULT:
             return ERROR, runner.fault_reason, values
+        if self.silent_imus:
+            return WARN, f'going on without {", ".join(self.silent_imus)} (stale)', values
         return OK, {RunState.IDLE: 'idle', RunState.RUNNING: 'running', RunState.REMOUNT: 'remounting',
                     RunState.DONE: 'plan complete'}.get(runner.state, '?'), values
 

@@ -92,12 +92,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--rig-tolerances', type=Path, default=None,
                         help='the rig file for the rig terms (default: as recorded)')
     parser.add_argument('--site', type=Path, default=None, help='the site, local g (default: as recorded)')
+    parser.add_argument('--sensor', default='',
+                        help='of a run with several sensors, the one to re-estimate (its id, e.g. sensor_2)')
     args = parser.parse_args(argv)
     try:
         result = replay(args.bag, out_dir=args.out, noise_model=args.noise_model, legs=args.legs,
                         sensor_spec=args.sensor_spec, plan=args.plan, truth=args.truth,
                         pair_memory_s=args.pair_memory_s, as_live=args.as_live, report=not args.no_report,
-                        rig_terms=args.rig_terms, rig_tolerances=args.rig_tolerances, site=args.site)
+                        rig_terms=args.rig_terms, rig_tolerances=args.rig_tolerances, site=args.site,
+                        sensor=args.sensor)
     except (CalibRigError, ValueError) as exc:
         print(f'replay: {" ".join(str(exc).split())}', file=sys.stderr)
         return 1

@@ -32,7 +32,7 @@ from calib_rig.bag.errors import BagError
 from calib_rig.bag.evidence import reader_evidence
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.calibration import CHUNK_PAIRS, NOISE_MODELS, RunOutcome, calibrate
-from calib_rig.core.collector import PairCollector
+from calib_rig.core.collector import PairCollector, imu_ended_reason
 from calib_rig.core.estimator import saturated_readings
 from calib_rig.core.parameters import SensorTruth, load_truth, parse_truth
 from calib_rig.core.plan import Plan, load_plan, parse_plan
@@ -46,7 +46,16 @@ from calib_rig.replay.cdr import EXPECTED_TYPES, make_decoder, stamp_ns
 from calib_rig.replay.compare import LiveComparison, compare_with_live, explain
 from calib_rig.replay.errors import ReplayError
 from calib_rig.replay.spool import PairSpool
-from calib_rig.topics import TOPIC_CONFIG, TOPIC_ERROR_STATE, TOPIC_IMU, TOPIC_MOTOR, TOPIC_REFERENCE, TOPIC_RESULT
+from calib_rig.topics import (
+    SENSOR_TOPICS,
+    TOPIC_CONFIG,
+    TOPIC_ERROR_STATE,
+    TOPIC_IMU,
+    TOPIC_MOTOR,
+    TOPIC_REFERENCE,
+    TOPIC_RESULT,
+    sensor_topic,
+)
 
 # The estimator node's defaults, for a bag that did not record its settings.
 DEFAULT_NOISE_MODEL = 'static'
@@ -118,9 +127,28 @@ def _error_states(bag: BagReader, topic: str | None) -> list[tuple[int, int]]:
     return states
 
 
-def recorded_config(bag: BagReader) -> EstimatorConfig | None:
-    msg = _last_message(bag, _optional(bag, TOPIC_CONFIG))
-    return None if msg is None else parse_estimator_config(msg.data, source=f'{bag.where} ({TOPIC_CONFIG})')
+def recorded_config(bag: BagReader, *, sensor: str = '') -> EstimatorConfig | None:
+    topic = sensor_topic(TOPIC_CONFIG, sensor)
+    msg = _last_message(bag, _optional(bag, topic))
+    return None if msg is None else parse_estimator_config(msg.data, source=f'{bag.where} ({topic})')
+
+
+def sensors_in_bag(bag: BagReader) -> list[str]:
+    """The sensors of a bag of several (``<cell>/<id>/imu/data_raw``, each id once); [] for a one-sensor bag."""
+    cells = {topic[:-len(TOPIC_IMU) - 1] for topic in bag.topics if topic.endswith('/' + TOPIC_IMU)}
+    return sorted(cell.rsplit('/', 1)[-1] for cell in cells) if len(cells) > 1 else []
+
+
+def _sensor_topics(bag: BagReader, sensor: str) -> dict[str, str]:
+    """The relative name of each topic the replay reads, for ``sensor`` of a bag of several sensors."""
+    several = sensors_in_bag(bag)
+    if several and not sensor:
+        raise ReplayError(f'{bag.path}: the bag holds several sensors ({", ".join(several)}): give --sensor ID')
+    if sensor and sensor not in several:
+        which = ', '.join(several) or 'one, not named: leave --sensor out'
+        raise ReplayError(f'{bag.path}: no sensor {sensor!r} in the bag (its sensors: {which})')
+    return {t: sensor_topic(t, sensor) if t in SENSOR_TOPICS else t
+            for t in (*EXPECTED_TYPES, TOPIC_CONFIG, TOPIC_RESULT, TOPIC_ERROR_STATE)}
 
 
 def _resolve_settings(bag: BagReader, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
@@ -212,8 +240,11 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
            legs: Sequence[int] | None = None, sensor_spec: Path | str | None = None, plan: Path | str | None = None,
            truth: Path | str | None = None, pair_memory_s: float | None = None, as_live: bool = False,
            report: bool = True, compare: bool = True, rig_terms: bool | None = None,
-           rig_tolerances: Path | str | None = None, site: Path | str | None = None) -> ReplayResult:
+           rig_tolerances: Path | str | None = None, site: Path | str | None = None,
+           sensor: str = '') -> ReplayResult:
     """Re-estimate the run of ``bag_path`` into ``out_dir`` (package doc). Raises BagError/CalibRigError.
+
+    ``sensor``: of a run with several sensors, the one to re-estimate (its streams ``<sensor>/...``).
 
     ``rig_terms``: the extended estimate on (True) or off (False); None: as the live run recorded it.
     ``rig_tolerances``, ``site``: files in place of the recorded ones.
@@ -228,7 +259,7 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
     try:
         return _replay(bag_path, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec, plan=plan,
                        truth=truth, pair_memory_s=pair_memory_s, as_live=as_live, report=report, compare=compare,
-                       rig_terms=rig_terms, rig_tolerances=rig_tolerances, site=site)
+                       rig_terms=rig_terms, rig_tolerances=rig_tolerances, site=site, sensor=sensor)
     except BaseException:
         if made:
             shutil.rmtree(out_dir, ignore_errors=True)
@@ -238,18 +269,21 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
 def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Sequence[int] | None,
             sensor_spec: Path | str | None, plan: Path | str | None, truth: Path | str | None,
             pair_memory_s: float | None, as_live: bool, report: bool, compare: bool, rig_terms: bool | None = None,
-            rig_tolerances: Path | str | None = None, site: Path | str | None = None) -> ReplayResult:
+            rig_tolerances: Path | str | None = None, site: Path | str | None = None,
+            sensor: str = '') -> ReplayResult:
     started = time.perf_counter()
     with BagReader(bag_path, required_topics=()) as bag:
-        missing = [t for t in EXPECTED_TYPES if _optional(bag, t) is None]
+        named = _sensor_topics(bag, sensor)   # the cell's topic → its name in this bag (the sensor's)
+        missing = [named[t] for t in EXPECTED_TYPES if _optional(bag, named[t]) is None]
         if missing:
             raise ReplayError(f'{bag.path}: not a bag of the cell: it lacks {", ".join(missing)} '
                               f'(it has: {", ".join(bag.topics) or "no topic"})')
         evidence = reader_evidence(bag)   # every CRC checked first: a damaged bag stops here
-        topics = {bag.resolve(t): t for t in EXPECTED_TYPES}
+        topics = {bag.resolve(named[t]): t for t in EXPECTED_TYPES}
         decoders = {recorded: make_decoder(bag, recorded, relative) for recorded, relative in topics.items()}
         notes = [d.note for d in decoders.values() if d.note]
-        config = recorded_config(bag)
+        config = recorded_config(bag, sensor=sensor)
+        imu_topic, ref_topic, motor_topic = (bag.resolve(named[t]) for t in (TOPIC_IMU, TOPIC_REFERENCE, TOPIC_MOTOR))
         out_dir.mkdir(parents=True, exist_ok=True)
         settings = _resolve_settings(bag, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec,
                                      plan=plan, truth=truth, pair_memory_s=pair_memory_s, config=config,
@@ -257,7 +291,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
         spec, plan_obj = settings.spec, settings.plan
         truth_state = settings.truth.state if settings.truth is not None else None
         if settings.imu_rate_hz is None:
-            imu = bag.topics[bag.resolve(TOPIC_IMU)]
+            imu = bag.topics[imu_topic]
             settings.imu_rate_hz = imu.count / (bag.duration_ns * 1e-9) if bag.duration_ns > 0 else None
             notes.append(f'IMU rate not recorded: {settings.imu_rate_hz:.4g} Hz from the bag')
         if plan_obj is not None and settings.legs:
@@ -272,10 +306,10 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                                       leg_end_guard_s=settings.leg_end_guard_s)
             counts = dict.fromkeys(topics, 0)
             saturated, n_pairs = 0, 0
-            imu_decode = decoders[bag.resolve(TOPIC_IMU)].decode
-            ref_decode = decoders[bag.resolve(TOPIC_REFERENCE)].decode
-            motor_decode = decoders[bag.resolve(TOPIC_MOTOR)].decode
-            kind = {bag.resolve(TOPIC_IMU): 0, bag.resolve(TOPIC_REFERENCE): 1, bag.resolve(TOPIC_MOTOR): 2}
+            imu_decode = decoders[imu_topic].decode
+            ref_decode = decoders[ref_topic].decode
+            motor_decode = decoders[motor_topic].decode
+            kind = {imu_topic: 0, ref_topic: 1, motor_topic: 2}
             add_measured, add_reference, keep = collector.add_measured, collector.add_reference, collector.keep
 
             def flush() -> None:
@@ -288,17 +322,20 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
                 spool.append(piece)
 
             pending = 0
+            newest_measured_ns: int | None = None
             last_motor: tuple[int, int, int] | None = None
             # The motor states first (a few thousand): every piece handed to the spool is then tagged
             # with its legs as the live node tags its pairs at the end (core.collector).
-            for _, _, data in bag.records([bag.resolve(TOPIC_MOTOR)]):
+            for _, _, data in bag.records([motor_topic]):
                 stamp, state, leg = motor_decode(data)
                 collector.add_motor_state(stamp_ns=stamp, state=state, leg_index=leg)
                 last_motor = (stamp, state, leg)
-            for topic, _, data in bag.records([bag.resolve(TOPIC_IMU), bag.resolve(TOPIC_REFERENCE)]):
+            for topic, _, data in bag.records([imu_topic, ref_topic]):
                 # The node's callbacks (nodes/estimator.py _on_measured/_on_reference), in bag order.
                 if kind[topic] == 0:
                     stamp, accel, _ = imu_decode(data)
+                    if newest_measured_ns is None or stamp > newest_measured_ns:
+                        newest_measured_ns = stamp
                     pair = add_measured(stamp, accel)
                 else:
                     stamp, accel, rate = ref_decode(data)
@@ -318,19 +355,23 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
             if not len(spool):
                 which = f' of legs {",".join(map(str, settings.legs))}' if settings.legs is not None else ''
                 raise ReplayError(f'{bag.path}: no measured/reference pair{which} in the bag '
-                                  f'({counts[bag.resolve(TOPIC_IMU)]} measured, {counts[bag.resolve(TOPIC_REFERENCE)]} '
+                                  f'({counts[imu_topic]} measured, {counts[ref_topic]} '
                                   'reference samples): nothing to calibrate from')
             rejected = collector.rejected(saturated=saturated)
             complete = collector.done_stamp_ns is not None
             reason = '' if complete else incomplete_reason(last_motor, plan=plan_obj, bag_end_ns=bag.end_ns)
-            live_msg = _last_message(bag, _optional(bag, TOPIC_RESULT)) if compare else None
+            if complete:   # as the live estimator judges it: the IMU stream must reach past the plan's end
+                reason = imu_ended_reason(newest_measured_ns=newest_measured_ns,
+                                          done_stamp_ns=collector.done_stamp_ns)
+                complete = not reason
+            live_msg = _last_message(bag, _optional(bag, named[TOPIC_RESULT])) if compare else None
             outcome = calibrate(spool, spec=spec, plan=plan_obj, noise_model=settings.noise_model,
                                 imu_rate_hz=settings.imu_rate_hz, truth_state=truth_state,
                                 out_dir=out_dir if report else None, rejected=rejected, run_complete=complete,
                                 incomplete_reason=reason, rig=settings.rig, site=settings.site)
             live = compare_with_live(outcome, live_msg) if live_msg is not None else None
             if live is not None and not live.agrees and settings.legs is None:
-                explain(live, error_states=_error_states(bag, _optional(bag, TOPIC_ERROR_STATE)),
+                explain(live, error_states=_error_states(bag, _optional(bag, named[TOPIC_ERROR_STATE])),
                         used_stamps_ns=spool.stamps_ns(used_with_range_mps2=spec.range_mps2),
                         kept_stamps_ns=spool.stamps_ns())
                 if as_live and live.skip_for_live:

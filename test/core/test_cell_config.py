@@ -154,3 +154,58 @@ def test_a_bad_site_is_one_line_naming_file_and_key(tmp_path, text, words):
         _build(site_file=path)
     for word in [str(path), *words]:
         assert word in str(info.value)
+
+
+def _two_sensors(radii=(0.45, 0.40)):
+    from calib_rig.core.cell_config import SensorPlace
+    return _build(run_id='r2').with_sensors(tuple(
+        SensorPlace(sensor_id=f'sensor_{k + 1}', radius_m=r, azimuth_rad=3.0 * k) for k, r in enumerate(radii)))
+
+
+def test_several_sensors_the_tables_document_lists_them_and_each_has_its_own():
+    sampling = Sampling(imu_rate_hz=819.2, encoder_sample_period_s=0.002)
+    table = _two_sensors().with_devices(sampling=sampling, ports=Ports(
+        motor='/m', encoder='/e', imu='/i1', imus=('/i1', '/i2'), control='/c'))
+    again = parse_cell_config(table.to_yaml(), source='cell_config.yaml')
+    assert again.sensors == table.sensors and again.ports == table.ports
+    assert again.sensor_ids == ('sensor_1', 'sensor_2')
+    assert yaml.safe_load(table.to_yaml())['ports']['imu'] == ['/i1', '/i2']
+    # The speed limit follows from the outermost block (a = ω² r): here the plan's own radius.
+    assert table.radius_m == 0.45 and table.omega_limit_rad_s == _build().omega_limit_rad_s
+    wider = _two_sensors(radii=(0.45, 0.5))
+    assert wider.radius_m == 0.5 and wider.omega_limit_rad_s < table.omega_limit_rad_s
+    truth = CONFIG / 'truth' / 'out_of_spec.yaml'
+    from calib_rig.core.cell_config import RecordedFile
+    second = table.for_sensor(1, truth=RecordedFile(str(truth), truth.read_text()))
+    assert second.sensor is not None and second.sensor.sensor_id == 'sensor_2' and not second.sensors
+    assert second.plan.radius_m == 0.40 and second.ports is not None and second.ports.imus == ('/i2',)
+    assert second.nodes['imu_driver']['frame_id'] == 'sensor_2/imu_link'
+    assert second.truth is not None and second.files['truth'].path == str(truth)
+    # What a sensor's nodes read back is that document: its radius, its port, its frame.
+    read = parse_cell_config(second.to_yaml(), source='sensors/sensor_2/cell_config.yaml')
+    assert read.plan.radius_m == 0.40 and read.sensor == second.sensor and read.ports == second.ports
+    assert read.nodes['imu_driver']['frame_id'] == 'sensor_2/imu_link'
+
+
+def test_several_sensors_bad_input_is_refused_naming_it():
+    from calib_rig.core.cell_config import SensorPlace
+    sampling = Sampling(imu_rate_hz=819.2, encoder_sample_period_s=0.002)
+    with pytest.raises(ParameterFileError, match='1 IMU port for 2 sensors: one port per sensor'):
+        _two_sensors().with_devices(sampling=sampling, ports=Ports(motor='/m', encoder='/e', imu='/i1'))
+    with pytest.raises(ParameterFileError, match="two sensors named 'a'"):
+        _build().with_sensors((SensorPlace(sensor_id='a', radius_m=0.4), SensorPlace(sensor_id='a', radius_m=0.3)))
+    with pytest.raises(PlanError, match='radius 0.9 m'):   # the outermost block lowers the limit below the plan
+        _two_sensors(radii=(0.45, 0.9))
+    ports = {'motor': '/dev/a', 'encoder': '/dev/b', 'imu_sample_rate_hz': 819.2, 'encoder_sample_period_s': 0.002}
+    with pytest.raises(ParameterFileError, match=r'two devices on one port: imu\[0\] and imu\[1\] are both /dev/c'):
+        parse_devices({**ports, 'imu': ['/dev/c', '/dev/c']}, source='ports.yaml', simulated=False)
+    with pytest.raises(ParameterFileError, match=r'two devices on one port: encoder and imu\[1\] are both /dev/b'):
+        parse_devices({**ports, 'imu': ['/dev/c', '/dev/b']}, source='ports.yaml', simulated=False)
+    with pytest.raises(ParameterFileError, match=r'imu lists 5 ports; expected 1\.\.4'):
+        parse_devices({**ports, 'imu': [f'/dev/i{k}' for k in range(5)]}, source='ports.yaml', simulated=False)
+    with pytest.raises(ParameterFileError, match=r'imu\[1\] is 3; expected a port'):
+        parse_devices({**ports, 'imu': ['/dev/c', 3]}, source='ports.yaml', simulated=False)
+    _, listed = parse_devices({**ports, 'imu': ['/dev/c', '/dev/d']}, source='ports.yaml', simulated=False)
+    assert listed.imus == ('/dev/c', '/dev/d') and listed.imu == '/dev/c'
+    with pytest.raises(ParameterFileError, match=r'sensors\[0\]\.radius_m is -1'):
+        parse_cell_config(_build().to_yaml() + 'sensors: [{id: a, radius_m: -1, azimuth_rad: 0}]\n', source='x')

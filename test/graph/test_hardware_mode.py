@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import serial
 import yaml
 
@@ -30,14 +31,19 @@ from calib_rig.core.results import read_calibration
 REPO = Path(__file__).resolve().parents[2]
 PLAN = REPO / 'test' / 'data' / 'plans' / 'fixture_two_legs.yaml'
 TRUTH = REPO / 'config' / 'truth' / 'default.yaml'
-PROMPT = re.compile(r'Mount the sensor for leg (\d+)/\d+ \(\w+\): φ (\S+)°, ψ (\S+)°, θ (\S+)°')
+PROMPT = re.compile(r'Mount (?:the sensor|every sensor \([\w, ]+\), each on its block,) for leg (\d+)/\d+ \(\w+\): '
+                    r'φ (\S+)°, ψ (\S+)°, θ (\S+)°')
 
 
-def _start_hardware(processes, env, tmp_path: Path, *, imu_rate_hz: float = 50.0) -> dict:
-    """The simulated rig as a process of its own, and the ports file an operator would write for it."""
+def _start_hardware(processes, env, tmp_path: Path, *, imu_rate_hz: float = 50.0, sensors: int = 1) -> dict:
+    """The simulated rig as a process of its own, and the ports file an operator would write for it.
+
+    Several sensors: the simulator's copies stand evenly round the table at 0.45 m, as the operator
+    measured and wrote them into the ports file.
+    """
     announced = tmp_path / 'sim_ports.json'
     processes.start('hardware', [sys.executable, '-m', 'calib_rig.sim', '--truth', str(TRUTH), '--seed', '8',
-                                 '--config', str(REPO / 'config' / 'rig' / 'sim_rig.yaml'),
+                                 '--config', str(REPO / 'config' / 'rig' / 'sim_rig.yaml'), '--sensors', str(sensors),
                                  '--imu-rate-hz', str(imu_rate_hz), '--ports-file', str(announced)],
                     env=env, log_path=str(tmp_path / 'hardware.log'))
     deadline = time.monotonic() + 30
@@ -45,8 +51,10 @@ def _start_hardware(processes, env, tmp_path: Path, *, imu_rate_hz: float = 50.0
         assert time.monotonic() < deadline, (tmp_path / 'hardware.log').read_text()
         time.sleep(0.05)
     ports = json.loads(announced.read_text())
+    places = ({'sensors': [{'id': f'block_{k}', 'radius_m': 0.45, 'azimuth_rad': 2 * math.pi * k / sensors}
+                           for k in range(sensors)]} if sensors > 1 else {})
     (tmp_path / 'ports.yaml').write_text(yaml.safe_dump({
-        'motor': ports['motor'], 'encoder': ports['encoder'], 'imu': ports['imu'],
+        'motor': ports['motor'], 'encoder': ports['encoder'], 'imu': ports['imu'], **places,
         'imu_sample_rate_hz': imu_rate_hz, 'encoder_sample_period_s': ports['encoder_sample_period_s']}))
     return ports
 
@@ -118,6 +126,51 @@ def test_hardware_mode_runs_the_plan_with_each_remount_confirmed_at_the_terminal
     table = [m.msg for m in BagReader(tmp_path / 'run' / 'bag').messages(
         [f'/hw_{ros_domain_id}/table/state'])]
     assert abs(table[-1].omega_rad_s) < 0.02
+
+
+def test_hardware_mode_with_two_sensors_the_ports_file_lists_them_and_each_gets_its_result(
+        tmp_path, ros_env, ros_domain_id, processes):
+    ports = _start_hardware(processes, ros_env, tmp_path, sensors=2)
+    cell = _cell(processes, ros_env, tmp_path, f'/hw2_{ros_domain_id}')
+    operator = Operator(cell, ports['control'])
+    operator.start()
+    status = cell.popen.wait(timeout=300)
+    operator.join(5)
+    assert status in (int(Outcome.PASS), int(Outcome.INCONCLUSIVE)), '\n'.join(operator.lines[-30:])
+    assert operator.mounted == [1, 2]
+    assert any('Mount every sensor (block_0, block_1), each on its block, for leg 1/2' in line
+               for line in operator.lines)
+    summary = yaml.safe_load((tmp_path / 'run' / 'summary.yaml').read_text())
+    assert [s['id'] for s in summary['sensors']] == ['block_0', 'block_1']
+    truth = load_truth(TRUTH)
+    for block in ('block_0', 'block_1'):
+        calibration = read_calibration(tmp_path / 'run' / 'sensors' / block / 'calibration.yaml')
+        budget = calibration.uncertainty['parameters']
+        for parameter in calibration.parameters:
+            assert abs(parameter.value - truth.value(parameter.name)) < 4 * budget[parameter.name]['combined'], \
+                (block, parameter)
+        config = yaml.safe_load((tmp_path / 'run' / 'sensors' / block / 'cell_config.yaml').read_text())
+        assert config['simulated'] is False and 'truth' not in config['files'] and config['sensor']['id'] == block
+
+
+@pytest.mark.parametrize(('sensors', 'message'), [
+    (None, '2 IMU ports need sensors: a list of as many {id, radius_m, azimuth_rad}'),
+    ([{'id': 'a', 'radius_m': 0.45, 'azimuth_rad': 0.0}], '2 IMU ports need sensors'),
+    ([{'id': 'a', 'radius_m': 0.45, 'azimuth_rad': 0.0}, {'id': 'b', 'radius_m': 0.45}], 'sensors[1] must be'),
+])
+def test_two_imu_ports_without_their_blocks_are_refused_in_one_line(sensors, message, tmp_path, ros_env, processes):
+    _start_hardware(processes, ros_env, tmp_path, sensors=2)
+    document = yaml.safe_load((tmp_path / 'ports.yaml').read_text())
+    document.pop('sensors')
+    if sensors is not None:
+        document['sensors'] = sensors
+    (tmp_path / 'ports.yaml').write_text(yaml.safe_dump(document))
+    cell = _cell(processes, ros_env, tmp_path, '/hw_bad')
+    _, err = cell.popen.communicate(timeout=90)
+    failure = [line for line in err.decode().splitlines() if line.startswith('run_cell:')]
+    assert cell.popen.returncode == int(Outcome.BAD_INPUT) and len(failure) == 1, err.decode()
+    assert 'ports.yaml' in failure[0] and message in failure[0], failure[0]
+    assert not (tmp_path / 'run').exists()
 
 
 def test_end_of_input_at_a_remount_aborts_with_the_table_at_rest(tmp_path, ros_env, ros_domain_id, processes):

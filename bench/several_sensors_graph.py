@@ -8,9 +8,10 @@
 
 Each run is the operator's cell runner (``python -m calib_rig.cell --sensors N``) on the short
 plan, in a ROS domain of its own (graph_rates.claim_domain) with localhost discovery. While it
-runs, every process in the run's pids.yaml is sampled from /proc (utime + stime); the CPU of a
-process is its CPU seconds over the run divided by the runner's wall time from the first sample to
-the last, in % of one core. Samples lost are each sensor's counts from its calibration.yaml:
+runs, every process in the run's pids.yaml is sampled from /proc (utime + stime) every 0.5 s; the
+CPU of a process is its CPU seconds from the plan's start (the motor node's log says the first leg
+runs) to its end (plan complete) over that time, in % of one core: the steady graph, without the
+start-up imports and the final estimates. Samples lost are each sensor's counts from its calibration.yaml:
 ``estimator.rejected.imu_samples_lost_in_legs`` (IMU counter gaps inside the legs: what the
 graph dropped) and ``leg_samples_without_reference``. The machine's steal time is said beside it.
 Everything the script starts is ended by its pid.
@@ -50,7 +51,8 @@ def run_once(*, n_sensors: int, rate_hz: float, rep: int, out_dir: Path, timeout
     busy0 = machine_busy_s()
     cell = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     cpu: dict[str, float] = {}
-    first_s: dict[str, float] = {}
+    marks: dict[str, tuple[float, dict[str, float]]] = {}   # 'start'/'end' of the plan: (time, cpu then)
+    motor_log = run_dir / 'logs' / 'motor_command.log'
     try:
         while cell.poll() is None:
             if time.monotonic() - started > timeout_s:
@@ -60,8 +62,11 @@ def run_once(*, n_sensors: int, rate_hz: float, rep: int, out_dir: Path, timeout
             for name, pid in {**(pids or {}), 'runner': cell.pid}.items():
                 seconds = cpu_seconds(int(pid))
                 if seconds is not None:
-                    first_s.setdefault(name, time.monotonic())
                     cpu[name] = seconds
+            log = motor_log.read_text(errors='replace') if motor_log.is_file() else ''
+            for mark, text in (('start', ') running'), ('end', 'plan complete')):
+                if mark not in marks and text in log:
+                    marks[mark] = (time.monotonic(), dict(cpu))
             time.sleep(0.5)
         out, err = cell.communicate(timeout=30)
     finally:
@@ -75,9 +80,13 @@ def run_once(*, n_sensors: int, rate_hz: float, rep: int, out_dir: Path, timeout
     if cell.returncode not in RESULT_OUTCOMES:
         record['error'] = err.decode(errors='replace').strip().splitlines()[-1:] or ['?']
         return record
-    # CPU % of one core, over the span each process was seen (the sampling starts once pids.yaml is written).
-    span_s = {name: max(time.monotonic() - first_s[name], 1e-3) for name in cpu}
-    record['cpu_pct'] = {name: 100.0 * cpu[name] / min(span_s[name], wall_s) for name in sorted(cpu)}
+    if set(marks) != {'start', 'end'}:
+        record['error'] = ['the motor log never showed the plan start and end']
+        return record
+    (t0, cpu0), (t1, cpu1) = marks['start'], marks['end']
+    record['plan_span_s'] = t1 - t0
+    record['cpu_pct'] = {name: 100.0 * (cpu1[name] - cpu0.get(name, cpu1[name])) / (t1 - t0)
+                         for name in sorted(cpu1)}
     record['cpu_total_pct'] = sum(record['cpu_pct'].values())
     summary = yaml.safe_load((run_dir / 'summary.yaml').read_text()) if n_sensors > 1 else None
     folders = [run_dir / 'sensors' / s['id'] for s in summary['sensors']] if summary else [run_dir]
@@ -108,9 +117,10 @@ def _group(cpu_pct: dict[str, float]) -> dict[str, float]:
 def markdown(records: list[dict], *, command: str, facts: dict) -> str:
     lines = [SECTION, '', f'Measured {datetime.now():%Y-%m-%d %H:%M} on {facts.get("cpu", "?")} '
              f'({facts.get("nproc", "?")} cores, load before {facts.get("loadavg", "?")}). Reproduce: `{command}`.', '',
-             'The operator\'s runner with `--sensors N` on the short plan; CPU is each process\'s utime + stime over '
-             'the run in % of one core (per node kind, summed over the sensors), lost the IMU samples missing '
-             'inside the legs plus leg samples without a reference, summed over the sensors.', '',
+             'The operator\'s runner with `--sensors N` on the short plan; CPU is each process\'s utime + stime from '
+             'the plan\'s start to its end in % of one core (per node kind, summed over the sensors; the runner is '
+             'in the graph total), lost the IMU samples missing inside the legs plus leg samples without a '
+             'reference, summed over the sensors; machine busy and steal over the whole run.', '',
              '| N | rate | rep | exit | wall s | lost | pairs per sensor | graph CPU % | machine busy (cores) | '
              'steal | imu_driver | reference_model | estimator | simulator | encoder | motor | recorder | gateway |',
              '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|']

@@ -20,8 +20,8 @@
   closed with the end of the run in it), exit non-zero naming what failed.
 
 Several sensors (``--sensors N``, simulation): the table's nodes (recorder, gateway, encoder,
-motor command) run in the cell's namespace with the table's configuration; each sensor's IMU
-driver, reference model and estimator run in ``<namespace>/<sensor id>`` with that sensor's
+reference model, motor command) run in the cell's namespace with the table's configuration; each
+sensor's IMU driver and estimator run in ``<namespace>/<sensor id>`` with that sensor's
 configuration (``sensors/<id>/cell_config.yaml``), ``table/state`` and ``motor/state`` remapped to
 the table's. Each sensor's result is in ``sensors/<id>/``; ``summary.yaml`` lists them all.
 """
@@ -265,8 +265,9 @@ def _wait_for_ports(ports_file: Path, sim, timeout_s: float = 20.0) -> tuple[Sam
     raise RunFailed(f'the simulator did not write {ports_file} within {timeout_s} s')
 
 
-# A sensor's own nodes: one of each per sensor when the table carries several.
-SENSOR_NODES = ('estimator', 'reference_model', 'imu_driver')
+# A sensor's own nodes: one of each per sensor when the table carries several (the reference model is the
+# table's: one for every sensor, the encoder read once).
+SENSOR_NODES = ('estimator', 'imu_driver')
 SENSORS_DIR = 'sensors'
 SUMMARY_NAME = 'summary.yaml'
 

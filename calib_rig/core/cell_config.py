@@ -218,6 +218,10 @@ class CellConfig:
             raise ParameterFileError(f'two sensors named {next(i for k, i in enumerate(ids) if i in ids[:k])!r}')
         return _checked(replace(self, sensors=tuple(places)))
 
+    def sensor_frame_id(self, index: int) -> str:
+        """Sensor ``index``'s axes, a frame of their own (REP-145, tf2): ``<id>/imu_link``, not one for all."""
+        return f'{self.sensors[index].sensor_id}/{self.nodes["imu_driver"]["frame_id"]}'
+
     def for_sensor(self, index: int, *, truth: RecordedFile | None = None) -> CellConfig:
         """Sensor ``index``'s own document: its block's radius in the plan, its IMU port, its truth, its frame."""
         place = self.sensors[index]
@@ -228,9 +232,7 @@ class CellConfig:
         if ports is not None:
             ports = replace(ports, imu=ports.imus[index], imus=(ports.imus[index],))
         overrides = {n: dict(v) for n, v in self.overrides.items()}
-        # Each sensor's axes are a frame of their own (REP-145, tf2): <id>/imu_link, not one imu_link for all.
-        frame = overrides.get('imu_driver', {}).get('frame_id', self.nodes['imu_driver']['frame_id'])
-        overrides.setdefault('imu_driver', {})['frame_id'] = f'{place.sensor_id}/{frame}'
+        overrides.setdefault('imu_driver', {})['frame_id'] = self.sensor_frame_id(index)
         return _config_from_files(files, run_id=self.run_id, simulated=self.simulated, sampling=self.sampling,
                                   ports=ports, source=f'{self.source} (sensor {place.sensor_id})',
                                   overrides=overrides, sensor=place)

@@ -8,6 +8,11 @@ A leg's mounting T (kinematics.mounting_transform) maps table-frame components t
 components, a_sensor = T a_table. tf2's transform from parent ``table`` to child ``imu_link`` holds
 the child's pose in the parent: p_table = R p_imu + t, so R = Tᵀ and t = (0, −r, 0).
 
+Several sensors: ``table`` is the frame of the block at azimuth 0 (the encoder's zero). A block at
+azimuth az has its own table angle θ + az (sim.config, core.shared_rig), so its frame is ``table``
+turned by +az about axis 3, Rz(az) = [[cos, −sin, 0], [sin, cos, 0], [0, 0, 1]] (an active rotation):
+R = Rz(az) Tᵀ, t = Rz(az) (0, −r, 0) = (r sin az, −r cos az, 0).
+
 Quaternions are written in ROS order (x, y, z, w), unit length, w ≥ 0.
 """
 
@@ -81,15 +86,21 @@ def rotation_from_quaternion(quaternion_xyzw: npt.ArrayLike) -> npt.NDArray[np.f
     ])
 
 
-def sensor_pose_in_table(transform: npt.ArrayLike, *, radius_m: float) -> FramePose:
+def sensor_pose_in_table(transform: npt.ArrayLike, *, radius_m: float, azimuth_rad: float = 0.0) -> FramePose:
     """imu_link's nominal pose in the table frame for a leg's mounting T (table → sensor components).
 
-    Rotation Tᵀ (the sensor's axes written in table components are T's rows), translation (0, −r, 0).
+    Rotation Tᵀ (the sensor's axes written in table components are T's rows), translation (0, −r, 0);
+    a block at ``azimuth_rad``: both turned by Rz(az) (module doc).
     """
     if not (math.isfinite(radius_m) and radius_m >= 0):
         raise ValueError(f'radius must be finite and >= 0 m, got {radius_m!r}')
+    if not math.isfinite(azimuth_rad):
+        raise ValueError(f'azimuth must be finite, got {azimuth_rad!r}')
     t = np.asarray(transform, dtype=float)
-    return FramePose(translation_m=(0.0, -float(radius_m), 0.0), rotation_xyzw=quaternion_from_rotation(t.T))
+    cos, sin = math.cos(azimuth_rad), math.sin(azimuth_rad)
+    turn = np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
+    return FramePose(translation_m=(float(radius_m) * sin, -float(radius_m) * cos, 0.0),
+                     rotation_xyzw=quaternion_from_rotation(turn @ t.T))
 
 
 __all__ = ['FramePose', 'quaternion_from_rotation', 'rotation_from_quaternion', 'sensor_pose_in_table']

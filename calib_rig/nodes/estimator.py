@@ -78,6 +78,7 @@ class EstimatorNode(Node):
         self.output_dir = declare_str(self, 'output_dir', '', read_only=True,
                                       description='run folder for calibration.yaml and the report')
         self.run_id = config.run_id
+        self.imu_frame = str(config.nodes['imu_driver']['frame_id'])   # the result is of that sensor's axes
         self.noise_model = params['noise_model']
         self.imu_rate_hz = sampling.imu_rate_hz      # the device's, for the CRB prediction in the report
         self.every_n = params['error_state_every_n']
@@ -300,7 +301,7 @@ class EstimatorNode(Node):
         by_name = calibration.by_name()
         msg = CalibrationResult()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = 'imu_link'
+        msg.header.frame_id = self.imu_frame
         msg.run_id = self.run_id
         msg.plan_name = self.plan.name
         msg.sensor_spec = self.spec.name

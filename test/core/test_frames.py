@@ -78,3 +78,25 @@ def test_refuses_what_is_not_a_rotation():
         sensor_pose_in_table(np.eye(3), radius_m=-1.0)
     with pytest.raises(ValueError, match='quaternion'):
         rotation_from_quaternion([0.0, 0.0, 0.0, 0.0])
+
+
+def test_a_block_at_an_azimuth_stands_turned_about_the_spin_axis_as_the_tilt_sees_it():
+    # Block at az: its own table angle is the encoder's + az (sim.config). The pose's rotation R maps the
+    # sensor's components to the table frame's, so a fixed (tilted) gravity g_table(θ) must read, in the
+    # sensor's axes, what the block's own frame gives at θ + az: Rᵀ g(θ) = T g(θ + az).
+    from calib_rig.core.kinematics import specific_force_table_frame_mps2
+    t = mounting_transform(phi_rad=0.7, psi_rad=0.4, theta_rad=-0.3)
+    for azimuth in (0.0, 1.0, math.pi, -2.5):
+        pose = sensor_pose_in_table(t, radius_m=0.4, azimuth_rad=azimuth)
+        r = rotation_from_quaternion(pose.rotation_xyzw)
+        assert math.hypot(*pose.translation_m[:2]) == pytest.approx(0.4) and pose.translation_m[2] == 0.0
+        for theta in (0.0, 0.8, 2.0):
+            def gravity(angle):
+                return np.asarray(specific_force_table_frame_mps2(0.0, 0.0, radius_m=0.4, table_angle_rad=angle,
+                                                                  tilt_rad=0.01, tilt_azimuth_rad=0.3)).reshape(3)
+            assert np.allclose(r.T @ gravity(theta), t @ gravity(theta + azimuth), atol=1e-12), (azimuth, theta)
+    at_zero = sensor_pose_in_table(t, radius_m=0.4)
+    assert at_zero == sensor_pose_in_table(t, radius_m=0.4, azimuth_rad=0.0)
+    assert at_zero.translation_m == (0.0, -0.4, 0.0)
+    with pytest.raises(ValueError, match='azimuth must be finite'):
+        sensor_pose_in_table(t, radius_m=0.4, azimuth_rad=math.nan)

@@ -1,6 +1,6 @@
 """Several sensors on one table, as real processes over real DDS: one run tests them all.
 
-One motor command, encoder and recorder for the table; each sensor's IMU driver, reference model
+One motor command, encoder, reference model and recorder for the table; each sensor's IMU driver
 and estimator in ``<cell>/<sensor id>``; each sensor's result in ``sensors/<id>/``, equal to the
 replay of the run's bag for that sensor; ``summary.yaml`` and the exit status over all of them.
 """
@@ -57,9 +57,10 @@ def test_two_sensors_one_run_each_result_its_own_and_equal_to_its_replay(tmp_pat
     assert progress and all('| sensor_1: ' in line and '| sensor_2: ' in line for line in progress), err_text[-2000:]
 
     pids = yaml.safe_load((run_dir / 'pids.yaml').read_text())
-    for node in ('estimator', 'reference_model', 'imu_driver'):
+    for node in ('estimator', 'imu_driver'):
         assert {f'{node}@sensor_1', f'{node}@sensor_2'} <= pids.keys()
-    assert 'motor_command' in pids and 'encoder' in pids and 'estimator' not in pids
+    # One motor command, encoder and reference model for the table.
+    assert {'motor_command', 'encoder', 'reference_model'} <= pids.keys() and 'estimator' not in pids
 
     with BagReader(run_dir / 'bag') as bag:
         topics = set(bag.topics)

@@ -382,6 +382,7 @@ def run(args) -> Outcome:
     config, run_dir, _, hardware = prepare(args)   # refusals here: exit 2, nothing started
     sensor_ids = config.sensor_ids
     simulated = hardware is None
+    truths = truth_files(args) if simulated else []   # one a sensor, resolved once for the simulator and the configs
     (run_dir / 'logs').mkdir(parents=True, exist_ok=True)
     logs = run_dir / 'logs'
     namespace = '/' + args.namespace.strip('/')
@@ -412,7 +413,6 @@ def run(args) -> Outcome:
     try:
         if simulated:
             ports_file = run_dir / 'sim_ports.yaml'
-            truths = truth_files(args)
             sim_argv = [sys.executable, '-m', 'calib_rig.sim', *(a for t in truths for a in ('--truth', str(t))),
                         '--sensors', str(args.sensors),
                         '--seed', str(args.seed), '--config', str(Path(args.rig_config).resolve()),
@@ -430,7 +430,7 @@ def run(args) -> Outcome:
                                                               'private_transport': args.private_transport}))
         config_file = run_dir / CELL_CONFIG_NAME
         config_file.write_text(config.to_yaml())
-        sensor_configs = _write_sensor_configs(config, run_dir, truths=truth_files(args) if simulated else [])
+        sensor_configs = _write_sensor_configs(config, run_dir, truths=truths)
         rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         monitor = CellMonitor(namespace, spec=config.spec, progress=not args.quiet, sensor_ids=sensor_ids)
         motor = None
@@ -509,10 +509,10 @@ def run(args) -> Outcome:
         for sensor_id, sensor_config in zip(sensor_ids, sensor_configs, strict=True):
             _seal_run_folder(run_dir / SENSORS_DIR / sensor_id, sensor_config, operator=args.operator,
                              bag=run_dir / 'bag', sensor_id=sensor_id)
-        outcome = _write_summary(run_dir, config, results)
+        outcome, entries = _write_summary(run_dir, config, results)
         print(f'calibration complete: {outcome.name.replace("_", " ")} over {len(sensor_ids)} sensors; '
               f'run folder {run_dir}')
-        for entry in yaml.safe_load((run_dir / SUMMARY_NAME).read_text())['sensors']:
+        for entry in entries:
             aborted = f'ABORTED ({entry["aborted"]}), ' if 'aborted' in entry else ''
             print(f'  {entry["id"]}: {aborted}{entry["verdict"]}; rank {entry["information_rank"]}/12; '
                   f'{entry["calibration"]}')
@@ -697,7 +697,7 @@ def overall_outcome(outcomes: list[Outcome]) -> Outcome:
     return max(o for o in outcomes if o is not Outcome.PASS)
 
 
-def _write_summary(run_dir: Path, config: CellConfig, results: dict) -> Outcome:
+def _write_summary(run_dir: Path, config: CellConfig, results: dict) -> tuple[Outcome, list[dict]]:
     """``summary.yaml``: each sensor's identity, place and verdict, and the run's outcome (its exit status).
 
     A sensor whose run did not complete (its IMU went silent while the table went on for the others)
@@ -723,7 +723,7 @@ def _write_summary(run_dir: Path, config: CellConfig, results: dict) -> Outcome:
     document = {'run_id': config.run_id, 'plan': config.plan.name, 'outcome': outcome.name,
                 'exit_status': int(outcome), 'sensors': sensors}
     (run_dir / SUMMARY_NAME).write_text(yaml.safe_dump(document, sort_keys=False))
-    return outcome
+    return outcome, sensors
 
 
 def _seal_run_folder(run_dir: Path, config: CellConfig, *, operator: str, bag: Path | None = None,

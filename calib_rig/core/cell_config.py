@@ -74,7 +74,13 @@ SIMULATED_SITE_FILE = Path(__file__).resolve().parents[2] / 'config' / 'site_sim
 _UNSURVEYED_SITE = Site(gravity_mps2=STANDARD_GRAVITY_MPS2, gravity_uncertainty_mps2=0.026,
                         how='not given: standard gravity', source='<default>')
 DEVICE_PORTS = ('motor', 'encoder', 'imu')
-MAX_SENSORS = 4   # sim.config's too: the blocks one table carries
+MAX_SENSORS = 4   # the blocks one table carries (the simulator's limit too)
+
+
+def is_sensor_id(name: object) -> bool:
+    """A sensor's id is a ROS name token (its namespace, its result's folder): letters, digits, _; a letter first."""
+    return (isinstance(name, str) and name.isascii() and name[:1].isalpha()
+            and name.replace('_', 'a').isalnum())
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -93,8 +99,7 @@ def _sensor_place(item: Any, *, where: str) -> SensorPlace:
     if not isinstance(item, Mapping) or set(item) != {'id', 'radius_m', 'azimuth_rad'}:
         raise ParameterFileError(f'{where} must be a mapping of id, radius_m, azimuth_rad, got {item!r}')
     sensor_id = item['id']
-    if not (isinstance(sensor_id, str) and sensor_id.isascii() and sensor_id[:1].isalpha()
-            and sensor_id.replace('_', 'a').isalnum()):
+    if not is_sensor_id(sensor_id):
         raise ParameterFileError(f'{where}.id is {sensor_id!r}; expected a name of letters, digits and _')
     azimuth = item['azimuth_rad']
     if isinstance(azimuth, bool) or not isinstance(azimuth, (int, float)) or not math.isfinite(azimuth):

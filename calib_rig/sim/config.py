@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from calib_rig.core.cell_config import MAX_SENSORS as MAX_SENSORS, is_sensor_id
 from calib_rig.core.kinematics import ENCODER_COUNTS_PER_REV, rad_s_from_rpm
 from calib_rig.core.parameters import STANDARD_GRAVITY_MPS2
 from calib_rig.core.yaml_files import load_yaml_file
@@ -265,7 +266,6 @@ class SiteConfig:
         _require(math.isfinite(self.gravity_mps2) and self.gravity_mps2 > 0, 'site.gravity_mps2 must be > 0')
 
 
-MAX_SENSORS = 4  # blocks one table carries (issue 14: 1 <= N <= 4)
 # Keys of geometry and imu that belong to the table or the cell, never to one block.
 COMMON_GEOMETRY_KEYS = ('tilt_rad', 'tilt_azimuth_rad')
 COMMON_IMU_KEYS = ('sample_rate_hz',)
@@ -278,9 +278,7 @@ def default_sensor_id(index: int) -> str:
 
 
 def _require_sensor_id(sensor_id: object, where: str) -> str:
-    # A ROS name token (it becomes the sensor's namespace and its result folder's name).
-    _require(isinstance(sensor_id, str) and sensor_id.isascii() and sensor_id.replace('_', 'a').isalnum()
-             and sensor_id[:1].isalpha(),
+    _require(is_sensor_id(sensor_id),
              f'{where} is {sensor_id!r}; expected a name of letters, digits and _ starting with a letter')
     return str(sensor_id)
 

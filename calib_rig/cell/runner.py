@@ -48,6 +48,7 @@ from calib_rig.cell.outcomes import VERDICT_OUTCOMES, Outcome
 from calib_rig.core.cell_config import (
     DEFAULT_SITE_FILE,
     MAX_SENSORS,
+    SENSORS_DIR,
     SIMULATED_SITE_FILE,
     CellConfig,
     Ports,
@@ -63,6 +64,14 @@ from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan_runner import AT_REST_RAD_S
 from calib_rig.core.results import read_calibration
 from calib_rig.core.rig_model import DEFAULT_RIG_DESCRIPTION
+from calib_rig.core.table_terms import (
+    TABLE_NAME,
+    TableTermsError,
+    table_document,
+    table_lines,
+    table_summary,
+    write_table,
+)
 from calib_rig.core.yaml_files import load_yaml_file
 from calib_rig.process import (
     PRIVATE_ENVIRONMENTS,
@@ -268,7 +277,6 @@ def _wait_for_ports(ports_file: Path, sim, timeout_s: float = 20.0) -> tuple[Sam
 # A sensor's own nodes: one of each per sensor when the table carries several (the reference model is the
 # table's: one for every sensor, the encoder read once).
 SENSOR_NODES = ('estimator', 'imu_driver')
-SENSORS_DIR = 'sensors'
 SUMMARY_NAME = 'summary.yaml'
 
 
@@ -509,13 +517,15 @@ def run(args) -> Outcome:
         for sensor_id, sensor_config in zip(sensor_ids, sensor_configs, strict=True):
             _seal_run_folder(run_dir / SENSORS_DIR / sensor_id, sensor_config, operator=args.operator,
                              bag=run_dir / 'bag', sensor_id=sensor_id)
-        outcome, entries = _write_summary(run_dir, config, results)
+        outcome, entries, table_text = _write_summary(run_dir, config, results)
         print(f'calibration complete: {outcome.name.replace("_", " ")} over {len(sensor_ids)} sensors; '
               f'run folder {run_dir}')
         for entry in entries:
             aborted = f'ABORTED ({entry["aborted"]}), ' if 'aborted' in entry else ''
             print(f'  {entry["id"]}: {aborted}{entry["verdict"]}; rank {entry["information_rank"]}/12; '
                   f'{entry["calibration"]}')
+        for line in table_text:
+            print(f'  {line}')
         return outcome
     except (RunFailed, CalibRigError) as exc:
         if not args.quiet and sys.stderr.isatty():
@@ -720,10 +730,24 @@ def _write_summary(run_dir: Path, config: CellConfig, results: dict) -> tuple[Ou
             'report': f'{SENSORS_DIR}/{place.sensor_id}/report.md',
             **({'aborted': run.incomplete_reason} if not run.run_complete else {})})
     outcome = overall_outcome(outcomes)
+    table_entry, table_text = _write_table(run_dir, config)
     document = {'run_id': config.run_id, 'plan': config.plan.name, 'outcome': outcome.name,
-                'exit_status': int(outcome), 'sensors': sensors}
+                'exit_status': int(outcome), 'sensors': sensors, 'table': table_entry}
     (run_dir / SUMMARY_NAME).write_text(yaml.safe_dump(document, sort_keys=False))
-    return outcome, sensors
+    return outcome, sensors, table_text
+
+
+def _write_table(run_dir: Path, config: CellConfig) -> tuple[dict, list[str]]:
+    """``table.yaml``: the table's tilt once from every sensor that finished (core.table_terms); summary.yaml's
+    entry for it and the lines to print. A failure here costs the table's terms, never a sensor's result."""
+    sensors = [(p.sensor_id, p.azimuth_rad, run_dir / SENSORS_DIR / p.sensor_id) for p in config.sensors]
+    try:
+        table = table_document(sensors, run_id=config.run_id)
+    except TableTermsError as exc:
+        why = ' '.join(str(exc).split())
+        return {'file': None, 'tilt_estimated': False, 'why': why}, [f'table: tilt not estimated: {why}']
+    write_table(table, run_dir / TABLE_NAME)
+    return table_summary(table), table_lines(table)
 
 
 def _seal_run_folder(run_dir: Path, config: CellConfig, *, operator: str, bag: Path | None = None,

@@ -66,6 +66,7 @@ from calib_rig.core.rig_model import (
 from calib_rig.core.single_axis import AXES, SingleAxisFit, fit_single_axis, hold_mask_from_speed, single_axis_document
 from calib_rig.core.site import Site
 from calib_rig.core.spec import SensorSpec
+from calib_rig.core.table_terms import BLOCK_INFORMATION_NAME, BlockInformation, save_block_information
 
 if TYPE_CHECKING:
     from calib_rig.core.report import RunSeries
@@ -187,6 +188,7 @@ class RunOutcome:
     report_path: Path | None
     single_axis: SingleAxisFit | None = None    # a single-axis plan's straight lines (core.single_axis)
     extended: ExtendedEstimate | None = None     # with a rig file: the extended estimate (core.rig_model)
+    block: BlockInformation | None = None        # with a rig file: its information, for the table's terms
 
 
 class _Series:
@@ -298,13 +300,13 @@ def _retimed_pieces(samples: Pairs, *, first_stamp_ns: int, timing: Mapping[str,
 
 
 def _estimate_retimed(samples: Pairs, sums: ExtendedSums, *, rig: RigDescription, site: Site,
-                      sensor_prior_sigma: npt.NDArray[np.float64]) -> ExtendedEstimate:
+                      sensor_prior_sigma: npt.NDArray[np.float64]) -> tuple[ExtendedEstimate, ExtendedSums]:
     """The extended estimate, its timing terms iterated (core.rig_model's module doc, time_offset_s).
 
     Pass 1 (``sums``) linearises about τ = δ = 0. While the timing terms move by more than
     TIMING_STEP_SIGMA of their σ, the pairs are read again with the reference at the estimated true
     times and the estimate is taken about that point (at most TIMING_MAX_PASSES passes; a spool is
-    read once per pass).
+    read once per pass). Returns the estimate and the sums of its pass (taken about ``rig_shift``).
     """
     def solve(pass_sums: ExtendedSums, shift: Mapping[str, float] | None = None) -> ExtendedEstimate:
         return estimate_extended(pass_sums, rig=rig, gravity_uncertainty_mps2=site.gravity_uncertainty_mps2,
@@ -319,9 +321,9 @@ def _estimate_retimed(samples: Pairs, sums: ExtendedSums, *, rig: RigDescription
         again = sums.empty_like()
         for piece in _retimed_pieces(samples, first_stamp_ns=first_stamp_ns, timing=timing):
             _add_pairs(again, piece)
-        extended = solve(again, timing)
+        extended, sums = solve(again, timing), again
         passes += 1
-    return replace(extended, timing_passes=passes)
+    return replace(extended, timing_passes=passes), sums
 
 
 def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_model: str = 'static',
@@ -368,10 +370,14 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
             series.add(offset, chunk, history)
         offset += len(chunk)
     estimate = estimator.result()
-    extended = None
+    extended, block = None, None
     if sums is not None and rig is not None and site is not None:
-        extended = _estimate_retimed(samples, sums, rig=rig, site=site,
-                                     sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)))
+        extended, final_sums = _estimate_retimed(samples, sums, rig=rig, site=site,
+                                                 sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)))
+        block = BlockInformation(totals=final_sums.totals(), rig_shift=dict(extended.rig_shift),
+                                 sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)),
+                                 gravity_uncertainty_mps2=site.gravity_uncertainty_mps2,
+                                 rig_half_width=dict(rig.half_width), run_complete=run_complete)
     calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state,
                            run_complete=run_complete, incomplete_reason=incomplete_reason, extended=extended,
                            rig_truth=rig_truth)
@@ -391,6 +397,8 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         calibration_path = write_calibration(calibration, out / 'calibration.yaml')
+        if block is not None:
+            save_block_information(block, out / BLOCK_INFORMATION_NAME)
         if single_axis is not None:
             document = single_axis_document(single_axis, plan_name=plan.name if plan is not None else '')
             (out / 'single_axis.yaml').write_text(yaml.safe_dump(document, sort_keys=False))
@@ -402,4 +410,4 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
         report_path = write_report(out_dir=out, calibration=calibration, spec=spec, plan=plan,
                                    series=series.run_series(), crb=crb)
     return RunOutcome(estimate=estimate, calibration=calibration, calibration_path=calibration_path,
-                      report_path=report_path, single_axis=single_axis, extended=extended)
+                      report_path=report_path, single_axis=single_axis, extended=extended, block=block)

@@ -75,6 +75,7 @@ _UNSURVEYED_SITE = Site(gravity_mps2=STANDARD_GRAVITY_MPS2, gravity_uncertainty_
                         how='not given: standard gravity', source='<default>')
 DEVICE_PORTS = ('motor', 'encoder', 'imu')
 MAX_SENSORS = 4   # the blocks one table carries (the simulator's limit too)
+SENSORS_DIR = 'sensors'   # of a run folder with several sensors: each one's result in sensors/<id>/
 
 
 def is_sensor_id(name: object) -> bool:

@@ -55,7 +55,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -298,6 +298,32 @@ COLUMN_NAMES: tuple[str, ...] = (*PARAMETER_NAMES, *RIG_TERMS)
 COLUMN_UNITS: dict[str, str] = {**PARAMETER_UNITS, **RIG_UNITS}
 
 
+class InformationSums(Protocol):
+    """What the extended estimate reads of a block's sums: ExtendedSums, or its totals saved after a run."""
+
+    @property
+    def gram(self) -> npt.NDArray[np.float64]: ...       # Σ AᵀR⁻¹A, (N_COLUMNS, N_COLUMNS)
+
+    @property
+    def moment(self) -> npt.NDArray[np.float64]: ...     # Σ AᵀR⁻¹(z − H x0), (N_COLUMNS,)
+
+    @property
+    def residual_sq(self) -> float: ...                  # Σ (z − H x0)ᵀ R⁻¹ (z − H x0)
+
+    @property
+    def n_used(self) -> int: ...
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SumTotals:
+    """An ExtendedSums' totals, without the pairs' bookkeeping: what a finished block leaves behind."""
+
+    gram: npt.NDArray[np.float64]
+    moment: npt.NDArray[np.float64]
+    residual_sq: float
+    n_used: int
+
+
 class ExtendedSums:
     """Σ Aᵀ R⁻¹ A and Σ Aᵀ R⁻¹ (z − H x0) over the pairs, A = [H | J] (all N_COLUMNS columns).
 
@@ -321,6 +347,10 @@ class ExtendedSums:
         # The table's angle since the first pair, carried from piece to piece (module doc, tilt):
         # (stamp ns, signed ω, leg, ∫α within the leg, θ) of the last pair seen.
         self._spin: tuple[int, float, int, float, float] | None = None
+
+    def totals(self) -> SumTotals:
+        return SumTotals(gram=self.gram.copy(), moment=self.moment.copy(), residual_sq=self.residual_sq,
+                         n_used=self.n_used)
 
     def empty_like(self) -> ExtendedSums:
         """Sums of no pairs yet, for the same plan, noise and range (another pass over the pairs)."""
@@ -483,7 +513,7 @@ def _prior_sigma(name: str, *, rig: RigDescription, sensor_prior: npt.NDArray[np
     return rig.standard_uncertainty(name)
 
 
-def _solve(sums: ExtendedSums, state_names: Sequence[str], *, prior_sigma: Sequence[float],
+def _solve(sums: InformationSums, state_names: Sequence[str], *, prior_sigma: Sequence[float],
            prior_mean: Sequence[float] | None = None
            ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64],
                       npt.NDArray[np.float64]]:
@@ -503,7 +533,7 @@ def _solve(sums: ExtendedSums, state_names: Sequence[str], *, prior_sigma: Seque
     return dx, 0.5 * (p + p.T), lam_data, p0
 
 
-def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncertainty_mps2: float,
+def estimate_extended(sums: InformationSums, *, rig: RigDescription, gravity_uncertainty_mps2: float,
                       sensor_prior_sigma: npt.ArrayLike,
                       rig_shift: Mapping[str, float] | None = None) -> ExtendedEstimate:
     """Which rig terms this run determines, the estimate of the extended state, and the type-B rest.
@@ -578,7 +608,7 @@ def estimate_extended(sums: ExtendedSums, *, rig: RigDescription, gravity_uncert
                             residual_chi2=chi2, rig_shift=shift)
 
 
-def separable_terms(sums: ExtendedSums) -> dict[str, bool]:
+def separable_terms(sums: InformationSums) -> dict[str, bool]:
     """Per rig term: does adding it to the 12 raise the rank of the data's information by one?
 
     Prior-free (core.observability's Jacobi-scaled rank): False means the term's signature is a linear

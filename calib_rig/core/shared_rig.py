@@ -43,7 +43,7 @@ sums must start at one instant (the same first pair): θ of each is then the sam
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -64,6 +64,7 @@ from calib_rig.core.rig_model import (
     BudgetTerm,
     ExtendedEstimate,
     ExtendedSums,
+    InformationSums,
     RigDescription,
     estimate_extended,
 )
@@ -204,25 +205,32 @@ def extended_combined_covariance(estimate: ExtendedEstimate) -> npt.NDArray[np.f
     return out
 
 
-def estimate_shared(sums: Sequence[ExtendedSums], *, azimuths_rad: Sequence[float], rig: RigDescription,
-                    gravity_uncertainty_mps2: float, sensor_prior_sigma: npt.ArrayLike) -> SharedEstimate:
+def estimate_shared(sums: Sequence[InformationSums], *, azimuths_rad: Sequence[float], rig: RigDescription,
+                    gravity_uncertainty_mps2: float, sensor_prior_sigma: npt.ArrayLike,
+                    rig_shifts: Sequence[Mapping[str, float]] | None = None) -> SharedEstimate:
     """The stacked estimate of the blocks whose ExtendedSums are ``sums`` (module doc).
 
     ``sums[i]``: block i's own sums, its tilt columns at its own θ since the first pair (every block's
     first pair at the same instant); ``azimuths_rad[i]`` its azimuth. The same ExtendedSums object may be
     given for several identical blocks (its own selection is computed once). One linearisation: the
-    timing iteration of core.calibration is not repeated here.
+    timing iteration of core.calibration is not repeated here; ``rig_shifts[i]``, the timing point block
+    i's sums were taken about (its final pass, estimate_extended's ``rig_shift``), makes its own terms
+    that point plus what the sums add, as estimate_extended does.
     """
     if len(sums) != len(azimuths_rad) or not sums:
         raise ValueError(f'one azimuth per block and at least one block: {len(sums)} sums, '
                          f'{len(azimuths_rad)} azimuths')
+    shifts = [dict(shift) for shift in rig_shifts] if rig_shifts is not None else [{} for _ in sums]
+    if len(shifts) != len(sums):
+        raise ValueError(f'one rig shift per block: {len(sums)} sums, {len(shifts)} shifts')
     sensor_prior = np.asarray(sensor_prior_sigma, dtype=float)
-    cache: dict[int, ExtendedEstimate] = {}
-    for s in sums:
-        if id(s) not in cache:
-            cache[id(s)] = estimate_extended(s, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
-                                             sensor_prior_sigma=sensor_prior)
-    alone = tuple(cache[id(s)] for s in sums)
+    cache: dict[tuple[int, tuple[tuple[str, float], ...]], ExtendedEstimate] = {}
+    keys = [(id(s), tuple(sorted(shift.items()))) for s, shift in zip(sums, shifts)]
+    for s, shift, key in zip(sums, shifts, keys):
+        if key not in cache:
+            cache[key] = estimate_extended(s, rig=rig, gravity_uncertainty_mps2=gravity_uncertainty_mps2,
+                                           sensor_prior_sigma=sensor_prior, rig_shift=shift)
+    alone = tuple(cache[key] for key in keys)
 
     # X: the common tilt when some block's own selection estimates it, then each block's 12 and estimated terms.
     tilt_estimated = any(t in e.names for e in alone for t in TILT_TERMS)
@@ -269,9 +277,16 @@ def estimate_shared(sums: Sequence[ExtendedSums], *, azimuths_rad: Sequence[floa
     factor = scipy.linalg.cho_factor(lam * scale[:, None] * scale[None, :])
     p = scipy.linalg.cho_solve(factor, np.eye(n_x)) * scale[:, None] * scale[None, :]
     p = 0.5 * (p + p.T)
-    dx = p @ moment[:n_x]
+    # A block's sums taken about a shifted timing point: its terms are the shift plus what the sums add, and
+    # the prior (centred at 0 for the total) is centred at −shift for what they add (estimate_extended).
+    x_shift = np.zeros(n_x)
+    for k, shift in enumerate(shifts):
+        for name, value in shift.items():
+            if sensor_label(k, name) in x_names:
+                x_shift[x_names.index(sensor_label(k, name))] = value
+    dx = p @ (moment[:n_x] - x_shift / np.diag(p0))
     sensitivity = p @ f_all[:n_x, n_x:]                 # c = ∂X̂/∂B = P F_XB
-    x0 = np.zeros(n_x)
+    x0 = x_shift.copy()
     for k in range(len(alone)):
         for j, name in enumerate(PARAMETER_NAMES):
             x0[x_names.index(sensor_label(k, name))] = nominal_state()[j]

@@ -10,7 +10,8 @@ from pathlib import Path
 from calib_rig.core.calibration import NOISE_MODELS
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.node_params import parameter_table
-from calib_rig.replay.run import ReplayResult, replay
+from calib_rig.core.table_terms import table_lines
+from calib_rig.replay.run import ReplayResult, replay, replay_run
 
 
 def _legs(text: str) -> list[int]:
@@ -92,17 +93,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--rig-tolerances', type=Path, default=None,
                         help='the rig file for the rig terms (default: as recorded)')
     parser.add_argument('--site', type=Path, default=None, help='the site, local g (default: as recorded)')
-    parser.add_argument('--sensor', default='',
-                        help='of a run with several sensors, the one to re-estimate (its id, e.g. sensor_2)')
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument('--sensor', default='',
+                       help='of a run with several sensors, the one to re-estimate (its id, e.g. sensor_2)')
+    which.add_argument('--all-sensors', action='store_true',
+                       help='of a run with several sensors, every one (into OUT/sensors/<id>/) and the table\'s terms '
+                            'from all of them (OUT/table.yaml), as the live run wrote them')
     args = parser.parse_args(argv)
+    options = dict(noise_model=args.noise_model, legs=args.legs, sensor_spec=args.sensor_spec, plan=args.plan,
+                   truth=args.truth, pair_memory_s=args.pair_memory_s, as_live=args.as_live,
+                   report=not args.no_report, rig_terms=args.rig_terms, rig_tolerances=args.rig_tolerances,
+                   site=args.site)
     try:
-        result = replay(args.bag, out_dir=args.out, noise_model=args.noise_model, legs=args.legs,
-                        sensor_spec=args.sensor_spec, plan=args.plan, truth=args.truth,
-                        pair_memory_s=args.pair_memory_s, as_live=args.as_live, report=not args.no_report,
-                        rig_terms=args.rig_terms, rig_tolerances=args.rig_tolerances, site=args.site,
-                        sensor=args.sensor)
+        if args.all_sensors:
+            run = replay_run(args.bag, out_dir=args.out, **options)
+        else:
+            result = replay(args.bag, out_dir=args.out, sensor=args.sensor, **options)
     except (CalibRigError, ValueError) as exc:
         print(f'replay: {" ".join(str(exc).split())}', file=sys.stderr)
         return 1
-    print('\n'.join(summary_lines(result)))
+    if not args.all_sensors:
+        print('\n'.join(summary_lines(result)))
+        return 0
+    for sensor_id, result in run.sensors.items():
+        print('\n'.join(f'{sensor_id}: {line}' for line in summary_lines(result)))
+    print('\n'.join(table_lines(run.table)))
+    print(f'table: written to {run.table_path}')
     return 0

@@ -32,6 +32,7 @@ from calib_rig.bag.errors import BagError
 from calib_rig.bag.evidence import reader_evidence
 from calib_rig.bag.reader import BagReader
 from calib_rig.core.calibration import CHUNK_PAIRS, NOISE_MODELS, RunOutcome, calibrate
+from calib_rig.core.cell_config import SENSORS_DIR, load_cell_config
 from calib_rig.core.collector import PairCollector, imu_ended_reason
 from calib_rig.core.estimator import saturated_readings
 from calib_rig.core.parameters import SensorTruth, load_truth, parse_truth
@@ -42,6 +43,13 @@ from calib_rig.core.rig_model import RigDescription, load_rig_description, parse
 from calib_rig.core.run_config import DEFAULT_PAIR_MEMORY_S, EstimatorConfig, parse_estimator_config
 from calib_rig.core.site import Site, load_site, parse_site
 from calib_rig.core.spec import SensorSpec, load_spec, parse_spec
+from calib_rig.core.table_terms import (
+    BLOCK_INFORMATION_NAME,
+    TABLE_NAME,
+    save_block_information,
+    table_document,
+    write_table,
+)
 from calib_rig.replay.cdr import EXPECTED_TYPES, make_decoder, stamp_ns
 from calib_rig.replay.compare import LiveComparison, compare_with_live, explain
 from calib_rig.replay.errors import ReplayError
@@ -143,7 +151,8 @@ def _sensor_topics(bag: BagReader, sensor: str) -> dict[str, str]:
     """The relative name of each topic the replay reads, for ``sensor`` of a bag of several sensors."""
     several = sensors_in_bag(bag)
     if several and not sensor:
-        raise ReplayError(f'{bag.path}: the bag holds several sensors ({", ".join(several)}): give --sensor ID')
+        raise ReplayError(f'{bag.path}: the bag holds several sensors ({", ".join(several)}): give --sensor ID, '
+                          'or --all-sensors for every one and the table\'s terms')
     if sensor and sensor not in several:
         which = ', '.join(several) or 'one, not named: leave --sensor out'
         raise ReplayError(f'{bag.path}: no sensor {sensor!r} in the bag (its sensors: {which})')
@@ -260,6 +269,46 @@ def replay(bag_path: Path | str, *, out_dir: Path | str, noise_model: str | None
         return _replay(bag_path, out_dir, noise_model=noise_model, legs=legs, sensor_spec=sensor_spec, plan=plan,
                        truth=truth, pair_memory_s=pair_memory_s, as_live=as_live, report=report, compare=compare,
                        rig_terms=rig_terms, rig_tolerances=rig_tolerances, site=site, sensor=sensor)
+    except BaseException:
+        if made:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+
+
+@dataclass
+class RunReplay:
+    """The replay of a whole run of several sensors: each sensor's, and the table's terms (table.yaml)."""
+
+    sensors: dict[str, ReplayResult]
+    table: dict[str, Any]
+    table_path: Path
+
+
+def replay_run(bag_path: Path | str, *, out_dir: Path | str, **options: Any) -> RunReplay:
+    """Every sensor of a bag of several, each into ``out_dir/sensors/<id>/`` as ``replay(sensor=id)`` would,
+    then the table's terms from all of them into ``out_dir/table.yaml`` (core.table_terms), as the live run
+    wrote them. ``options``: replay()'s. A replay that fails leaves no output folder behind (if it made it).
+    """
+    bag_path, out_dir = Path(bag_path), Path(out_dir)
+    _check_out_dir(bag_path, out_dir)
+    with BagReader(bag_path, required_topics=()) as bag:
+        sensor_ids = sensors_in_bag(bag)
+    if not sensor_ids:
+        raise ReplayError(f'{bag_path}: a bag of one sensor: replay it without --all-sensors')
+    made = not out_dir.exists()
+    try:
+        results = {sensor_id: replay(bag_path, out_dir=out_dir / SENSORS_DIR / sensor_id, sensor=sensor_id,
+                                     **options) for sensor_id in sensor_ids}
+        places, run_id = [], ''
+        for sensor_id, result in results.items():
+            recorded = load_cell_config(result.out_dir / 'config' / 'cell_config.yaml')
+            if recorded.sensor is None or recorded.sensor.sensor_id != sensor_id:
+                raise ReplayError(f'{bag_path}: {sensor_id}\'s recorded configuration does not say where its block '
+                                  'stands (no sensor: entry)')
+            places.append((sensor_id, recorded.sensor.azimuth_rad, result.out_dir))
+            run_id = recorded.run_id
+        table = table_document(places, run_id=run_id)
+        return RunReplay(sensors=results, table=table, table_path=write_table(table, out_dir / TABLE_NAME))
     except BaseException:
         if made:
             shutil.rmtree(out_dir, ignore_errors=True)
@@ -398,6 +447,8 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
     # With the evidence: calibration.yaml as calibrate wrote it (with the report), plus the bag it is from.
     outcome = replace(outcome, calibration=replace(outcome.calibration, evidence=evidence))
     write_calibration(outcome.calibration, out_dir / 'calibration.yaml')
+    if outcome.block is not None:    # what the table's terms need of this sensor (core.table_terms)
+        save_block_information(outcome.block, out_dir / BLOCK_INFORMATION_NAME)
     span_s = ((last_ns or 0) - (first_ns or 0)) * 1e-9
     return ReplayResult(bag=bag_path, out_dir=out_dir, settings=settings, outcome=outcome, messages=counts,
                         rejected=rejected, n_pairs=n_pairs, data_span_s=span_s,

@@ -2,7 +2,8 @@
 
 One motor command, encoder, reference model and recorder for the table; each sensor's IMU driver
 and estimator in ``<cell>/<sensor id>``; each sensor's result in ``sensors/<id>/``, equal to the
-replay of the run's bag for that sensor; ``summary.yaml`` and the exit status over all of them.
+replay of the run's bag for that sensor; ``summary.yaml`` and the exit status over all of them; the
+table's tilt once from all of them (``table.yaml``), equal to the replay of the whole run.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -20,16 +22,18 @@ from calib_rig.bag.reader import BagReader
 from calib_rig.core.cell_config import load_cell_config
 from calib_rig.core.parameters import PARAMETER_NAMES, load_truth
 from calib_rig.core.results import read_calibration
-from calib_rig.replay.run import replay
+from calib_rig.replay.cli import main as replay_main
+from calib_rig.replay.run import replay, replay_run
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT_PLAN = REPO / 'config' / 'plans' / 'short.yaml'
 CELL = [sys.executable, '-m', 'calib_rig.cell']
+TILT_RAD, TILT_AZIMUTH_RAD = 1.5e-3, 0.7
 TRUTHS = (REPO / 'config' / 'truth' / 'default.yaml', REPO / 'config' / 'truth' / 'out_of_spec.yaml')
 
 
 def test_two_sensors_one_run_each_result_its_own_and_equal_to_its_replay(tmp_path, ros_env, ros_domain_id,
-                                                                         processes):
+                                                                         processes, capsys):
     namespace = f'/cell_two_{ros_domain_id}'
     # An integrator on the factory domain hears the second sensor through the gateway, at its own name.
     listener = processes.start(
@@ -37,9 +41,14 @@ def test_two_sensors_one_run_each_result_its_own_and_equal_to_its_replay(tmp_pat
                        f'{namespace}/sensor_2/imu/data_raw', '300'],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     run_dir = tmp_path / 'run'
+    # The table's spin axis tilted: the tilt estimated once from both blocks must find it.
+    rig = yaml.safe_load((REPO / 'config' / 'rig' / 'sim_rig.yaml').read_text())
+    rig['geometry'].update(tilt_rad=TILT_RAD, tilt_azimuth_rad=TILT_AZIMUTH_RAD)
+    (tmp_path / 'tilted_rig.yaml').write_text(yaml.safe_dump(rig))
     cell = processes.start('cell', CELL + ['--plan', str(SHORT_PLAN), '--seed', '3', '--namespace', namespace,
                                            '--out', str(run_dir), '--sensors', '2', '--operator', 'A. Tester',
-                                           '--truth', str(TRUTHS[0]), '--truth', str(TRUTHS[1])],
+                                           '--truth', str(TRUTHS[0]), '--truth', str(TRUTHS[1]),
+                                           '--rig', str(tmp_path / 'tilted_rig.yaml')],
                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     out, err = cell.popen.communicate(timeout=300)
     out_text, err_text = out.decode(), err.decode()
@@ -92,6 +101,31 @@ def test_two_sensors_one_run_each_result_its_own_and_equal_to_its_replay(tmp_pat
         assert len(live.parameters) == len(PARAMETER_NAMES)
     with pytest.raises(Exception, match=r'several sensors \(sensor_1, sensor_2\): give --sensor ID'):
         replay(run_dir / 'bag', out_dir=tmp_path / 'replay_which', report=False)
+
+    # The table's tilt once from both sensors (table.yaml), found where the simulated table leans; the blocks
+    # agree on it; the replay of the whole run writes the same document.
+    table = yaml.safe_load((run_dir / 'table.yaml').read_text())
+    tilt = table['tilt']
+    assert table['sensors'] == ['sensor_1', 'sensor_2'] and tilt['estimated'] and tilt['from_sensors'] == 2
+    truth = TILT_RAD * np.array([math.cos(TILT_AZIMUTH_RAD), math.sin(TILT_AZIMUTH_RAD)])
+    error = np.array(tilt['value_rad']) - truth
+    assert np.all(np.abs(error) < 3 * np.array(tilt['combined_rad'])), (error, tilt['combined_rad'])
+    assert tilt['consistency']['consistent'], tilt['consistency']
+    for sensor in ('sensor_1', 'sensor_2'):
+        own = tilt['per_sensor'][sensor]
+        assert abs(own['direction_from_common_rad']) < 3 * own['direction_sigma_rad'], own
+    assert summary['table']['tilt_estimated'] and summary['table']['blocks_agree'] and summary['table']['file']
+    assert 'table: tilt (' in out_text and 'from 2 sensors together' in out_text
+    whole = replay_run(run_dir / 'bag', out_dir=tmp_path / 'replay_all', report=False)
+    assert whole.table == table
+    assert sorted(whole.sensors) == ['sensor_1', 'sensor_2']
+    assert (tmp_path / 'replay_all' / 'sensors' / 'sensor_2' / 'calibration.yaml').is_file()
+    # The command line's way to it, which a person types.
+    assert replay_main([str(run_dir / 'bag'), '--out', str(tmp_path / 'replay_cli'), '--all-sensors',
+                        '--no-report']) == 0
+    printed = capsys.readouterr().out
+    assert 'sensor_2: calibration FAIL' in printed and 'table: tilt (' in printed, printed
+    assert yaml.safe_load((tmp_path / 'replay_cli' / 'table.yaml').read_text()) == table
 
     heard, listener_err = listener.popen.communicate(timeout=30)
     assert listener.popen.returncode == 0, listener_err.decode()
@@ -192,6 +226,12 @@ def test_a_sensor_silent_mid_run_is_aborted_and_named_and_the_other_finishes(tmp
     replayed = replay(run_dir / 'bag', out_dir=tmp_path / 'replay_2', sensor='sensor_2', report=False)
     assert replayed.live is not None and replayed.live.agrees, replayed.live
     assert not read_calibration(tmp_path / 'replay_2' / 'calibration.yaml').run_complete
+    # The table's tilt needs two sensors that finished: not estimated, and why.
+    table = yaml.safe_load((run_dir / 'table.yaml').read_text())
+    assert not table['tilt']['estimated'] and 'need two' in table['tilt']['why']
+    assert list(table['excluded']) == ['sensor_2'] and 'did not complete' in table['excluded']['sensor_2']
+    assert summary['table']['tilt_estimated'] is False
+    assert 'table: tilt not estimated' in out.decode() and 'left out: sensor_2' in out.decode()
 
 
 def test_a_sensor_that_does_not_answer_at_start_stops_the_start_naming_it(tmp_path, ros_env, ros_domain_id,

@@ -15,8 +15,8 @@ the motor command's plan, the table's dynamics, the 19-bit encoder, the IMU, the
 
 Printed and written to bench/RESULTS.md: per plan and model, 2σ coverage (|e| ≤ 2u, 95.4 % if honest),
 mean (e/u)² (1 if honest; a conservative u gives less), the largest |mean e/u| in standard errors,
-and the median u over spec/10 per parameter group. The tilt is not a term of the extended model
-(docs/rig_estimate.md): whatever it does shows here.
+and the median u over spec/10 per parameter group. The tilt is a term of the extended model, estimated
+when the plan separates it (core.rig_model.TRY_ORDER), else a type-B term of its tolerance.
 
     .venv/bin/python bench/rig_honesty.py --seeds 50            # both plans, ~25 min on 2 cores
     .venv/bin/python bench/rig_honesty.py --seeds 3 --no-write  # a look

@@ -543,7 +543,7 @@ def estimate_extended(sums: InformationSums, *, rig: RigDescription, gravity_unc
     carries, and what the data add to it is used, so the 12's marginal σ is never larger than the
     type-B budget would make it (a term the run informs little stays near its prior and carries its
     uncertainty into the 12's σ). Candidates are tried one at a time in TRY_ORDER (radius, time
-    offset, clock, block angles, lever arms); a separable term is left out only if with it a sensor
+    offset, clock, tilt, block angles, lever arms); a separable term is left out only if with it a sensor
     parameter that was determined (core.observability: σ 10× below its prior) no longer is. A term
     the data cannot separate at all is never estimated from its prior's echo: it is a type-B term with
     its tolerance, as are g and the encoder's scale (ALWAYS_TYPE_B). None is silently fixed at zero,
@@ -661,6 +661,9 @@ def rig_section(extended: ExtendedEstimate, *, truth: Mapping[str, float] | None
         'estimated': list(extended.estimated_rig_terms),
         # 1: linearised about 0; more: the reference re-read at the estimated true times (module doc)
         'timing_passes': int(extended.timing_passes),
+        # How far the last pass moved the timing terms, in their σ: above core.calibration's 0.01 the passes
+        # ran out before the iteration settled (its remaining distance is a few times this step).
+        'timing_last_step_sigma': float(extended.timing_step()),
         'type_b': [t.name for t in extended.type_b],
         'observability': {
             'rank': extended.observability.rank, 'n_parameters': extended.observability.n_parameters,

@@ -43,7 +43,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import scipy.stats
 import yaml
 
 from calib_rig.core.errors import CalibRigError
@@ -161,6 +160,17 @@ def _common_part(estimate: ExtendedEstimate) -> tuple[npt.NDArray[np.float64], n
             np.array([estimate.type_b[j].standard_uncertainty for j in common]))
 
 
+def chi2_survival_even_dof(chi2: float, dof: int) -> float:
+    """P(χ²_dof > chi2) for an even dof = 2k: e^(−x/2) Σ_{i<k} (x/2)^i / i!, exact (the test's dof is 2(N − 1))."""
+    if dof <= 0 or dof % 2:
+        raise ValueError(f'dof must be even and > 0, got {dof}')
+    half, term, total = 0.5 * chi2, 1.0, 1.0
+    for i in range(1, dof // 2):
+        term *= half / i
+        total += term
+    return float(min(1.0, math.exp(-half) * total))
+
+
 def _pairs(values: npt.ArrayLike) -> list[float]:
     return [float(v) for v in np.asarray(values, dtype=float)]
 
@@ -259,7 +269,7 @@ def _tilt_section(shared: SharedEstimate, blocks: Sequence[TableBlock]) -> dict[
         mean = np.linalg.solve(sum(weights), sum(w @ v for w, v in zip(weights, values)))
         chi2 = float(sum((v - mean) @ w @ (v - mean) for w, v in zip(weights, values)))
         dof = 2 * (len(values) - 1)
-        p_value = float(scipy.stats.chi2.sf(chi2, dof))
+        p_value = chi2_survival_even_dof(chi2, dof)
         section['consistency'] = {
             'chi2': chi2, 'dof': dof, 'p_value': p_value, 'consistent': p_value >= CONSISTENCY_P_VALUE,
             'test': (f'chi2 of the blocks\' own tilts about their weighted mean, each with its statistical and own '

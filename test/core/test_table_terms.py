@@ -14,6 +14,7 @@ from calib_rig.core.table_terms import (
     BlockInformation,
     TableBlock,
     TableTermsError,
+    chi2_survival_even_dof,
     estimate_table,
     load_block_information,
     save_block_information,
@@ -107,6 +108,15 @@ def test_block_information_round_trips_and_a_bad_file_is_named(block_sums, tmp_p
     with pytest.raises(TableTermsError, match='garbled.npz: not a block information file'):
         load_block_information(garbled)
     assert len(back.sensor_prior_sigma) == N_PARAMETERS
+
+
+@pytest.mark.parametrize('dof', [2, 4, 6])
+def test_the_chi2_survival_is_scipys(dof):
+    import scipy.stats
+    for chi2 in (0.0, 0.5, 3.0, 14.0, 40.0):
+        assert chi2_survival_even_dof(chi2, dof) == pytest.approx(float(scipy.stats.chi2.sf(chi2, dof)), rel=1e-12)
+    with pytest.raises(ValueError, match='even'):
+        chi2_survival_even_dof(1.0, 3)
 
 
 def test_blocks_of_other_settings_or_too_few_are_refused(block_sums):

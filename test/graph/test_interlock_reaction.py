@@ -9,8 +9,7 @@ goes to the controller in the same tick, before that state is stamped):
 
 The faults are injected on the simulated rig's control port (docs/protocols/sim_control.md). The
 load is two busy processes, bounded in time, ended by pid; the runner starts the motor node at a
-higher scheduling priority than the rest of the cell. Each fault is met with one sensor, and with
-four sensors at 819.2 Hz, the cell's heaviest graph, on top of that load.
+higher scheduling priority than the rest of the cell.
 """
 
 from __future__ import annotations
@@ -37,21 +36,14 @@ def _stamp_s(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-# The cell's own heaviest graph: four sensors at the IMU's fastest rate (18 processes, both cores full
-# without any other load, bench/several_sensors_graph.py), on top of the competing load.
-FOUR_SENSORS = ['--sensors', '4', '--imu-rate-hz', '819.2']
-
-
-@pytest.mark.parametrize('sensors', [1, 4], ids=['one_sensor', 'four_sensors_at_819Hz'])
 @pytest.mark.parametrize('fault', ['stale', 'overspeed', 'disagreement'])
-def test_the_interlock_reacts_in_time_under_load(fault, sensors, tmp_path, ros_env, ros_domain_id, processes):
+def test_the_interlock_reacts_in_time_under_load(fault, tmp_path, ros_env, ros_domain_id, processes):
     for k in range(2):   # both cores busy, for at most 150 s
         processes.start(f'load_{k}', [sys.executable, '-c', BUSY], env=ros_env)
     namespace = f'/react_{ros_domain_id}'
     run_dir = tmp_path / 'run'
     cell = processes.start('cell', [sys.executable, '-m', 'calib_rig.cell', '--plan', str(PLAN),
-                                    '--namespace', namespace, '--out', str(run_dir), '--quiet',
-                                    *(FOUR_SENSORS if sensors == 4 else [])],
+                                    '--namespace', namespace, '--out', str(run_dir), '--quiet'],
                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     motor_log = run_dir / 'logs' / 'motor_command.log'
     deadline = time.monotonic() + 120

@@ -372,10 +372,11 @@ def calibrate(samples: Pairs, *, spec: SensorSpec, plan: Plan | None, noise_mode
     estimate = estimator.result()
     extended, block = None, None
     if sums is not None and rig is not None and site is not None:
+        sensor_prior_sigma = np.sqrt(np.diag(estimate.prior_covariance))
         extended, final_sums = _estimate_retimed(samples, sums, rig=rig, site=site,
-                                                 sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)))
+                                                 sensor_prior_sigma=sensor_prior_sigma)
         block = BlockInformation(totals=final_sums.totals(), rig_shift=dict(extended.rig_shift),
-                                 sensor_prior_sigma=np.sqrt(np.diag(estimate.prior_covariance)),
+                                 sensor_prior_sigma=sensor_prior_sigma,
                                  gravity_uncertainty_mps2=site.gravity_uncertainty_mps2,
                                  rig_half_width=dict(rig.half_width), run_complete=run_complete)
     calibration = conclude(estimate=estimate, spec=spec, plan=plan, rate_hz=imu_rate_hz, truth_state=truth_state,

@@ -447,7 +447,7 @@ def _replay(bag_path: Path, out_dir: Path, *, noise_model: str | None, legs: Seq
     # With the evidence: calibration.yaml as calibrate wrote it (with the report), plus the bag it is from.
     outcome = replace(outcome, calibration=replace(outcome.calibration, evidence=evidence))
     write_calibration(outcome.calibration, out_dir / 'calibration.yaml')
-    if outcome.block is not None:    # what the table's terms need of this sensor (core.table_terms)
+    if outcome.block is not None and not report:   # with the report calibrate wrote it (core.table_terms)
         save_block_information(outcome.block, out_dir / BLOCK_INFORMATION_NAME)
     span_s = ((last_ns or 0) - (first_ns or 0)) * 1e-9
     return ReplayResult(bag=bag_path, out_dir=out_dir, settings=settings, outcome=outcome, messages=counts,

@@ -151,12 +151,19 @@ def claim_ros_domain(*, seed: int | None = None) -> tuple[int, IO]:
 _RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 _PEERS = 'ROS_STATIC_PEERS'
 _TRANSPORTS = 'FASTDDS_BUILTIN_TRANSPORTS'
+# Fast DDS reads the XML file this names once per process, at its first participant, and makes its
+# default participant profile that of every participant the process makes.
+DDS_PROFILES_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+# The private domain's profile: shared memory only, with queues deep enough that a process left
+# unscheduled for a second loses no best-effort sample (the file says what was measured).
+PRIVATE_SHM_PROFILE = Path(__file__).resolve().parents[1] / 'config' / 'dds' / 'private_shm.xml'
 
 # The cell's private DDS domain, per transport (calib_rig.nodes.gateway --private-transport): the variables
 # every process on it needs; None removes the variable. Shared memory only: no socket, so no other host.
+# (FASTDDS_BUILTIN_TRANSPORTS=SHM says the same as the profile; it stays for a process that has no profile.)
 PRIVATE_ENVIRONMENTS: dict[str, dict[str, str | None]] = {
-    'shm': {_RANGE: 'SYSTEM_DEFAULT', _TRANSPORTS: 'SHM', _PEERS: None},
-    'localhost': {_RANGE: 'LOCALHOST', _TRANSPORTS: 'DEFAULT', _PEERS: None},
+    'shm': {_RANGE: 'SYSTEM_DEFAULT', _TRANSPORTS: 'SHM', _PEERS: None, DDS_PROFILES_ENV: str(PRIVATE_SHM_PROFILE)},
+    'localhost': {_RANGE: 'LOCALHOST', _TRANSPORTS: 'DEFAULT', _PEERS: None, DDS_PROFILES_ENV: None},
 }
 
 def private_environment(transport: str = 'shm') -> dict[str, str | None]:

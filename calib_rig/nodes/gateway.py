@@ -135,7 +135,7 @@ from calib_rig.nodes.common import (
     key_values,
     message_class,
 )
-from calib_rig.process import PRIVATE_ENVIRONMENTS, end_with_runner, stop_on_signals
+from calib_rig.process import DDS_PROFILES_ENV, PRIVATE_ENVIRONMENTS, end_with_runner, stop_on_signals
 from calib_rig.topics import GATEWAY_OPTIONAL_TOPICS, GATEWAY_TOPICS, gateway_topics
 
 NODE_NAME = 'gateway'
@@ -249,7 +249,11 @@ class Gateway:
         self.factory_node: Node | None = None
         no_type_description = [Parameter('start_type_description_service', value=False)]
         try:
-            with _environment(PRIVATE_ENVIRONMENTS[private_transport]):
+            # Without the private domain's profile file: Fast DDS would make the factory participant by it
+            # too (one default profile per process), shared memory only. The private side then has the
+            # builtin queues: a stall of the gateway may cost the factory a few best-effort samples, never
+            # the cell's record (the recorder has its own).
+            with _environment({**PRIVATE_ENVIRONMENTS[private_transport], DDS_PROFILES_ENV: None}):
                 rclpy.init(args=[], context=self.private_context, domain_id=private_domain)
                 self.private_node = Node(NODE_NAME, namespace=self.namespace, context=self.private_context,
                                          start_parameter_services=False, parameter_overrides=no_type_description)

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from bag_helpers import SCRIPTS, Lines
 from calib_rig.bag.qos import Durability, Reliability
 from calib_rig.bag.reader import BagReader
-from calib_rig.process import stop_process
+from calib_rig.process import apply_environment, private_environment, stop_process
 
 NS = '/cell_test'
 IMU_COUNT, IMU_RATE_HZ, SEED = 200, 200.0, 4242
@@ -175,3 +175,45 @@ def test_recorder_stamps_each_message_with_its_receive_time_in_order_across_topi
             # A batch's time would put about 20 messages on one stamp and half a poll (12 ms) after sending.
             assert np.median(delay_s) < 0.005, np.median(delay_s)
             assert np.mean(np.diff(stamps) == 0) < 0.05
+
+
+STALLED_COUNT, STALL_S, STALL_EVERY_S = 8192, 1.0, 2.0   # 10 s of two 819.2 Hz streams; the recorder stopped 1 s in 2
+
+
+def test_recorder_stopped_for_a_second_at_a_time_on_the_private_domain_loses_nothing(tmp_path, ros_env, processes):
+    """A loaded machine leaves a process unscheduled for a while: on the cell's private domain (its Fast DDS
+    profile, config/dds/private_shm.xml) the recorder, stopped by SIGSTOP for 1 s in every 2 while two 819.2 Hz
+    streams come in, still records every sample of both, in order. (With Fast DDS's default shared-memory queues
+    0.25 s of the recorder's input fill its port, and such stops lose about a tenth of the samples.)"""
+    env = apply_environment(ros_env, private_environment('shm'))
+    bag = tmp_path / 'stalled'
+    recorder = _recorder(processes, env, f'output_dir:={bag}', 'discovery_period_s:=0.2')
+    log = Lines(recorder.popen.stdout)
+    publisher = processes.start(
+        'publisher', [sys.executable, str(SCRIPTS / 'publish_two_streams.py'), str(STALLED_COUNT),
+                      str(TWO_STREAMS_RATE_HZ), '--ros-args', '-r', f'__ns:={NS}'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    published = Lines(publisher.popen.stdout)
+    stops = 0
+    deadline = time.monotonic() + 120
+    # Stop and continue the recorder until the publisher has sent its last sample (it starts once matched).
+    while not published.wait_for(lambda s: s.startswith('done'), STALL_EVERY_S - STALL_S):
+        assert time.monotonic() < deadline and publisher.popen.poll() is None, \
+            f'not all sent; recorder said {log.drain(1)}'
+        os.kill(recorder.pid, signal.SIGSTOP)
+        try:
+            time.sleep(STALL_S)
+        finally:
+            os.kill(recorder.pid, signal.SIGCONT)
+        stops += 1
+    assert stops >= 4, stops
+    time.sleep(1.0)   # what came during the last stop is taken at the next polls
+    assert stop_process(recorder, grace_s=10) == 0, log.drain()
+
+    topics = [f'{NS}/imu/data_raw', f'{NS}/imu/reference']
+    with BagReader(bag, required_topics=topics) as reader:
+        for k, topic in enumerate(topics):
+            sent = [m.msg.header.frame_id for m in reader.messages([topic])]
+            missing = sorted(set(range(STALLED_COUNT)) - {int(f.split(':')[1]) for f in sent})
+            assert not missing, (topic, len(missing), missing[:10])
+            assert sent == [f'{k}:{i}' for i in range(STALLED_COUNT)], topic

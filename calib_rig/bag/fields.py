@@ -33,6 +33,12 @@ def imu_fields(data: bytes) -> tuple[int, Vector, Vector]:
     return sec * 1_000_000_000 + nsec, w[3:], w[:3]
 
 
+def stamp_ns(data: bytes) -> int:
+    """header.stamp (ns) of any message that starts with a std_msgs/Header."""
+    sec, nsec, _ = HEAD.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 def frame_id(data: bytes) -> str:
     """header.frame_id of any message that starts with a std_msgs/Header."""
     _, _, n = HEAD.unpack_from(data, 4)

@@ -28,7 +28,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
-from calib_rig.bag.fields import table_omega_rad_s
+from calib_rig.bag.fields import stamp_ns, table_omega_rad_s
 from calib_rig.core.errors import CalibRigError
 from calib_rig.core.plan import Leg
 from calib_rig.core.plan_runner import TICK_S, Mount, PlanRunner, RampTo, RunState, SetSpeed, Stop
@@ -137,6 +137,12 @@ class MotorCommandNode(Node):
             f'speed limit {self.omega_limit_rad_s:.3f} rad/s at r = {config.radius_m} m')
         self.status = None
         self._last_table_s = None
+        # How old the encoder's newest sample is when a tick judges it (now − its stamp, on the host's clock):
+        # the overspeed and disagreement rules react that much later than the table does. The largest since
+        # the last diagnostics status, and of the whole run, in ms.
+        self._table_stamp_ns: int | None = None
+        self.encoder_view_age_max_ms = 0.0
+        self.encoder_view_age_run_max_ms = 0.0
         # Each sensor's IMU stream (one without several sensors): when it was last heard.
         self.imu_topics = tuple(sensor_topic(TOPIC_IMU, sensor_id) for sensor_id in config.sensor_ids) or (TOPIC_IMU,)
         self._last_imu_s: dict[str, float | None] = dict.fromkeys(self.imu_topics)
@@ -193,6 +199,7 @@ class MotorCommandNode(Node):
             self._table_checked = True
         self._last_table_s = time.monotonic()
         self._last_omega_rad_s = table_omega_rad_s(batch[-1])
+        self._table_stamp_ns = stamp_ns(batch[-1])
 
     def _on_imu(self, topic: str) -> None:
         self._last_imu_s[topic] = time.monotonic()
@@ -230,6 +237,10 @@ class MotorCommandNode(Node):
     # ------------------------------------------------------------------ loop
     def _tick(self) -> None:
         self.inputs.poll()
+        if self._table_stamp_ns is not None and self.runner.state == RunState.RUNNING:
+            age_ms = (time.time_ns() - self._table_stamp_ns) / 1e6
+            self.encoder_view_age_max_ms = max(self.encoder_view_age_max_ms, age_ms)
+            self.encoder_view_age_run_max_ms = max(self.encoder_view_age_run_max_ms, age_ms)
         if self.runner.finished:
             self._query_quietly()
             return
@@ -393,9 +404,14 @@ class MotorCommandNode(Node):
 
     def _diagnose(self):
         runner = self.runner
+        with self._lock:   # the tick (the interlock's thread) raises the maximum that this status resets
+            view_age_max_ms, self.encoder_view_age_max_ms = self.encoder_view_age_max_ms, 0.0
         values = key_values(port=self.driver.port, connected=self.driver.connected,
                             omega_limit_rad_s=self.omega_limit_rad_s, state=int(runner.state), leg=runner.leg_index,
-                            omega_command_rad_s=runner.omega_command_rad_s) + stats_key_values(self.driver.stats)
+                            omega_command_rad_s=runner.omega_command_rad_s,
+                            encoder_view_age_max_ms=round(view_age_max_ms, 1),
+                            encoder_view_age_run_max_ms=round(self.encoder_view_age_run_max_ms, 1)) \
+            + stats_key_values(self.driver.stats)
         if runner.state == RunState.FAULT:
             return ERROR, runner.fault_reason, values
         if self.silent_imus:

@@ -462,11 +462,13 @@ class RateCheck:
     for a second or more, faster than real time, and its least latency there is far from zero
     (a 3 s check once measured 860.6 Hz for 819.2 Hz that way). So a mismatch is measured again
     over the next ``span_s`` (``attempts`` in all) and is one only if every attempt says so;
-    by then the backlog is read. A wrong rate costs ``span_s`` more to be named.
+    by then the backlog is read. A wrong rate costs ``(attempts − 1) span_s`` more to be named.
+    Three: four sensors starting against two busy processes once read a backlog for over 6 s, and
+    two attempts both measured too fast (842.4 Hz the second, for 819.2 Hz).
     """
 
     def __init__(self, *, sample_period_s: float, span_s: float = 3.0, window_s: float = 0.5,
-                 tolerance: float = RATE_TOLERANCE, attempts: int = 2):
+                 tolerance: float = RATE_TOLERANCE, attempts: int = 3):
         if not (sample_period_s > 0 and span_s > 2 * window_s > 0 and tolerance > 0 and attempts >= 1):
             raise ValueError('need sample_period_s > 0, span_s > 2 window_s > 0, tolerance > 0, attempts >= 1')
         self.sample_period_s = sample_period_s

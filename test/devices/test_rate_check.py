@@ -55,11 +55,11 @@ def _stream(check: RateCheck, *, true_rate_hz: float, seconds: float, seed: int,
 ])
 def test_rate_check_measures_the_device_rate_despite_latency_jitter(true_rate_hz, expected_hz, mismatch):
     check = RateCheck(sample_period_s=1.0 / expected_hz)
-    # A mismatch is measured twice (3 s each), a match once.
-    assert _stream(check, true_rate_hz=true_rate_hz, seconds=7.0 if mismatch else 4.0, seed=3)
+    # A mismatch is measured three times (3 s each), a match once.
+    assert _stream(check, true_rate_hz=true_rate_hz, seconds=10.0 if mismatch else 4.0, seed=3)
     assert 1.0 / check.measured_period_s == pytest.approx(true_rate_hz, rel=2e-3)
     assert check.mismatch is mismatch
-    assert len(check.mismatched_periods_s) == (1 if mismatch else 0)
+    assert len(check.mismatched_periods_s) == (2 if mismatch else 0)
     assert all(1.0 / p == pytest.approx(true_rate_hz, rel=2e-3) for p in check.mismatched_periods_s)
 
 
@@ -74,6 +74,19 @@ def test_rate_check_measures_again_after_a_startup_backlog():
     single = RateCheck(sample_period_s=1.0 / 819.2, attempts=1)
     assert _stream(single, true_rate_hz=819.2, seconds=4.0, seed=5, backlog_s=2.0, backlog_latency_s=0.15)
     assert single.mismatch   # what the one-attempt check said
+
+
+def test_rate_check_waits_out_a_backlog_longer_than_one_attempt():
+    """A start so loaded that the host reads late for 5 s (0.3 s late at first): the first two attempts measure
+    too fast; the third, the backlog read, measures the device. The check with two attempts named a mismatch."""
+    check = RateCheck(sample_period_s=1.0 / 819.2)
+    assert _stream(check, true_rate_hz=819.2, seconds=10.0, seed=6, backlog_s=5.0, backlog_latency_s=0.3)
+    assert len(check.mismatched_periods_s) == 2
+    assert all(1.0 / p > 819.2 * 1.01 for p in check.mismatched_periods_s)
+    assert 1.0 / check.measured_period_s == pytest.approx(819.2, rel=2e-3) and not check.mismatch
+    two = RateCheck(sample_period_s=1.0 / 819.2, attempts=2)
+    assert _stream(two, true_rate_hz=819.2, seconds=10.0, seed=6, backlog_s=5.0, backlog_latency_s=0.3)
+    assert two.mismatch
 
 
 def test_rate_check_undecided_before_its_span():
@@ -103,7 +116,7 @@ class _Device(threading.Thread):
             time.sleep(0.005)
 
 
-def _read_until_error(driver, timeout_s: float = 15.0):
+def _read_until_error(driver, timeout_s: float = 25.0):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         driver.read_samples(0.05)

@@ -340,7 +340,7 @@ def test_clock_error_live_beyond_one_percent_is_refused_by_the_driver():
     with RigPtyServer(SimulatedRig(config=config, truth=NOISELESS, seed=1)) as server:
         with ImuDriver(server.ports.imu, sample_rate_hz=F_S, range_mps2=18.0 * G0) as imu:
             with pytest.raises(SampleRateMismatchError) as error:
-                _read_until_rate_decided(imu, 10.0)
+                _read_until_rate_decided(imu, 20.0)
     assert error.value.measured_hz == pytest.approx(F_S * 1.02, rel=1e-3)
 
 

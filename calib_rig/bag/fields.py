@@ -36,7 +36,7 @@ def imu_fields(data: bytes) -> tuple[int, Vector, Vector]:
 def stamp_ns(data: bytes) -> int:
     """header.stamp (ns) of any message that starts with a std_msgs/Header."""
     sec, nsec, _ = HEAD.unpack_from(data, 4)
-    return sec * 1_000_000_000 + nsec
+    return int(sec) * 1_000_000_000 + int(nsec)
 
 
 def frame_id(data: bytes) -> str:

@@ -559,6 +559,14 @@ NICENESS = {'motor_command': -10, 'simulator': -5, 'imu_driver': -5, 'encoder': 
             'estimator': -5}
 # Without the right to raise a priority (not root) every process is lowered by this instead: the order matters.
 UNPRIVILEGED_SHIFT = 10
+# The interlock's chain runs in the real-time class (SCHED_FIFO, this priority; above every normal process,
+# whatever its niceness): the motor node and the encoder node whose ω it judges, ~17 % of one core together
+# with four sensors at 819.2 Hz (bench/RESULTS.md). By niceness alone, with four sensors and both cores busy
+# besides, the interlock judged ω up to 149 ms old (bench/encoder_view_age.py), and 150-400 ms in the
+# reaction tests; with this, 73 ms. The simulator stays out: in the real-time class too it took the IMU
+# drivers' time (all four sensors' streams went stale for 0.5 s, and the recorder fell 4-6 s behind).
+# Refused (no CAP_SYS_NICE, or no real-time budget in the cgroup): the niceness above, and a warning.
+REALTIME_PRIORITY = {'motor_command': 20, 'encoder': 20}
 
 
 def niceness(process_name: str) -> int:
@@ -566,10 +574,20 @@ def niceness(process_name: str) -> int:
     return NICENESS.get(process_name.split('@')[0], 0)
 
 
+def _threads(pid: int) -> list[int]:
+    return [int(task.name) for task in sorted(Path(f'/proc/{pid}/task').iterdir())] or [pid]
+
+
 def _set_niceness(pid: int, niceness: int) -> None:
     """Niceness is per thread on Linux: set it on every thread there is now; later ones inherit it."""
-    for task in sorted(Path(f'/proc/{pid}/task').iterdir()) or [Path(str(pid))]:
-        os.setpriority(os.PRIO_PROCESS, int(task.name), niceness)
+    for thread in _threads(pid):
+        os.setpriority(os.PRIO_PROCESS, thread, niceness)
+
+
+def _set_realtime(pid: int, priority: int) -> None:
+    """SCHED_FIFO at ``priority`` on every thread there is now; threads made later inherit it (glibc)."""
+    for thread in _threads(pid):
+        os.sched_setscheduler(thread, os.SCHED_FIFO, os.sched_param(priority))
 
 
 class _Priorities:
@@ -578,8 +596,24 @@ class _Priorities:
     def __init__(self, group: ProcessGroup) -> None:
         self._group = group
         self.shift = 0
+        self.realtime_refused = ''   # why the real-time class was refused, once it was
 
     def apply(self, process) -> None:
+        self._apply_niceness(process)
+        priority = REALTIME_PRIORITY.get(process.name.split('@')[0])
+        if priority is None or self.realtime_refused:
+            return
+        try:
+            _set_realtime(process.pid, priority)
+        except PermissionError as exc:
+            self.realtime_refused = f'{exc.strerror}'
+            print(f'warning: the real-time scheduling class was refused ({self.realtime_refused}): the interlock '
+                  'runs by niceness only, and under a competing load its reaction times are not assured',
+                  file=sys.stderr, flush=True)
+        except (FileNotFoundError, ProcessLookupError):
+            pass   # it died at once; the loop reports it
+
+    def _apply_niceness(self, process) -> None:
         try:
             _set_niceness(process.pid, niceness(process.name) + self.shift)
         except PermissionError:

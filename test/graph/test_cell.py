@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from calib_rig.bag.reader import BagReader
-from calib_rig.cell.runner import NICENESS, UNPRIVILEGED_SHIFT
+from calib_rig.cell.runner import NICENESS, REALTIME_PRIORITY, UNPRIVILEGED_SHIFT
 from calib_rig.core.cell_config import CellConfig, load_cell_config
 from calib_rig.core.reference import ReferenceModel
 from calib_rig.core.results import read_calibration
@@ -232,6 +232,12 @@ def test_ctrl_c_stops_the_table_first_then_everything(tmp_path, ros_env, ros_dom
     for name, pid in yaml.safe_load((run_dir / 'pids.yaml').read_text()).items():
         threads = [int(task.name) for task in Path(f'/proc/{pid}/task').iterdir()]
         assert {os.getpriority(os.PRIO_PROCESS, t) for t in threads} == {NICENESS.get(name, 0) + shift}, name
+        # The interlock's chain (the motor node and the encoder node) in the real-time class, on every thread;
+        # the rest in the normal one. Without the right to it (not root) every thread is normal.
+        priority = REALTIME_PRIORITY.get(name) if os.geteuid() == 0 else None
+        policies = {(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority) for t in threads}
+        assert policies == ({(os.SCHED_FIFO, priority)} if priority else {(os.SCHED_OTHER, 0)}), (name, policies)
+    assert set(REALTIME_PRIORITY) == {'motor_command', 'encoder'}
     assert NICENESS['motor_command'] < NICENESS['estimator'] < NICENESS.get('recorder', 0)
     cell.popen.send_signal(signal.SIGINT)
     out, err = cell.popen.communicate(timeout=90)

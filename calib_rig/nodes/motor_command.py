@@ -302,14 +302,18 @@ class MotorCommandNode(Node):
             return f'silent for {now - last:.2f} s' if now - last > self.stale_timeout_s else ''
 
         encoder = stale(self._last_table_s)
-        if encoder:
-            return f'encoder ({TOPIC_TABLE}) stale: {encoder} (timeout {self.stale_timeout_s} s)'
         imus = {topic: stale(last) for topic, last in self._last_imu_s.items()}
         silent = [topic for topic, why in imus.items() if why]
+        # Every stream that stops the run is named: they may fall silent together, and the first alone
+        # would mislead (seen: an IMU driver killed outright, every stream the recorder and this node
+        # heard stopped for 1.0 s, Fast DDS's shared-memory lock timeout; the encoder was named, not the IMU).
+        reasons = [f'encoder ({TOPIC_TABLE}) stale: {encoder}'] if encoder else []
         # Before the plan starts every sensor must be heard: one that does not answer is not tested.
         if silent and (len(silent) == len(imus) or self.runner.state == RunState.IDLE):
             which = ', '.join(f'{topic} {imus[topic]}' for topic in silent)
-            return f'IMU{"s" if len(silent) > 1 else ""} stale: {which} (timeout {self.stale_timeout_s} s)'
+            reasons.append(f'IMU{"s" if len(silent) > 1 else ""} stale: {which}')
+        if reasons:
+            return f'{"; ".join(reasons)} (timeout {self.stale_timeout_s} s)'
         if silent != self.silent_imus:
             newly = [topic for topic in silent if topic not in self.silent_imus]
             if newly:

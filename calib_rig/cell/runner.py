@@ -591,7 +591,8 @@ def _set_realtime(pid: int, priority: int) -> None:
 
 
 class _Priorities:
-    """NICENESS applied to each process the runner starts; shifted for all once raising one is refused."""
+    """NICENESS applied to each process the runner starts, shifted for all once raising one is refused;
+    REALTIME_PRIORITY to those it names, until the class is refused once."""
 
     def __init__(self, group: ProcessGroup) -> None:
         self._group = group

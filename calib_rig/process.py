@@ -166,6 +166,32 @@ PRIVATE_ENVIRONMENTS: dict[str, dict[str, str | None]] = {
     'localhost': {_RANGE: 'LOCALHOST', _TRANSPORTS: 'DEFAULT', _PEERS: None, DDS_PROFILES_ENV: None},
 }
 
+SHM_DIR = Path('/dev/shm')
+# Fast DDS's port numbers: 7400 + 250 domain + offset (RTPS's defaults); a domain's are its 250.
+_PORT_BASE, _DOMAIN_GAIN = 7400, 250
+
+
+def remove_shared_memory_ports(domain: int) -> int:
+    """Remove the shared-memory port files of ``domain`` that earlier processes left; how many went.
+
+    Fast DDS leaves a process's ports in /dev/shm when it ends and opens one that exists as it is,
+    with the queue it was made with: a domain once used with the builtin queues (512 descriptors)
+    keeps them for later processes, whatever their profile. For a domain claimed for a run (nobody
+    else is on it) the runner removes them first, so its processes make their ports anew.
+    """
+    first = _PORT_BASE + _DOMAIN_GAIN * domain
+    removed = 0
+    for path in SHM_DIR.glob('*fastrtps_port*'):
+        digits = path.name.split('fastrtps_port', 1)[1].split('_', 1)[0]
+        if digits.isdigit() and first <= int(digits) < first + _DOMAIN_GAIN:
+            try:
+                path.unlink()
+                removed += 1
+            except FileNotFoundError:
+                pass
+    return removed
+
+
 def private_environment(transport: str = 'shm') -> dict[str, str | None]:
     """The variables every process on the private domain needs to meet the gateway (None: unset it)."""
     return dict(PRIVATE_ENVIRONMENTS[transport])

@@ -80,6 +80,7 @@ from calib_rig.process import (
     apply_environment,
     claim_ros_domain,
     private_environment,
+    remove_shared_memory_ports,
     stop_process,
 )
 from calib_rig.sim.config import (
@@ -401,6 +402,8 @@ def run(args) -> Outcome:
     factory_domain = args.factory_domain if args.factory_domain is not None else int(os.environ.get('ROS_DOMAIN_ID', 0))
     private_domain, domain_claim = (args.private_domain, None) if args.private_domain is not None \
         else claim_ros_domain()
+    if domain_claim is not None:   # ours alone: ports earlier processes left would keep their old queues
+        remove_shared_memory_ports(private_domain)
     if private_domain == factory_domain:
         raise RunFailed(f'the private domain {private_domain} is the factory domain: the cell would be on the '
                         'factory network; choose another --private-domain', outcome=Outcome.BAD_INPUT)

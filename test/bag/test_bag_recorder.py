@@ -17,7 +17,13 @@ from mcap.reader import make_reader
 from bag_helpers import SCRIPTS, Lines
 from calib_rig.bag.qos import Durability, Reliability
 from calib_rig.bag.reader import BagReader
-from calib_rig.process import apply_environment, private_environment, stop_process
+from calib_rig.process import (
+    apply_environment,
+    claim_ros_domain,
+    private_environment,
+    remove_shared_memory_ports,
+    stop_process,
+)
 
 NS = '/cell_test'
 IMU_COUNT, IMU_RATE_HZ, SEED = 200, 200.0, 4242
@@ -180,12 +186,19 @@ def test_recorder_stamps_each_message_with_its_receive_time_in_order_across_topi
 STALLED_COUNT, STALL_S, STALL_EVERY_S = 8192, 1.0, 2.0   # 10 s of two 819.2 Hz streams; the recorder stopped 1 s in 2
 
 
-def test_recorder_stopped_for_a_second_at_a_time_on_the_private_domain_loses_nothing(tmp_path, ros_env, processes):
+def test_recorder_stopped_for_a_second_at_a_time_on_the_private_domain_loses_nothing(tmp_path, ros_env, processes,
+                                                                                     request):
     """A loaded machine leaves a process unscheduled for a while: on the cell's private domain (its Fast DDS
     profile, config/dds/private_shm.xml) the recorder, stopped by SIGSTOP for 1 s in every 2 while two 819.2 Hz
     streams come in, still records every sample of both, in order. (With Fast DDS's default shared-memory queues
     0.25 s of the recorder's input fill its port, and such stops lose about a tenth of the samples.)"""
-    env = apply_environment(ros_env, private_environment('shm'))
+    # A domain of its own with its old ports removed, as the runner does for each run: Fast DDS opens a
+    # shared-memory port that exists as it is, and earlier tests left ports made with the builtin queues
+    # (the fresh-clone CI once lost 2 x 256 samples a stop so: the recorder's port held 512).
+    domain, claim = claim_ros_domain()
+    request.addfinalizer(claim.close)
+    remove_shared_memory_ports(domain)
+    env = apply_environment(dict(ros_env, ROS_DOMAIN_ID=str(domain)), private_environment('shm'))
     bag = tmp_path / 'stalled'
     recorder = _recorder(processes, env, f'output_dir:={bag}', 'discovery_period_s:=0.2')
     log = Lines(recorder.popen.stdout)

@@ -28,7 +28,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from calib_rig.process import DDS_PROFILES_ENV, apply_environment, claim_ros_domain, private_environment  # noqa: E402
+from calib_rig.process import (  # noqa: E402
+    DDS_PROFILES_ENV,
+    apply_environment,
+    claim_ros_domain,
+    private_environment,
+    remove_shared_memory_ports,
+)
 
 RESULTS = REPO / 'bench' / 'RESULTS.md'
 RATE_HZ = 819.2
@@ -87,6 +93,7 @@ def run_case(*, profile: str, stop_ms: float, streams: int, count: int, domain: 
     overrides = private_environment('shm') if profile == 'private' else {**private_environment('shm'),
                                                                          DDS_PROFILES_ENV: None}
     env = apply_environment(dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1'), overrides)
+    remove_shared_memory_ports(domain)   # a case's ports are made anew, with its own queues
     me = [sys.executable, __file__]
     readers = [subprocess.Popen([*me, '--role', 'reader', '--streams', str(streams)], env=env,
                                 stdout=subprocess.PIPE, text=True) for _ in range(2)]
